@@ -1,0 +1,196 @@
+"""Rotations, Euler angles and poses, in the conventions of THEORY.md section 1.
+
+Conventions
+-----------
+* Elementary rotations ``Rx, Ry, Rz`` are active, right-handed rotations.
+* Orientation of a pose is the "xyz" Euler triple ``(psi, theta, phi)`` with
+  ``R = Rx(psi) @ Ry(theta) @ Rz(phi)`` (paper eq. 4).
+* A pose is ``(X, Y, Z, psi, theta, phi)`` in (mm, mm, mm, deg, deg, deg) at the
+  edges (configs, CLI, tables) and a 4 x 4 homogeneous transform in SI (m) inside.
+* Orientation errors are computed on rotation matrices, never by subtracting
+  Euler angles (the paper's desired theta = 89.2 deg is next to the singularity).
+
+All functions broadcast over leading dimensions: an angle array of shape ``(...)``
+gives rotations of shape ``(..., 3, 3)``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = [
+    "Rx",
+    "Ry",
+    "Rz",
+    "euler_xyz_to_matrix",
+    "matrix_to_euler_xyz",
+    "pose_to_transform",
+    "transform_to_pose",
+    "pose_mm_deg_to_position_rotation",
+    "rotation_error_rad",
+    "direction_error_rad",
+    "wrap_deg",
+    "wrap_rad",
+    "skew",
+]
+
+#: |cos(theta)| below which the xyz Euler decomposition is treated as singular.
+_GIMBAL_EPS = 1e-9
+
+
+def _elementary(angle_rad: ArrayLike, axis: int) -> NDArray[np.float64]:
+    a = np.asarray(angle_rad, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3))
+    i, j = [k for k in range(3) if k != axis]
+    R[..., axis, axis] = 1.0
+    R[..., i, i] = c
+    R[..., j, j] = c
+    # Right-handed: for the cyclic order (axis, i, j), R[i, j] = -s, R[j, i] = s.
+    sign = 1.0 if (axis, i, j) in ((0, 1, 2), (1, 2, 0), (2, 0, 1)) else -1.0
+    R[..., i, j] = -sign * s
+    R[..., j, i] = sign * s
+    return R
+
+
+def Rx(angle_rad: ArrayLike) -> NDArray[np.float64]:
+    """Rotation about x by ``angle_rad`` (rad); shape ``(..., 3, 3)``."""
+    return _elementary(angle_rad, 0)
+
+
+def Ry(angle_rad: ArrayLike) -> NDArray[np.float64]:
+    """Rotation about y by ``angle_rad`` (rad); shape ``(..., 3, 3)``."""
+    return _elementary(angle_rad, 1)
+
+
+def Rz(angle_rad: ArrayLike) -> NDArray[np.float64]:
+    """Rotation about z by ``angle_rad`` (rad); shape ``(..., 3, 3)``."""
+    return _elementary(angle_rad, 2)
+
+
+def euler_xyz_to_matrix(euler_rad: ArrayLike) -> NDArray[np.float64]:
+    """Rotation matrix ``Rx(psi) Ry(theta) Rz(phi)`` of THEORY section 1.
+
+    Parameters
+    ----------
+    euler_rad : array_like, shape (..., 3)
+        ``(psi, theta, phi)`` in rad.
+
+    Returns
+    -------
+    R : ndarray, shape (..., 3, 3)
+    """
+    e = np.asarray(euler_rad, dtype=float)
+    if e.shape[-1:] != (3,):
+        raise ValueError(f"euler angles must have shape (..., 3), got {e.shape}")
+    return Rx(e[..., 0]) @ Ry(e[..., 1]) @ Rz(e[..., 2])
+
+
+def matrix_to_euler_xyz(R: ArrayLike) -> NDArray[np.float64]:
+    """Inverse of :func:`euler_xyz_to_matrix`.
+
+    Returns ``(psi, theta, phi)`` in rad with ``theta`` in [-pi/2, pi/2] and
+    ``psi, phi`` in (-pi, pi]. At the singularity ``|theta| = pi/2`` only
+    ``psi +- phi`` is defined; ``phi = 0`` is returned there.
+
+    Parameters
+    ----------
+    R : array_like, shape (..., 3, 3)
+
+    Returns
+    -------
+    euler_rad : ndarray, shape (..., 3)
+    """
+    R = np.asarray(R, dtype=float)
+    # R = [[cb cc, -cb sc, sb], [., ., -sa cb], [., ., ca cb]]
+    cb = np.hypot(R[..., 0, 0], R[..., 0, 1])
+    theta = np.arctan2(R[..., 0, 2], cb)
+    regular = cb > _GIMBAL_EPS
+    psi = np.where(regular, np.arctan2(-R[..., 1, 2], R[..., 2, 2]),
+                   np.arctan2(R[..., 2, 1], R[..., 1, 1]))
+    phi = np.where(regular, np.arctan2(-R[..., 0, 1], R[..., 0, 0]), 0.0)
+    return np.stack([psi, theta, phi], axis=-1)
+
+
+def pose_mm_deg_to_position_rotation(
+    pose_mm_deg: ArrayLike,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Split a pose ``(X, Y, Z [mm], psi, theta, phi [deg])`` into SI parts.
+
+    Parameters
+    ----------
+    pose_mm_deg : array_like, shape (..., 6)
+
+    Returns
+    -------
+    p_m : ndarray, shape (..., 3)
+        Position of the tool point in the world frame, m.
+    R : ndarray, shape (..., 3, 3)
+        Tool orientation (tool axes as columns, in world coordinates).
+    """
+    pose = np.asarray(pose_mm_deg, dtype=float)
+    if pose.shape[-1:] != (6,):
+        raise ValueError(f"a pose must have 6 numbers (X, Y, Z, psi, theta, phi), got shape {pose.shape}")
+    return pose[..., :3] * 1e-3, euler_xyz_to_matrix(np.deg2rad(pose[..., 3:]))
+
+
+def pose_to_transform(pose_mm_deg: ArrayLike) -> NDArray[np.float64]:
+    """Homogeneous transform (SI, m) of a pose in (mm, deg); shape ``(..., 4, 4)``."""
+    p, R = pose_mm_deg_to_position_rotation(pose_mm_deg)
+    T = np.zeros(p.shape[:-1] + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = p
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def transform_to_pose(T: ArrayLike) -> NDArray[np.float64]:
+    """Pose ``(X, Y, Z [mm], psi, theta, phi [deg])`` of a 4 x 4 transform in m."""
+    T = np.asarray(T, dtype=float)
+    if T.shape[-2:] != (4, 4):
+        raise ValueError(f"a transform must have shape (..., 4, 4), got {T.shape}")
+    euler = np.rad2deg(matrix_to_euler_xyz(T[..., :3, :3]))
+    return np.concatenate([T[..., :3, 3] * 1e3, euler], axis=-1)
+
+
+def rotation_error_rad(R_a: ArrayLike, R_b: ArrayLike) -> NDArray[np.float64]:
+    """Angle of the relative rotation ``R_a^T R_b`` in [0, pi] (rad).
+
+    Uses ``atan2(|vee(R - R^T)| / 2, (tr R - 1) / 2)``, accurate near 0 and pi.
+    """
+    R = np.swapaxes(np.asarray(R_a, dtype=float), -1, -2) @ np.asarray(R_b, dtype=float)
+    cos_a = (np.trace(R, axis1=-2, axis2=-1) - 1.0) / 2.0
+    w = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0],
+                  R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    sin_a = np.linalg.norm(w, axis=-1) / 2.0
+    return np.arctan2(sin_a, cos_a)
+
+
+def direction_error_rad(d_a: ArrayLike, d_b: ArrayLike) -> NDArray[np.float64]:
+    """Angle (rad, in [0, pi]) between direction vectors of shape ``(..., 3)``."""
+    a = np.asarray(d_a, dtype=float)
+    b = np.asarray(d_b, dtype=float)
+    return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
+
+
+def wrap_deg(angle_deg: ArrayLike) -> NDArray[np.float64]:
+    """Wrap angles (deg) to (-180, 180]."""
+    a = np.asarray(angle_deg, dtype=float)
+    return 180.0 - np.mod(180.0 - a, 360.0)
+
+
+def wrap_rad(angle_rad: ArrayLike) -> NDArray[np.float64]:
+    """Wrap angles (rad) to (-pi, pi]."""
+    a = np.asarray(angle_rad, dtype=float)
+    return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+
+
+def skew(w: ArrayLike) -> NDArray[np.float64]:
+    """Skew-symmetric matrix ``[w]x`` with ``[w]x v = w x v``; shape ``(..., 3, 3)``."""
+    w = np.asarray(w, dtype=float)
+    S = np.zeros(w.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
+    return S
