@@ -1,0 +1,131 @@
+"""The ``bvs`` command line.
+
+Every sub-command is a pair ``(add_arguments, run)``; heavy modules (Pinocchio,
+SymPy, matplotlib) are imported inside ``run`` so that ``bvs --help`` stays fast.
+User errors (bad configuration, bad numbers, unreachable poses) exit with status 2
+and one line on stderr; they never print a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn
+
+import numpy as np
+
+from . import __version__
+
+__all__ = ["main", "build_parser", "UserError"]
+
+
+class UserError(Exception):
+    """An error in what the user asked for; reported on one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> NoReturn:  # one line, status 2
+        self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _to_json(value: Any) -> Any:
+    """Replace NaN by None and NumPy types by Python ones, recursively."""
+    if isinstance(value, dict):
+        return {k: _to_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | np.ndarray):
+        return [_to_json(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
+    if isinstance(value, np.generic):
+        value = value.item()
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    return value
+
+
+def print_json(value: Any) -> None:
+    """Print ``value`` as JSON on stdout (NaN and inf become null)."""
+    print(json.dumps(_to_json(value), indent=2))
+
+
+# --- bvs features -------------------------------------------------------------------------
+
+def _add_features(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", required=True, help="TOML configuration (cameras and markers)")
+    p.add_argument("--pose", required=True, nargs=6, type=float, metavar=("X", "Y", "Z", "PSI", "THETA", "PHI"),
+                   help="tool pose: position of p1 (mm) and xyz Euler angles R = Rx(psi) Ry(theta) Rz(phi) (deg)")
+    p.add_argument("--margin", type=float, default=0.0, help="image margin for the in_image test (px)")
+    p.add_argument("--json", action="store_true", help="print JSON on stdout")
+
+
+def _run_features(args: argparse.Namespace) -> int:
+    from .config import load_config
+    from .features import FEATURE_NAMES, FEATURE_UNITS, features_of_pose
+
+    pose = np.asarray(args.pose)
+    if not np.all(np.isfinite(pose)):
+        raise UserError(f"--pose must be 6 finite numbers, got {args.pose}")
+    cfg = load_config(args.config)
+    res = features_of_pose(cfg.rig(), pose, cfg.markers.p2_offset_m, margin_px=args.margin)
+    out = {
+        "s": res.s[0],
+        "visible": res.visible[0],
+        "in_image": res.in_image[0],
+        "depth_mm": res.depth_m[0, :, 0] * 1e3,
+        "events": res.events(0),
+    }
+    if args.json:
+        print_json(out)
+        return 0
+    print(f"pose (mm, deg; R = Rx Ry Rz): {' '.join(f'{x:g}' for x in pose)}")
+    for name, unit, value in zip(FEATURE_NAMES, FEATURE_UNITS, res.s[0], strict=True):
+        print(f"  {name:>3} = {value:10.3f} {unit}")
+    for cam in range(2):
+        print(f"  camera{cam + 1}: visible={bool(res.visible[0, cam])} depth={res.depth_m[0, cam, 0] * 1e3:.1f} mm")
+    for event in out["events"]:
+        print(f"  event: {event['detail']}")
+    return 0
+
+
+Command = tuple[str, str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
+
+
+def _commands() -> list[Command]:
+    return [
+        ("features", "features s = (u1, v1, th1, u2, v2, th2) of one tool pose", _add_features, _run_features),
+    ]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``bvs`` argument parser with all sub-commands."""
+    parser = _Parser(prog="bvs", description="Uncalibrated visual servoing with a two-camera bi-axial "
+                                             "parallel vision configuration: reproduce, prove, stress-test.")
+    parser.add_argument("--version", action="version", version=f"bvs_theory {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, help_text, add, run in _commands():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        add(p)
+        p.set_defaults(run=run)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``bvs`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "run", None) is None:
+        parser.print_help()
+        return 2
+    from .config import ConfigError
+
+    try:
+        return args.run(args)
+    except (UserError, ConfigError) as exc:
+        print(f"bvs {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except BrokenPipeError:
+        return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,254 @@
+"""TOML configuration: frozen dataclasses with validation that names the bad key.
+
+Schema (THEORY §2-§4; units in every key)::
+
+    [camera]                 # defaults for both cameras
+    resolution_px = [1024, 768]
+    sensor_mm = [4.8, 3.6]
+    focal_mm = 12.0
+    # principal_point_px = [512, 384]     (default: image centre)
+    # intrinsics_px = [ax, ay, u0, v0]    (instead of sensor_mm/focal_mm/principal_point_px)
+    [camera1]                # may override any [camera] key
+    position_mm = [x, y, z]
+    psi_deg = -20.0
+    misalignment_deg = [0, 0, 0]          # optional, about the camera's own x, y, z
+    [camera2]
+    position_mm = [x, y, z]
+    psi_deg = 60.0
+    [markers]
+    p2_offset_mm = [0, 0, 80]             # p2 in the tool frame; p1 is the tool point
+
+Every section is a frozen dataclass whose fields carry a :func:`spec` (kind, length,
+sign, choices, unit). :func:`parse_section` checks a TOML table against it: unknown
+keys, missing keys, wrong types or lengths, non-finite or out-of-range numbers all
+raise :class:`ConfigError` naming ``[section] key``. Nothing is half-loaded.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .camera import Intrinsics, Rig, bi_axial_rig
+
+__all__ = [
+    "ConfigError",
+    "spec",
+    "parse_section",
+    "CameraConfig",
+    "MarkersConfig",
+    "Config",
+    "parse_config",
+    "load_config",
+]
+
+
+class ConfigError(ValueError):
+    """A configuration file or table is invalid; the message names the key."""
+
+
+def spec(kind: str, *, length: int | None = None, sign: str | None = None,
+         choices: tuple[str, ...] | None = None, unit: str = "", doc: str = "",
+         default: Any = dataclasses.MISSING) -> Any:
+    """A dataclass field with validation metadata.
+
+    Parameters
+    ----------
+    kind : {"float", "int", "str", "bool"}
+        Type of the value (or of each element when ``length`` is given).
+    length : int, optional
+        The value is a list of exactly this many elements (stored as a tuple).
+    sign : {"positive", "nonnegative"}, optional
+    choices : tuple of str, optional
+    unit, doc : str
+        For documentation and error messages.
+    default
+        Default value; no default means the key is required.
+    """
+    meta = {"kind": kind, "length": length, "sign": sign, "choices": choices, "unit": unit, "doc": doc}
+    return field(default=default, metadata=meta)
+
+
+def _check_scalar(value: Any, meta: Mapping[str, Any], where: str) -> Any:
+    kind = meta["kind"]
+    if kind == "bool":
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where} must be true or false, got {value!r}")
+        return value
+    if kind == "str":
+        if not isinstance(value, str):
+            raise ConfigError(f"{where} must be a string, got {value!r}")
+        if meta["choices"] and value not in meta["choices"]:
+            raise ConfigError(f"{where} must be one of {', '.join(meta['choices'])}; got {value!r}")
+        return value
+    ok_types = (int,) if kind == "int" else (int, float)
+    if isinstance(value, bool) or not isinstance(value, ok_types):
+        raise ConfigError(f"{where} must be {'an integer' if kind == 'int' else 'a number'}, got {value!r}")
+    if not math.isfinite(value):
+        raise ConfigError(f"{where} must be finite, got {value!r}")
+    if meta["sign"] == "positive" and value <= 0:
+        raise ConfigError(f"{where} must be > 0, got {value!r}")
+    if meta["sign"] == "nonnegative" and value < 0:
+        raise ConfigError(f"{where} must be >= 0, got {value!r}")
+    return int(value) if kind == "int" else float(value)
+
+
+def _check_value(value: Any, meta: Mapping[str, Any], where: str) -> Any:
+    length = meta["length"]
+    if length is None:
+        return _check_scalar(value, meta, where)
+    if not isinstance(value, list | tuple):
+        raise ConfigError(f"{where} must be a list of {length} values, got {value!r}")
+    if len(value) != length:
+        raise ConfigError(f"{where} must have {length} values, got {len(value)}")
+    return tuple(_check_scalar(v, meta, f"{where}[{i}]") for i, v in enumerate(value))
+
+
+def _check_table(cls: type, table: Any, section: str) -> dict[str, Any]:
+    """Type-check the keys of ``table`` against the :func:`spec` fields of ``cls``."""
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"[{section}] must be a table, got {table!r}")
+    fields = {f.name: f for f in dataclasses.fields(cls) if "kind" in f.metadata}
+    unknown = sorted(set(table) - set(fields))
+    if unknown:
+        raise ConfigError(f"[{section}] unknown key {unknown[0]!r}; allowed keys: {', '.join(fields)}")
+    return {name: _check_value(value, fields[name].metadata, f"[{section}] {name}") for name, value in table.items()}
+
+
+def _build(cls: type, values: Mapping[str, Any], section: str) -> Any:
+    """Construct ``cls`` from checked values; missing keys and cross-field errors name the section."""
+    for f in dataclasses.fields(cls):
+        if "kind" in f.metadata and f.name not in values and f.default is dataclasses.MISSING:
+            doc = f" ({f.metadata['doc']})" if f.metadata["doc"] else ""
+            raise ConfigError(f"[{section}] {f.name} is missing{doc}")
+    try:
+        return cls(**values)
+    except ConfigError:
+        raise
+    except ValueError as exc:  # cross-field checks in __post_init__
+        raise ConfigError(f"[{section}] {exc}") from None
+
+
+def parse_section(cls: type, table: Any, section: str) -> Any:
+    """Validate a TOML table against the :func:`spec` fields of dataclass ``cls``."""
+    return _build(cls, _check_table(cls, table, section), section)
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """One camera of the rig, after merging ``[camera]`` defaults with ``[cameraN]``."""
+
+    position_mm: tuple[float, float, float] = spec("float", length=3, unit="mm", doc="optical centre in W")
+    psi_deg: float = spec("float", unit="deg", doc="tilt about world x (camera 1) or y (camera 2)")
+    resolution_px: tuple[int, int] = spec("int", length=2, sign="positive", unit="px",
+                                          default=(1024, 768))
+    sensor_mm: tuple[float, float] | None = spec("float", length=2, sign="positive", unit="mm", default=None)
+    focal_mm: float | None = spec("float", sign="positive", unit="mm", default=None)
+    principal_point_px: tuple[float, float] | None = spec("float", length=2, unit="px", default=None)
+    intrinsics_px: tuple[float, float, float, float] | None = spec(
+        "float", length=4, unit="px", doc="ax, ay, u0, v0", default=None)
+    misalignment_deg: tuple[float, float, float] = spec("float", length=3, unit="deg", default=(0.0, 0.0, 0.0))
+
+    def __post_init__(self) -> None:
+        by_sensor = self.sensor_mm is not None or self.focal_mm is not None
+        if self.intrinsics_px is not None:
+            if by_sensor or self.principal_point_px is not None:
+                raise ValueError("give either intrinsics_px or sensor_mm + focal_mm (+ principal_point_px), "
+                                 "not both")
+            ax, ay = self.intrinsics_px[:2]
+            if ax <= 0 or ay <= 0:
+                raise ValueError(f"intrinsics_px: ax and ay must be > 0, got {ax}, {ay}")
+        elif self.sensor_mm is None or self.focal_mm is None:
+            missing = "sensor_mm" if self.sensor_mm is None else "focal_mm"
+            raise ValueError(f"{missing} is missing (or give intrinsics_px = [ax, ay, u0, v0])")
+
+    def intrinsics(self) -> Intrinsics:
+        """The camera's :class:`~bvs_theory.camera.Intrinsics`."""
+        if self.intrinsics_px is not None:
+            return Intrinsics(*self.intrinsics_px, *self.resolution_px)
+        assert self.sensor_mm is not None and self.focal_mm is not None
+        return Intrinsics.from_sensor(self.resolution_px, self.sensor_mm, self.focal_mm, self.principal_point_px)
+
+
+@dataclass(frozen=True)
+class MarkersConfig:
+    """The two marked points: p1 is the tool point, p2 is fixed in the tool frame."""
+
+    p2_offset_mm: tuple[float, float, float] = spec("float", length=3, unit="mm", default=(0.0, 0.0, 80.0))
+
+    def __post_init__(self) -> None:
+        if np.linalg.norm(self.p2_offset_mm) == 0.0:
+            raise ValueError("p2_offset_mm must not be zero: p1 and p2 would coincide")
+
+    @property
+    def p2_offset_m(self) -> np.ndarray:
+        return np.asarray(self.p2_offset_mm) * 1e-3
+
+
+#: Sections every configuration may have: name -> dataclass (camera sections are special).
+_SECTIONS: dict[str, type] = {"markers": MarkersConfig}
+
+
+@dataclass(frozen=True)
+class Config:
+    """A validated configuration; ``raw`` is the TOML table it came from (for metadata)."""
+
+    camera1: CameraConfig
+    camera2: CameraConfig
+    markers: MarkersConfig = field(default_factory=MarkersConfig)
+    source: str = "<dict>"
+    raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def rig(self) -> Rig:
+        """The two cameras of the bi-axial configuration."""
+        c1, c2 = self.camera1, self.camera2
+        return bi_axial_rig(
+            (c1.intrinsics(), c2.intrinsics()),
+            np.asarray(c1.position_mm) * 1e-3, np.asarray(c2.position_mm) * 1e-3,
+            math.radians(c1.psi_deg), math.radians(c2.psi_deg),
+            np.radians(c1.misalignment_deg), np.radians(c2.misalignment_deg),
+        )
+
+
+def parse_config(table: Mapping[str, Any], source: str = "<dict>") -> Config:
+    """Validate a configuration table (as parsed from TOML) into a :class:`Config`."""
+    allowed = {"camera", "camera1", "camera2", *_SECTIONS}
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ConfigError(f"{source}: unknown section [{unknown[0]}]; allowed: {', '.join(sorted(allowed))}")
+    defaults = _check_table(CameraConfig, table.get("camera", {}), "camera")
+    cameras = []
+    for name in ("camera1", "camera2"):
+        if name not in table:
+            raise ConfigError(f"{source}: section [{name}] is missing")
+        merged = {**defaults, **_check_table(CameraConfig, table[name], name)}
+        cameras.append(_build(CameraConfig, merged, name))
+    sections = {key: parse_section(cls, table[key], key) for key, cls in _SECTIONS.items() if key in table}
+    return Config(cameras[0], cameras[1], **sections, source=source, raw=dict(table))
+
+
+def load_config(path: str | Path) -> Config:
+    """Read and validate a TOML configuration file.
+
+    Raises
+    ------
+    ConfigError
+        The file is missing, is not TOML, or any key is invalid (the message names it).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        table = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return parse_config(table, source=str(path))
