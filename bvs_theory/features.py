@@ -126,22 +126,27 @@ def marker_points(
     """
     p = np.asarray(p_m, dtype=float)
     R = np.asarray(R, dtype=float)
-    return p, p + R @ np.asarray(p2_offset_m, dtype=float)
+    return p, p + np.einsum("...ij,j->...i", R, np.asarray(p2_offset_m, dtype=float))
 
 
 def _project_pair(camera: Camera, p1: NDArray, p2: NDArray, margin_px: float):
+    """Features (u, v, th) of one camera and the visibility flags; lean, it is the batch hot path."""
     uv1, z1 = camera.project(p1)
     uv2, z2 = camera.project(p2)
-    uv = np.stack([uv1, uv2], axis=-2)
-    depth = np.stack([z1, z2], axis=-1)
     in_front = (z1 > 0) & (z2 > 0)
     in_image = camera.in_image(uv1, margin_px) & camera.in_image(uv2, margin_px)
-    d = uv2 - uv1
-    degenerate = np.hypot(d[..., 0], d[..., 1]) < DEGENERATE_PX
-    theta = np.where(in_front & ~degenerate, wrap_deg(np.degrees(np.arctan2(d[..., 1], d[..., 0]))), np.nan)
-    u = np.where(in_front, uv1[..., 0], np.nan)
-    v = np.where(in_front, uv1[..., 1], np.nan)
-    return np.stack([u, v, theta], axis=-1), uv, depth, in_front, in_image, degenerate
+    du = uv2[..., 0] - uv1[..., 0]
+    dv = uv2[..., 1] - uv1[..., 1]
+    degenerate = du * du + dv * dv < DEGENERATE_PX**2
+    s = np.empty(p1.shape[:-1] + (3,))
+    s[..., :2] = uv1
+    # atan2 lies in [-pi, pi]; only exactly -180 deg needs wrapping to 180.
+    theta = np.degrees(np.arctan2(dv, du))
+    theta[theta == -180.0] = 180.0
+    s[..., 2] = theta
+    s[~in_front] = np.nan
+    s[degenerate, 2] = np.nan
+    return s, np.stack([uv1, uv2], axis=-2), np.stack([z1, z2], axis=-1), in_front, in_image, degenerate
 
 
 def features(

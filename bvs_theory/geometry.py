@@ -84,7 +84,20 @@ def euler_xyz_to_matrix(euler_rad: ArrayLike) -> NDArray[np.float64]:
     e = np.asarray(euler_rad, dtype=float)
     if e.shape[-1:] != (3,):
         raise ValueError(f"euler angles must have shape (..., 3), got {e.shape}")
-    return Rx(e[..., 0]) @ Ry(e[..., 1]) @ Rz(e[..., 2])
+    # Closed form of Rx(a) Ry(b) Rz(c) (fast for large batches).
+    ca, cb, cc = np.cos(e[..., 0]), np.cos(e[..., 1]), np.cos(e[..., 2])
+    sa, sb, sc = np.sin(e[..., 0]), np.sin(e[..., 1]), np.sin(e[..., 2])
+    R = np.empty(e.shape[:-1] + (3, 3))
+    R[..., 0, 0] = cb * cc
+    R[..., 0, 1] = -cb * sc
+    R[..., 0, 2] = sb
+    R[..., 1, 0] = ca * sc + sa * sb * cc
+    R[..., 1, 1] = ca * cc - sa * sb * sc
+    R[..., 1, 2] = -sa * cb
+    R[..., 2, 0] = sa * sc - ca * sb * cc
+    R[..., 2, 1] = sa * cc + ca * sb * sc
+    R[..., 2, 2] = ca * cb
+    return R
 
 
 def matrix_to_euler_xyz(R: ArrayLike) -> NDArray[np.float64]:

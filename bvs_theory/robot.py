@@ -1,0 +1,566 @@
+"""Robot models, rigid-body dynamics, inverse kinematics and URDF export (Pinocchio).
+
+Models
+------
+* ``"puma560"``: built in code from the classical parameters of P. Corke and
+  B. Armstrong-Helouvry, "A search for consensus among model parameters reported for the
+  PUMA 560 robot", Proc. IEEE ICRA 1994, pp. 1608-1613 (the "8/95" set of the Robotics
+  Toolbox, MATLAB ``mdl_puma560`` / Python ``rtb.models.DH.Puma560``). Standard DH,
+  ``A_i = Rz(q_i) Tz(d_i) Tx(a_i) Rx(alpha_i)``; masses, centres of mass and inertias in link
+  frame {i}; rotor inertia ``G^2 Jm`` as Pinocchio ``model.armature``. The world origin is
+  the shoulder (``d1 = 0``, MATLAB model); a pedestal is a ``base_placement``.
+* Any arm of ``example_robot_data`` by name (``"ur5"``, ``"ur10"``, ``"kinova"``, ...). Continuous
+  joints are stored as (cos, sin), so ``nq`` may exceed ``nv``: configurations are combined
+  with :func:`pinocchio.integrate` / :func:`pinocchio.difference`, never added.
+
+Frames: world W (z up, gravity (0, 0, -9.81) m/s^2). Every :class:`Robot` has a frame
+``"flange"`` and a frame ``"tool"`` = flange * tool offset, whose origin is the visual
+feature point p1 and whose z axis is the tool's approach axis (p2 lies on it). Default tool
+offset: none (tool point = flange = Puma wrist centre, see ``tests/test_robot.py`` for the
+reachability of the paper's poses). Units are SI throughout.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import ArrayLike, NDArray
+
+from bvs_theory.geometry import direction_error_rad, skew, transform_to_pose
+
+__all__ = [
+    "PUMA560_DH",
+    "PUMA560_NAMED_POSES_DEG",
+    "DHLink",
+    "Friction",
+    "IKError",
+    "Robot",
+    "inverse_kinematics",
+    "inverse_kinematics5",
+    "load_robot",
+    "robot_to_urdf",
+    "urdf_text",
+]
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DHLink:
+    """One standard-DH link with its dynamic parameters (SI; ``com``/``inertia`` in frame {i}).
+
+    ``inertia`` holds (Ixx, Iyy, Izz) about the centre of mass (products are 0); ``Jm`` is the
+    motor-side rotor inertia (kg m^2), ``G`` the gear ratio, ``B`` the motor viscous friction
+    (N m s/rad), ``Tc`` the motor Coulomb friction (N m) for (dq > 0, dq < 0).
+    """
+
+    d: float
+    a: float
+    alpha: float
+    mass: float
+    com: tuple[float, float, float]
+    inertia: tuple[float, float, float]
+    Jm: float
+    G: float
+    qlim_deg: tuple[float, float]
+    B: float
+    Tc: tuple[float, float]
+
+
+_H = np.pi / 2
+#: Corke & Armstrong-Helouvry (1994) Puma560 table, as in the Robotics Toolbox (d1 = 0).
+PUMA560_DH: tuple[DHLink, ...] = (
+    DHLink(0.0, 0.0, _H, 0.0, (0, 0, 0), (0, 0.35, 0), 200e-6, -62.6111, (-160, 160),
+           1.48e-3, (0.395, -0.435)),
+    DHLink(0.0, 0.4318, 0.0, 17.4, (-0.3638, 0.006, 0.2275), (0.13, 0.524, 0.539), 200e-6,
+           107.815, (-45, 225), 0.817e-3, (0.126, -0.071)),
+    DHLink(0.15005, 0.0203, -_H, 4.8, (-0.0203, -0.0141, 0.070), (0.066, 0.086, 0.0125), 200e-6,
+           -53.7063, (-225, 45), 1.38e-3, (0.132, -0.105)),
+    DHLink(0.4318, 0.0, _H, 0.82, (0, 0.019, 0), (1.8e-3, 1.3e-3, 1.8e-3), 33e-6, 76.0364,
+           (-110, 170), 71.2e-6, (11.2e-3, -16.9e-3)),
+    DHLink(0.0, 0.0, -_H, 0.34, (0, 0, 0), (0.3e-3, 0.4e-3, 0.3e-3), 33e-6, 71.923, (-100, 100),
+           82.6e-6, (9.26e-3, -14.5e-3)),
+    DHLink(0.0, 0.0, 0.0, 0.09, (0, 0, 0.032), (0.15e-3, 0.15e-3, 0.04e-3), 33e-6, 76.686,
+           (-266, 266), 36.7e-6, (3.96e-3, -10.5e-3)),
+)
+#: Named Puma560 poses of the Robotics Toolbox (deg).
+PUMA560_NAMED_POSES_DEG: Mapping[str, tuple[float, ...]] = {
+    "qz": (0, 0, 0, 0, 0, 0), "qr": (0, 90, -90, 0, 0, 0),
+    "qs": (0, 0, -90, 0, 0, 0), "qn": (0, 45, -180, 0, 45, 0),
+}
+_ERD_TOOL_FRAMES = {"ur3": "tool0", "ur5": "tool0", "ur10": "tool0",
+                    "kinova": "j2s6s200_end_effector", "bravo7_no_ee": "end_effector_ball"}
+_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+
+
+@dataclass(frozen=True, eq=False)
+class Friction:
+    """Joint-side viscous + Coulomb friction, ``tau_f = -b dq - c(dq) tanh(dq / eps)``.
+
+    Attributes: ``viscous`` b (nv,) N m s/rad; ``coulomb_pos`` / ``coulomb_neg`` (nv,) N m, the
+    Coulomb level for dq > 0 (>= 0) and dq < 0 (<= 0), toolbox sign convention;
+    ``smoothing_rad_s`` eps regularises the sign so that the ODE stays Lipschitz.
+    """
+
+    viscous: Array
+    coulomb_pos: Array
+    coulomb_neg: Array
+    smoothing_rad_s: float = 1e-3
+
+    def torque(self, dq: Array) -> Array:
+        """Friction torque (nv,) N m acting on the joints at joint rates ``dq`` (nv,) rad/s."""
+        level = np.where(dq >= 0.0, self.coulomb_pos, -self.coulomb_neg)
+        return -self.viscous * dq - level * np.tanh(dq / self.smoothing_rad_s)
+
+
+@dataclass(frozen=True, eq=False)
+class Robot:
+    """A Pinocchio model with its scratch data, tool frame, joint limits and named poses.
+
+    ``data`` is Pinocchio's *mutable* scratch space, overwritten by every method: a Robot is
+    not thread-safe (use ``dataclasses.replace(robot, data=robot.model.createData())`` for a
+    per-thread copy). Configurations ``q`` have shape (nq,), rates/torques shape (nv,).
+    ``lower`` / ``upper`` (nq,) bound the configuration coordinates (rad or m), +-inf for
+    unbounded ones (continuous joints). ``friction`` (None = off) is added by
+    :meth:`forward_dynamics`, :meth:`inverse_dynamics` and the simulator, nowhere else.
+    """
+
+    name: str
+    model: pin.Model
+    data: pin.Data
+    tool_frame_id: int
+    flange_frame_id: int
+    lower: Array
+    upper: Array
+    named_poses: Mapping[str, Array]
+    friction: Friction | None = None
+
+    @property
+    def nq(self) -> int:
+        """Size of a configuration vector."""
+        return int(self.model.nq)
+
+    @property
+    def nv(self) -> int:
+        """Number of degrees of freedom (size of dq, ddq, tau)."""
+        return int(self.model.nv)
+
+    def neutral(self) -> Array:
+        """Neutral configuration (nq,) of Pinocchio (all joint angles 0)."""
+        return pin.neutral(self.model)
+
+    def angle_range(self) -> tuple[Array, Array]:
+        """Per-DOF angle range (nv,) of the joint angles, rad; +-pi for continuous joints."""
+        lo, hi = np.full(self.nv, -np.pi), np.full(self.nv, np.pi)
+        for jm in self.model.joints[1:]:
+            if jm.nq == jm.nv:
+                sl_q, sl_v = slice(jm.idx_q, jm.idx_q + jm.nq), slice(jm.idx_v, jm.idx_v + jm.nv)
+                lo[sl_v] = np.where(np.isfinite(self.lower[sl_q]), self.lower[sl_q], -np.pi)
+                hi[sl_v] = np.where(np.isfinite(self.upper[sl_q]), self.upper[sl_q], np.pi)
+        return lo, hi
+
+    def configuration(self, angles: ArrayLike) -> Array:
+        """Configuration q (nq,) with joint angles ``angles`` (nv,) rad from the neutral one."""
+        return pin.integrate(self.model, self.neutral(), np.asarray(angles, dtype=float))
+
+    def angles(self, q: ArrayLike) -> Array:
+        """Joint angles (nv,) rad of configuration ``q`` (nq,), inverse of :meth:`configuration`."""
+        return pin.difference(self.model, self.neutral(), np.asarray(q, dtype=float))
+
+    def random_configuration(self, rng: np.random.Generator) -> Array:
+        """Configuration (nq,) drawn uniformly in :meth:`angle_range` (inside the joint limits)."""
+        return self.configuration(rng.uniform(*self.angle_range()))
+
+    def within_limits(self, q: ArrayLike, margin: float = 0.0) -> bool:
+        """True if ``lower + margin <= q <= upper - margin`` for every bounded coordinate."""
+        q = np.asarray(q, dtype=float)
+        return bool(np.all(q >= self.lower + margin) and np.all(q <= self.upper - margin))
+
+    # --- dynamics -------------------------------------------------------------------------
+    def mass_matrix(self, q: ArrayLike) -> Array:
+        """Joint-space inertia M(q) (nv, nv), kg m^2, armature included, symmetrised."""
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
+        return np.triu(M) + np.triu(M, 1).T
+
+    def coriolis_matrix(self, q: ArrayLike, dq: ArrayLike) -> Array:
+        """Coriolis matrix C(q, dq) (nv, nv) of Pinocchio (Christoffel form), N m s/rad."""
+        return pin.computeCoriolisMatrix(self.model, self.data, _f(q), _f(dq)).copy()
+
+    def mass_matrix_dot(self, q: ArrayLike, dq: ArrayLike) -> Array:
+        """dM/dt along dq, = C + C^T (nv, nv), kg m^2/s."""
+        C = self.coriolis_matrix(q, dq)
+        return C + C.T
+
+    def gravity(self, q: ArrayLike) -> Array:
+        """Generalised gravity torque g(q) (nv,), N m."""
+        return pin.computeGeneralizedGravity(self.model, self.data, _f(q)).copy()
+
+    def nonlinear_effects(self, q: ArrayLike, dq: ArrayLike) -> Array:
+        """C(q, dq) dq + g(q) (nv,), N m (no friction)."""
+        return pin.nonLinearEffects(self.model, self.data, _f(q), _f(dq)).copy()
+
+    def friction_torque(self, dq: ArrayLike) -> Array:
+        """Friction torque (nv,) N m acting at rates ``dq``; zeros if friction is off."""
+        dq = _f(dq)
+        return np.zeros_like(dq) if self.friction is None else self.friction.torque(dq)
+
+    def forward_dynamics(self, q: ArrayLike, dq: ArrayLike, tau: ArrayLike) -> Array:
+        """Joint accelerations ddq (nv,) rad/s^2 under motor torque ``tau`` (nv,) N m (ABA)."""
+        q, dq = _f(q), _f(dq)
+        return pin.aba(self.model, self.data, q, dq, _f(tau) + self.friction_torque(dq)).copy()
+
+    def inverse_dynamics(self, q: ArrayLike, dq: ArrayLike, ddq: ArrayLike) -> Array:
+        """Motor torque (nv,) N m giving accelerations ``ddq`` (RNEA minus friction)."""
+        q, dq = _f(q), _f(dq)
+        return pin.rnea(self.model, self.data, q, dq, _f(ddq)) - self.friction_torque(dq)
+
+    def kinetic_energy(self, q: ArrayLike, dq: ArrayLike) -> float:
+        """0.5 dq^T M(q) dq, J (rotor inertia included)."""
+        dq = _f(dq)
+        return 0.5 * float(dq @ self.mass_matrix(q) @ dq)
+
+    def potential_energy(self, q: ArrayLike) -> float:
+        """Gravitational potential energy, J (zero at world z = 0)."""
+        return float(pin.computePotentialEnergy(self.model, self.data, _f(q)))
+
+    # --- kinematics -----------------------------------------------------------------------
+    def frame_placement(self, q: ArrayLike, frame_id: int | None = None) -> pin.SE3:
+        """World placement (copy) of a frame (default: the tool frame)."""
+        fid = self.tool_frame_id if frame_id is None else frame_id
+        pin.forwardKinematics(self.model, self.data, _f(q))
+        return pin.SE3(pin.updateFramePlacement(self.model, self.data, fid))
+
+    def tool_pose(self, q: ArrayLike) -> tuple[Array, Array]:
+        """Tool point position p (3,) m and tool rotation R (3, 3) (axes as columns) in W."""
+        M = self.frame_placement(q)
+        return M.translation.copy(), M.rotation.copy()
+
+    def tool_pose_mm_deg(self, q: ArrayLike) -> Array:
+        """Tool pose (X, Y, Z mm, psi, theta, phi deg), R = Rx(psi) Ry(theta) Rz(phi); (6,)."""
+        return transform_to_pose(self.frame_placement(q).homogeneous)
+
+    def tool_jacobian(self, q: ArrayLike) -> Array:
+        """Geometric Jacobian (6, nv) of the tool point, world-aligned, rows vx vy vz wx wy wz."""
+        return pin.computeFrameJacobian(self.model, self.data, _f(q), self.tool_frame_id,
+                                        pin.LOCAL_WORLD_ALIGNED).copy()
+
+    def task_jacobian5(self, q: ArrayLike) -> Array:
+        """Rows (vx, vy, vz, wx, wz) (5, nv) of :meth:`tool_jacobian`: J5 of THEORY section 6."""
+        return self.tool_jacobian(q)[[0, 1, 2, 3, 5]]
+
+
+def _f(x: ArrayLike) -> Array:
+    return np.asarray(x, dtype=float)
+
+
+def _se3(T: ArrayLike | pin.SE3 | None) -> pin.SE3:
+    if T is None:
+        return pin.SE3.Identity()
+    if isinstance(T, pin.SE3):
+        return pin.SE3(T)
+    T = np.asarray(T, dtype=float)
+    if T.shape == (3,):
+        return pin.SE3(np.eye(3), T)
+    if T.shape != (4, 4):
+        raise ValueError(f"expected a translation (3,) or a 4 x 4 transform in m, got shape {T.shape}")
+    return pin.SE3(T)
+
+
+def _dh(d: float, a: float, alpha: float) -> pin.SE3:
+    """Tz(d) Tx(a) Rx(alpha): placement of frame {i} in the joint-i frame."""
+    c, s = np.cos(alpha), np.sin(alpha)
+    return pin.SE3(np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]]), np.array([a, 0.0, d]))
+
+
+def _build_puma560(base: pin.SE3) -> tuple[pin.Model, int]:
+    model = pin.Model()
+    model.name = "puma560"
+    parent, placement, frame = 0, base, 0
+    inf = np.array([np.inf])
+    for i, L in enumerate(PUMA560_DH, start=1):
+        lo, hi = np.deg2rad(L.qlim_deg)
+        jid = model.addJoint(parent, pin.JointModelRZ(), placement, f"joint{i}", inf, inf,
+                             np.array([lo]), np.array([hi]))
+        frame = model.addJointFrame(jid, frame)
+        body = _dh(L.d, L.a, L.alpha)
+        model.appendBodyToJoint(jid, pin.Inertia(L.mass, np.array(L.com, dtype=float),
+                                                 np.diag(L.inertia)), body)
+        frame = model.addBodyFrame(f"link{i}", jid, body, frame)
+        parent, placement = jid, body
+    model.armature = np.array([L.G**2 * L.Jm for L in PUMA560_DH])
+    # Frame {6} = the flange (d6 = a6 = alpha6 = 0: the wrist centre).
+    return model, model.addFrame(pin.Frame("flange", parent, frame, placement, pin.FrameType.OP_FRAME))
+
+
+def _load_erd(name: str, base: pin.SE3) -> tuple[pin.Model, int]:
+    import example_robot_data
+
+    model = example_robot_data.load(name).model.copy()
+    for j in range(1, model.njoints):
+        if model.parents[j] == 0:
+            model.jointPlacements[j] = base * model.jointPlacements[j]
+    for k, fr in enumerate(model.frames):
+        if fr.parentJoint == 0 and k > 0:
+            fr.placement = base * fr.placement
+            model.frames[k] = fr
+    src = _ERD_TOOL_FRAMES.get(name)
+    if src is not None and model.existFrame(src):
+        src_frame = model.frames[model.getFrameId(src)]
+        placement, jid = src_frame.placement, src_frame.parentJoint
+    else:
+        jid, placement = model.njoints - 1, pin.SE3.Identity()
+    return model, model.addFrame(pin.Frame("flange", jid, 0, placement, pin.FrameType.OP_FRAME))
+
+
+def load_robot(name: str, *, armature: bool | ArrayLike = True,
+               base_placement: ArrayLike | pin.SE3 | None = None,
+               tool_offset_m: ArrayLike | pin.SE3 | None = None,
+               friction: bool | Friction = False) -> Robot:
+    """Load ``"puma560"`` or an ``example_robot_data`` arm as a :class:`Robot`.
+
+    Parameters
+    ----------
+    name : str
+        ``"puma560"`` or an example-robot-data name (``"ur5"``, ``"ur10"``, ``"kinova"``, ...).
+    armature : bool or array_like (nv,)
+        True: the model's rotor inertia (Puma: G^2 Jm of the source; example-robot-data
+        models: their own, usually 0); False: none; an array: these values, kg m^2.
+    base_placement : (4, 4) array, (3,) translation or pinocchio.SE3, optional
+        Placement of the robot base in the world, m (e.g. a pedestal ``(0, 0, 0.67183)``).
+    tool_offset_m : (3,) translation or (4, 4) transform in the flange frame, optional
+        Tool point p1 relative to the flange, m. Default: the flange itself.
+    friction : bool or Friction
+        Off by default. True: the toolbox's viscous ``G^2 B`` + Coulomb ``|G| Tc`` for the
+        Puma, ``model.damping`` / ``model.friction`` otherwise.
+    """
+    base = _se3(base_placement)
+    if name.lower() == "puma560":
+        model, flange = _build_puma560(base)
+        named = {k: np.deg2rad(np.array(v, dtype=float)) for k, v in PUMA560_NAMED_POSES_DEG.items()}
+        fr = Friction(np.array([L.G**2 * L.B for L in PUMA560_DH]),
+                      np.array([abs(L.G) * L.Tc[0] for L in PUMA560_DH]),
+                      np.array([abs(L.G) * L.Tc[1] for L in PUMA560_DH]))
+    else:
+        model, flange = _load_erd(name, base)
+        named = {k: np.array(v) for k, v in model.referenceConfigurations}
+        fr = Friction(model.damping.copy(), model.friction.copy(), -model.friction.copy())
+    if armature is False:
+        model.armature = np.zeros(model.nv)
+    elif armature is not True:
+        model.armature = np.broadcast_to(_f(armature), (model.nv,)).copy()
+    fl = model.frames[flange]
+    tool = model.addFrame(pin.Frame("tool", fl.parentJoint, flange, fl.placement * _se3(tool_offset_m),
+                                    pin.FrameType.OP_FRAME))
+    lower, upper = model.lowerPositionLimit.copy(), model.upperPositionLimit.copy()
+    for jm in model.joints[1:]:
+        if jm.nq != jm.nv:  # continuous joint stored as (cos, sin): unbounded
+            lower[jm.idx_q:jm.idx_q + jm.nq], upper[jm.idx_q:jm.idx_q + jm.nq] = -np.inf, np.inf
+    lower[np.abs(lower) > 1e10], upper[np.abs(upper) > 1e10] = -np.inf, np.inf
+    named.setdefault("neutral", pin.neutral(model))
+    fric = friction if isinstance(friction, Friction) else (fr if friction else None)
+    return Robot(name.lower(), model, model.createData(), tool, flange, lower, upper, named, fric)
+
+
+# --- inverse kinematics -----------------------------------------------------------------
+class IKError(ValueError):
+    """Inverse kinematics failed; ``reason`` is ``"unreachable"`` or ``"joint_limit"``.
+
+    Attributes ``residual_m``, ``residual_rad`` (best position / orientation residual),
+    ``iterations`` (total), ``q_best`` (nq,) the best configuration found.
+    """
+
+    def __init__(self, message: str, *, reason: str, residual_m: float, residual_rad: float,
+                 iterations: int, q_best: Array) -> None:
+        super().__init__(message)
+        self.reason, self.residual_m, self.residual_rad = reason, residual_m, residual_rad
+        self.iterations, self.q_best = iterations, q_best
+
+
+Residual = Callable[[Array], tuple[Array, Array, float, float]]
+
+
+def _levenberg_marquardt(robot: Robot, q: Array, residual: Residual, clamp: bool, max_iter: int,
+                         tol_m: float, tol_rad: float) -> tuple[Array, float, float, int, bool]:
+    """Damped least squares with Sugihara's (2011) damping E + 1e-9, steps <= 0.5 rad."""
+    best, stall = np.inf, 0
+    pe = ae = np.inf
+    for it in range(max_iter):
+        r, J, pe, ae = residual(q)
+        if pe <= tol_m and ae <= tol_rad:
+            return q, pe, ae, it, True
+        E = 0.5 * float(r @ r)
+        stall = stall + 1 if E > best * (1.0 - 1e-4) else 0
+        best = min(best, E)
+        if stall > 15:
+            return q, pe, ae, it, False
+        dv = -np.linalg.solve(J.T @ J + (E + 1e-9) * np.eye(robot.nv), J.T @ r)
+        n = np.linalg.norm(dv)
+        q = pin.integrate(robot.model, q, dv * min(1.0, 0.5 / n) if n > 0 else dv)
+        if clamp:
+            q = np.clip(q, robot.lower, robot.upper)
+    return q, pe, ae, max_iter, False
+
+
+def _wrap_into_limits(robot: Robot, q: Array) -> Array | None:
+    """Shift revolute angles by multiples of 2 pi into the limits; None if impossible."""
+    q = q.copy()
+    for jm in robot.model.joints[1:]:
+        i = jm.idx_q
+        if jm.shortname() in _REVOLUTE and np.isfinite(robot.lower[i]):
+            q[i] = robot.lower[i] + np.mod(q[i] - robot.lower[i], 2 * np.pi)
+    return q if robot.within_limits(q) else None
+
+
+def _solve(robot: Robot, residual: Residual, q0: ArrayLike | None, restarts: int, seed: int,
+           max_iter: int, tol_m: float, tol_rad: float) -> Array:
+    rng = np.random.default_rng(seed)
+    starts = ([] if q0 is None else [_f(q0)]) + list(robot.named_poses.values())
+    starts += [robot.random_configuration(rng) for _ in range(max(0, restarts - len(starts)))]
+    starts = starts[:max(restarts, 1)]
+    total, best, outside = 0, (np.inf, np.inf, starts[0]), None
+    for clamp in (False, True):
+        for start in starts:
+            q, pe, ae, it, ok = _levenberg_marquardt(robot, start, residual, clamp, max_iter,
+                                                     tol_m, tol_rad)
+            total += it
+            if ok:
+                wrapped = _wrap_into_limits(robot, q)
+                if wrapped is not None:
+                    return wrapped
+                outside = q
+            elif pe + ae < best[0] + best[1]:
+                best = (pe, ae, q)
+    if outside is not None:
+        bad = np.flatnonzero((outside < robot.lower) | (outside > robot.upper))
+        raise IKError(f"pose reachable only outside the joint limits (q[{bad.tolist()}] = "
+                      f"{np.rad2deg(outside[bad]).round(1).tolist()} deg; {len(starts)} starts)",
+                      reason="joint_limit", residual_m=0.0, residual_rad=0.0, iterations=total,
+                      q_best=outside)
+    pe, ae, q = best
+    raise IKError(f"unreachable pose: residual {pe * 1e3:.4g} mm / {np.rad2deg(ae):.4g} deg after "
+                  f"{total} iterations ({len(starts)} starts, with and without joint limits)",
+                  reason="unreachable", residual_m=pe, residual_rad=ae, iterations=total, q_best=q)
+
+
+def inverse_kinematics(robot: Robot, p_m: ArrayLike, R: ArrayLike, q0: ArrayLike | None = None, *,
+                       restarts: int = 12, seed: int = 0, max_iter: int = 100, tol_m: float = 1e-9,
+                       tol_rad: float = 1e-9) -> Array:
+    """Configuration (nq,) inside the joint limits whose tool frame has pose (p_m, R).
+
+    Levenberg-Marquardt on the 6-D error ``log6(oMtool^-1 oMdes)`` (local twist), from ``q0``,
+    then the named poses, then seeded random configurations (``restarts`` starts in all);
+    revolute angles are shifted by 2 pi into the limits, then a pass clamped to the limits.
+
+    Parameters
+    ----------
+    p_m : (3,) tool point in W, m.   R : (3, 3) tool rotation in W.
+
+    Raises
+    ------
+    IKError
+        ``reason="unreachable"`` with the best residual (mm / deg), or ``"joint_limit"`` when
+        the pose is reached only outside the limits.
+    """
+    oMdes = pin.SE3(np.asarray(R, dtype=float), _f(p_m))
+    model, data, fid = robot.model, robot.data, robot.tool_frame_id
+
+    def residual(q: Array) -> tuple[Array, Array, float, float]:
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)  # also runs FK
+        oMf = pin.updateFramePlacement(model, data, fid)
+        iMd = oMf.actInv(oMdes)
+        r = pin.log6(iMd).vector
+        return (r, -pin.Jlog6(iMd.inverse()) @ J, float(np.linalg.norm(oMf.translation - oMdes.translation)),
+                float(np.linalg.norm(r[3:])))
+
+    return _solve(robot, residual, q0, restarts, seed, max_iter, tol_m, tol_rad)
+
+
+def inverse_kinematics5(robot: Robot, p_m: ArrayLike, axis_w: ArrayLike, q0: ArrayLike | None = None, *,
+                        axis_tool: ArrayLike = (0.0, 0.0, 1.0), restarts: int = 12, seed: int = 0,
+                        max_iter: int = 100, tol_m: float = 1e-9, tol_rad: float = 1e-9) -> Array:
+    """5-DOF IK: tool point at ``p_m`` (3,) m and tool axis ``axis_tool`` along ``axis_w`` (3,).
+
+    Rotation about the axis is free (THEORY section 6). Same method and errors as
+    :func:`inverse_kinematics`; residual ``(p - p*, a - a*)``, with ``da/dt = -[a]x w``.
+    """
+    a_des = _f(axis_w) / np.linalg.norm(axis_w)
+    a_tool = _f(axis_tool) / np.linalg.norm(axis_tool)
+    p_des = _f(p_m)
+    model, data, fid = robot.model, robot.data, robot.tool_frame_id
+
+    def residual(q: Array) -> tuple[Array, Array, float, float]:
+        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        oMf = pin.updateFramePlacement(model, data, fid)
+        p, a = oMf.translation, oMf.rotation @ a_tool
+        Jr = np.vstack([J[:3], -skew(a) @ J[3:]])
+        return (np.concatenate([p - p_des, a - a_des]), Jr, float(np.linalg.norm(p - p_des)),
+                float(direction_error_rad(a, a_des)))
+
+    return _solve(robot, residual, q0, restarts, seed, max_iter, tol_m, tol_rad)
+
+
+# --- URDF export ------------------------------------------------------------------------
+_URDF_AXES = {"X": "1 0 0", "Y": "0 1 0", "Z": "0 0 1"}
+
+
+def _origin(M: pin.SE3) -> str:
+    xyz = " ".join(f"{x:.17g}" for x in M.translation)
+    rpy = " ".join(f"{x:.17g}" for x in pin.rpy.matrixToRpy(M.rotation))
+    return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+
+
+def robot_to_urdf(robot: Robot) -> str:
+    """URDF (string) of the robot's kinematics, inertias, limits, flange and tool frames.
+
+    Supports revolute (RX/RY/RZ/unaligned), continuous (RUBX/Y/Z) and prismatic (PX/PY/PZ)
+    joints in a tree. No geometry. Rotor inertia (``model.armature``) has no URDF element: it
+    is written in an XML comment and must be restored after loading, e.g.
+    ``model = pinocchio.buildModelFromXML(text); model.armature = robot.model.armature``.
+    Infinite effort / velocity limits are written as 1e6 (URDF needs numbers).
+    """
+    m = robot.model
+    link = ["base_link"] + [f"{m.names[j]}_link" for j in range(1, m.njoints)]
+    armature = " ".join(f"{x:.17g}" for x in m.armature)
+    out = ['<?xml version="1.0"?>', f'<robot name="{robot.name}">',
+           "  <!-- exported by bvs_theory.robot.robot_to_urdf; units SI -->",
+           f"  <!-- armature (rotor inertia, kg m^2), not representable in URDF: {armature} -->",
+           '  <link name="base_link"/>']
+    for j in range(1, m.njoints):
+        jm, Y = m.joints[j], m.inertias[j]
+        short = jm.shortname().removeprefix("JointModel")
+        if short == "RevoluteUnaligned":
+            kind, axis = "revolute", " ".join(f"{x:.17g}" for x in jm.axis)
+        elif short[:-1] in ("R", "RUB", "P"):
+            kind = {"R": "revolute", "RUB": "continuous", "P": "prismatic"}[short[:-1]]
+            axis = _URDF_AXES[short[-1]]
+        else:
+            raise ValueError(f"robot_to_urdf: joint type {jm.shortname()} is not supported")
+        I = Y.inertia
+        out += [f'  <link name="{link[j]}">', "    <inertial>",
+                f'      <origin xyz="{" ".join(f"{x:.17g}" for x in Y.lever)}" rpy="0 0 0"/>',
+                f'      <mass value="{Y.mass:.17g}"/>',
+                f'      <inertia ixx="{I[0, 0]:.17g}" ixy="{I[0, 1]:.17g}" ixz="{I[0, 2]:.17g}" '
+                f'iyy="{I[1, 1]:.17g}" iyz="{I[1, 2]:.17g}" izz="{I[2, 2]:.17g}"/>',
+                "    </inertial>", "  </link>",
+                f'  <joint name="{m.names[j]}" type="{kind}">', f"    {_origin(m.jointPlacements[j])}",
+                f'    <parent link="{link[m.parents[j]]}"/>', f'    <child link="{link[j]}"/>',
+                f'    <axis xyz="{axis}"/>']
+        eff = m.effortLimit[jm.idx_v] if np.isfinite(m.effortLimit[jm.idx_v]) else 1e6
+        vel = m.velocityLimit[jm.idx_v] if np.isfinite(m.velocityLimit[jm.idx_v]) else 1e6
+        bounds = "" if kind == "continuous" else (
+            f'lower="{m.lowerPositionLimit[jm.idx_q]:.17g}" upper="{m.upperPositionLimit[jm.idx_q]:.17g}" ')
+        out += [f'    <limit {bounds}effort="{eff:.17g}" velocity="{vel:.17g}"/>', "  </joint>"]
+    for fid in (robot.flange_frame_id, robot.tool_frame_id):
+        fr = m.frames[fid]
+        out += [f'  <link name="{fr.name}"/>', f'  <joint name="{fr.name}_joint" type="fixed">',
+                f"    {_origin(fr.placement)}", f'    <parent link="{link[fr.parentJoint]}"/>',
+                f'    <child link="{fr.name}"/>', "  </joint>"]
+    return "\n".join([*out, "</robot>", ""])
+
+
+def urdf_text(name: str, **load_kwargs: object) -> str:
+    """URDF of ``load_robot(name, **load_kwargs)`` (for ``bvs robot urdf puma560``)."""
+    return robot_to_urdf(load_robot(name, **load_kwargs))  # type: ignore[arg-type]

@@ -1,0 +1,76 @@
+"""The `bvs` command line: JSON output, version, and one-line user errors with status 2."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+from conftest import PAPER_TOML
+
+from bvs_theory import __version__
+from bvs_theory.cli import main
+from bvs_theory.config import load_config
+from bvs_theory.features import features_of_pose
+
+
+def run(capsys, *argv):
+    code = main(list(argv))
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def test_features_json_matches_library(capsys):
+    pose = [242.8, -439.6, 368.7, 46.9, 36.0, 0.0]
+    code, out, err = run(capsys, "features", "--config", str(PAPER_TOML), "--pose", *map(str, pose), "--json")
+    assert code == 0 and err == ""
+    data = json.loads(out)
+    assert set(data) == {"s", "visible", "in_image", "depth_mm", "events"}
+    cfg = load_config(PAPER_TOML)
+    expected = features_of_pose(cfg.rig(), pose, cfg.markers.p2_offset_m)
+    assert data["s"] == pytest.approx(expected.s[0].tolist())
+    assert data["visible"] == [True, True] and data["events"] == []
+    assert data["depth_mm"] == pytest.approx((expected.depth_m[0, :, 0] * 1000).tolist())
+
+
+def test_features_behind_camera_gives_null(capsys):
+    code, out, _ = run(capsys, "features", "--config", str(PAPER_TOML), "--pose", "480", "-2100", "1020",
+                       "0", "0", "0", "--json")
+    data = json.loads(out)
+    assert code == 0
+    assert data["s"][:3] == [None, None, None] and None not in data["s"][3:]
+    assert data["visible"][0] is False and data["events"][0]["kind"] == "behind_camera"
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["features", "--config", "nope.toml", "--pose", "1", "2", "3", "4", "5", "6"], "nope.toml: cannot read"),
+        (["features", "--config", str(PAPER_TOML), "--pose", "1", "2"], "--pose: expected 6 arguments"),
+        (["features", "--config", str(PAPER_TOML), "--pose", "1", "2", "3", "4", "5", "x"], "invalid float value"),
+        (["features", "--config", str(PAPER_TOML), "--pose", "1", "2", "3", "4", "5", "nan"], "finite"),
+    ],
+)
+def test_user_errors_exit_2_with_one_line(capsys, argv, message):
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    _, err = capsys.readouterr()
+    assert code == 2
+    assert err.count("\n") == 1 and message in err and "Traceback" not in err
+
+
+def test_console_script_version_and_help():
+    out = subprocess.run([sys.executable, "-m", "bvs_theory.cli", "--version"], capture_output=True, text=True)
+    assert out.returncode == 0 and __version__ in out.stdout
+    out = subprocess.run([sys.executable, "-m", "bvs_theory.cli", "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "features" in out.stdout
+
+
+def test_bad_config_from_subprocess_has_no_traceback(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[camera1]\npsi_deg = 'x'\n")
+    out = subprocess.run([sys.executable, "-m", "bvs_theory.cli", "features", "--config", str(bad), "--pose",
+                          "1", "2", "3", "4", "5", "6"], capture_output=True, text=True)
+    assert out.returncode == 2
+    assert out.stderr.strip().count("\n") == 0 and "psi_deg" in out.stderr and "Traceback" not in out.stderr

@@ -1,0 +1,100 @@
+"""Rotations, xyz Euler angles and poses (THEORY §1)."""
+
+import numpy as np
+import pytest
+from hypothesis import given
+from strategies import euler_deg, finite, rotation_matrix
+
+from bvs_theory.geometry import (
+    Rx,
+    Ry,
+    Rz,
+    direction_error_rad,
+    euler_xyz_to_matrix,
+    matrix_to_euler_xyz,
+    pose_to_transform,
+    rotation_error_rad,
+    skew,
+    transform_to_pose,
+    wrap_deg,
+)
+
+
+def test_elementary_rotations_textbook():
+    # Right-handed rotations by 90 deg (e.g. Siciliano et al., Robotics, eq. 2.6-2.8).
+    assert np.allclose(Rx(np.pi / 2) @ [0, 1, 0], [0, 0, 1])
+    assert np.allclose(Ry(np.pi / 2) @ [0, 0, 1], [1, 0, 0])
+    assert np.allclose(Rz(np.pi / 2) @ [1, 0, 0], [0, 1, 0])
+    assert Rx([0.1, 0.2]).shape == (2, 3, 3)
+
+
+def test_euler_order_is_x_then_y_then_z():
+    a, b, c = 0.3, -0.4, 1.1
+    assert np.allclose(euler_xyz_to_matrix([a, b, c]), Rx(a) @ Ry(b) @ Rz(c))
+    assert not np.allclose(euler_xyz_to_matrix([a, b, c]), Rz(c) @ Ry(b) @ Rx(a))
+
+
+@given(euler_deg())
+def test_euler_round_trip_on_matrices(e_deg):
+    R = euler_xyz_to_matrix(np.radians(e_deg))
+    back = euler_xyz_to_matrix(matrix_to_euler_xyz(R))
+    assert np.allclose(back, R, atol=1e-9)
+
+
+@given(euler_deg())
+def test_euler_angles_recovered_away_from_singularity(e_deg):
+    psi, theta, phi = e_deg
+    if abs(abs(theta) - 90) < 1 or abs(abs(psi) - 180) < 1e-6 or abs(abs(phi) - 180) < 1e-6:
+        return
+    assert np.allclose(np.degrees(matrix_to_euler_xyz(euler_xyz_to_matrix(np.radians(e_deg)))), e_deg, atol=1e-6)
+
+
+def test_singular_euler_gives_a_valid_decomposition():
+    R = euler_xyz_to_matrix(np.radians([30.0, 90.0, 20.0]))
+    e = matrix_to_euler_xyz(R)
+    assert e[2] == 0.0
+    assert np.allclose(euler_xyz_to_matrix(e), R, atol=1e-12)
+
+
+@given(euler_deg(), finite(-1000, 1000))
+def test_pose_transform_round_trip(e_deg, x_mm):
+    pose = np.array([x_mm, -x_mm / 2, 300.0, *e_deg])
+    T = pose_to_transform(pose)
+    assert np.allclose(T[:3, 3], pose[:3] / 1000)
+    assert np.allclose(pose_to_transform(transform_to_pose(T)), T, atol=1e-12)
+
+
+@given(rotation_matrix(), finite(-np.pi, np.pi))
+def test_rotation_error_is_the_relative_angle(R, angle):
+    axis = R[:, 0]
+    # Rodrigues' rotation by `angle` about `axis`: the relative angle is |angle|.
+    K = skew(axis)
+    Q = np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
+    assert rotation_error_rad(R, Q @ R) == pytest.approx(abs(angle), abs=1e-7)
+
+
+def test_rotation_error_near_euler_singularity_is_small():
+    # The paper's desired orientation (theta = 89.2 deg) against 91 deg: 1.8 deg apart,
+    # although psi and phi decompose very differently on each side of the singularity.
+    Ra = euler_xyz_to_matrix(np.radians([46.9, 89.2, 52.2]))
+    Rb = euler_xyz_to_matrix(np.radians([46.9, 91.0, 52.2]))
+    assert np.degrees(rotation_error_rad(Ra, Rb)) == pytest.approx(1.8, abs=1e-9)
+
+
+def test_direction_error():
+    assert direction_error_rad([1, 0, 0], [0, 2, 0]) == pytest.approx(np.pi / 2)
+    assert direction_error_rad([1, 0, 0], [-1, 0, 0]) == pytest.approx(np.pi)
+
+
+@given(finite(-1e4, 1e4))
+def test_wrap_deg_range_and_equivalence(a):
+    w = wrap_deg(a)
+    assert -180 < w <= 180
+    assert np.isclose(np.cos(np.radians(w)), np.cos(np.radians(a)), atol=1e-9)
+
+
+def test_wrap_deg_across_the_cut():
+    # The paper's run goes from th1 = -121.8 deg to 177.4 deg: the wrapped error is 60.8 deg.
+    assert wrap_deg(-121.8 - 177.4) == pytest.approx(60.8)
+    assert wrap_deg(180.0) == 180.0
+    assert wrap_deg(-180.0) == 180.0
