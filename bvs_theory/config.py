@@ -44,6 +44,12 @@ __all__ = [
     "parse_section",
     "CameraConfig",
     "MarkersConfig",
+    "RobotConfig",
+    "ScenarioConfig",
+    "ControllerConfig",
+    "SensingConfig",
+    "METHODS",
+    "LEVELS",
     "Config",
     "parse_config",
     "load_config",
@@ -192,8 +198,90 @@ class MarkersConfig:
         return np.asarray(self.p2_offset_mm) * 1e-3
 
 
+@dataclass(frozen=True)
+class RobotConfig:
+    """``[robot]``: the simulated arm (see :func:`bvs_theory.robot.load_robot`)."""
+
+    model: str = spec("str", doc="puma560 or an example-robot-data arm (ur5, ur10, ...)", default="puma560")
+    armature: bool = spec("bool", doc="rotor inertia G^2 Jm as Pinocchio armature", default=True)
+    base_position_mm: tuple[float, float, float] = spec("float", length=3, unit="mm", default=(0.0, 0.0, 0.0))
+    tool_offset_mm: tuple[float, float, float] = spec("float", length=3, unit="mm",
+                                                      doc="tool point p1 in the flange frame",
+                                                      default=(0.0, 0.0, 0.0))
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """``[scenario]``: start and goal poses (mm, deg; R = Rx(psi) Ry(theta) Rz(phi))."""
+
+    initial_pose: tuple[float, ...] = spec("float", length=6, unit="mm, deg", doc="X Y Z psi theta phi")
+    desired_pose: tuple[float, ...] = spec("float", length=6, unit="mm, deg",
+                                           doc="s* = features of this pose")
+    duration_s: float = spec("float", sign="positive", unit="s", default=20.0)
+
+
+METHODS = ("dp", "kp-kalman", "kp-broyden", "kp-oracle")
+LEVELS = ("cartesian", "torque")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """``[controller]``: the servo law and its gains.
+
+    Feature errors are in (px, px, px, deg, deg) for (u1, u2, v1, th1, th2); Cartesian
+    commands in (mm, mm, mm, deg, deg) for (X, Y, Z, rot X, rot Z).
+    """
+
+    method: str = spec("str", choices=METHODS, default="dp")
+    level: str = spec("str", choices=LEVELS, default="cartesian")
+    rate_hz: float = spec("float", sign="positive", unit="Hz", default=50.0)
+    tolerance: tuple[float, ...] = spec("float", length=5, sign="positive", unit="px, px, px, deg, deg",
+                                        default=(1.0, 1.0, 1.0, 1.0, 1.0))
+    hold_s: float = spec("float", sign="nonnegative", unit="s",
+                         doc="time all errors must stay under tolerance to count as converged", default=1.0)
+    gain_per_s: tuple[float, ...] = spec("float", length=5, sign="positive", unit="mm/px/s, deg/deg/s",
+                                         doc="DP cartesian gains K: dx = -T K S e", default=(0.5, 0.5, 0.5, 1.0, 1.0))
+    kp_lambda_per_s: float = spec("float", sign="positive", unit="1/s",
+                                  doc="KP gain: dx = -T lambda J^+ e", default=1.0)
+    max_speed_mm_s: float = spec("float", sign="positive", unit="mm/s", default=250.0)
+    max_rate_deg_s: float = spec("float", sign="positive", unit="deg/s", default=45.0)
+    probe_step: tuple[float, ...] = spec("float", length=5, sign="positive", unit="mm, mm, mm, deg, deg",
+                                         doc="start-up probing move per axis", default=(10.0, 10.0, 10.0, 5.0, 5.0))
+    damping: float = spec("float", sign="nonnegative", doc="KP damped pseudo-inverse factor (relative to the "
+                          "largest singular value)", default=1e-3)
+    kalman_q: float = spec("float", sign="nonnegative", doc="KF process noise per entry of vec(J)", default=1e-4)
+    kalman_r: float = spec("float", sign="positive", doc="KF measurement noise (px^2, deg^2)", default=0.1)
+    kalman_p0: float = spec("float", sign="positive", doc="KF initial covariance per entry", default=1.0)
+    broyden_alpha: float = spec("float", sign="positive", doc="Broyden step in (0, 1]", default=0.5)
+    torque_kp: tuple[float, ...] = spec("float", length=5, sign="nonnegative", unit="N/px, N m/deg",
+                                        doc="DP torque-level Kp", default=(0.5, 0.5, 0.5, 0.2, 0.2))
+    torque_kd: tuple[float, ...] = spec("float", length=6, sign="positive", unit="N m s/rad",
+                                        doc="joint damping Kd", default=(20.0, 20.0, 10.0, 2.0, 2.0, 2.0))
+    integrator: str = spec("str", choices=("rk4", "RK45", "DOP853"), default="rk4")
+    dt_s: float = spec("float", sign="positive", unit="s", doc="RK4 step", default=1e-3)
+
+    def __post_init__(self) -> None:
+        if self.broyden_alpha > 1:
+            raise ValueError(f"broyden_alpha must be in (0, 1], got {self.broyden_alpha}")
+        if self.level == "torque" and self.method != "dp":
+            raise ValueError(f"level = 'torque' is implemented for method 'dp' only, got method {self.method!r}")
+
+
+@dataclass(frozen=True)
+class SensingConfig:
+    """``[sensing]``: camera frame rate, latency, pixel noise."""
+
+    frame_rate_hz: float = spec("float", sign="positive", unit="Hz", default=50.0)
+    latency_frames: int = spec("int", sign="nonnegative", unit="frames", default=0)
+    pixel_noise_px: float = spec("float", sign="nonnegative", unit="px", doc="Gaussian sigma per coordinate",
+                                 default=0.0)
+    round_to_pixel: bool = spec("bool", doc="round measured pixels to whole pixels", default=False)
+    seed: int = spec("int", sign="nonnegative", default=0)
+
+
 #: Sections every configuration may have: name -> dataclass (camera sections are special).
-_SECTIONS: dict[str, type] = {"markers": MarkersConfig}
+_SECTIONS: dict[str, type] = {"markers": MarkersConfig, "robot": RobotConfig, "scenario": ScenarioConfig,
+                              "controller": ControllerConfig, "sensing": SensingConfig}
 
 
 @dataclass(frozen=True)
@@ -203,8 +291,18 @@ class Config:
     camera1: CameraConfig
     camera2: CameraConfig
     markers: MarkersConfig = field(default_factory=MarkersConfig)
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    scenario: ScenarioConfig | None = None
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    sensing: SensingConfig = field(default_factory=SensingConfig)
     source: str = "<dict>"
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    def with_controller(self, **changes: Any) -> Config:
+        """A copy with some ``[controller]`` keys changed (validated like the file)."""
+        table = {**dataclasses.asdict(self.controller), **changes}
+        raw = {**self.raw, "controller": {**self.raw.get("controller", {}), **changes}}
+        return dataclasses.replace(self, controller=parse_section(ControllerConfig, table, "controller"), raw=raw)
 
     def rig(self) -> Rig:
         """The two cameras of the bi-axial configuration."""

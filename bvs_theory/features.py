@@ -30,6 +30,7 @@ __all__ = [
     "FeatureResult",
     "marker_points",
     "features",
+    "features_from_pixels",
     "features_of_pose",
     "select5",
     "feature_error5",
@@ -129,24 +130,36 @@ def marker_points(
     return p, p + np.einsum("...ij,j->...i", R, np.asarray(p2_offset_m, dtype=float))
 
 
-def _project_pair(camera: Camera, p1: NDArray, p2: NDArray, margin_px: float):
-    """Features (u, v, th) of one camera and the visibility flags; lean, it is the batch hot path."""
-    uv1, z1 = camera.project(p1)
-    uv2, z2 = camera.project(p2)
-    in_front = (z1 > 0) & (z2 > 0)
-    in_image = camera.in_image(uv1, margin_px) & camera.in_image(uv2, margin_px)
-    du = uv2[..., 0] - uv1[..., 0]
-    dv = uv2[..., 1] - uv1[..., 1]
-    degenerate = du * du + dv * dv < DEGENERATE_PX**2
-    s = np.empty(p1.shape[:-1] + (3,))
-    s[..., :2] = uv1
-    # atan2 lies in [-pi, pi]; only exactly -180 deg needs wrapping to 180.
-    theta = np.degrees(np.arctan2(dv, du))
-    theta[theta == -180.0] = 180.0
-    s[..., 2] = theta
-    s[~in_front] = np.nan
-    s[degenerate, 2] = np.nan
-    return s, np.stack([uv1, uv2], axis=-2), np.stack([z1, z2], axis=-1), in_front, in_image, degenerate
+def features_from_pixels(
+    uv_px: ArrayLike, in_front: ArrayLike
+) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """Features ``s`` from the markers' pixels (used for true and for noisy measurements).
+
+    Parameters
+    ----------
+    uv_px : array_like, shape (N, 2, 2, 2)
+        Pixels indexed ``[pose, camera, point (p1, p2), (u, v)]``.
+    in_front : array_like of bool, shape (N, 2)
+        Both markers in front of camera ``i``; otherwise its three features are NaN.
+
+    Returns
+    -------
+    s : ndarray, shape (N, 6)
+        ``(u1, v1, th1, u2, v2, th2)`` (px, px, deg, ...); ``thi`` is NaN when degenerate.
+    degenerate : ndarray of bool, shape (N, 2)
+        The segment is shorter than ``DEGENERATE_PX`` in image ``i``.
+    """
+    uv = np.asarray(uv_px, dtype=float)
+    d = uv[:, :, 1] - uv[:, :, 0]  # (N, 2, 2): p2 - p1 per camera
+    degenerate = d[..., 0] ** 2 + d[..., 1] ** 2 < DEGENERATE_PX**2
+    theta = np.degrees(np.arctan2(d[..., 1], d[..., 0]))
+    theta[theta == -180.0] = 180.0  # atan2 is in [-pi, pi]; the convention is (-180, 180]
+    theta[degenerate] = np.nan
+    s = np.empty((uv.shape[0], 2, 3))
+    s[:, :, :2] = uv[:, :, 0]
+    s[:, :, 2] = theta
+    s[~np.asarray(in_front, dtype=bool)] = np.nan
+    return s.reshape(-1, 6), degenerate
 
 
 def features(
@@ -173,11 +186,16 @@ def features(
     """
     p = np.atleast_2d(np.asarray(p_m, dtype=float))
     R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
-    p1, p2 = marker_points(p, R, p2_offset_m)
-    parts = [_project_pair(cam, p1, p2, margin_px) for cam in rig.cameras]
-    s = np.concatenate([parts[0][0], parts[1][0]], axis=-1)
-    stack = [np.stack([parts[0][k], parts[1][k]], axis=1) for k in range(1, 6)]
-    return FeatureResult(s, *stack)
+    markers = np.stack(marker_points(p, R, p2_offset_m), axis=1)  # (N, 2 points, 3)
+    uv = np.empty((p.shape[0], 2, 2, 2))
+    depth = np.empty((p.shape[0], 2, 2))
+    in_image = np.empty((p.shape[0], 2), dtype=bool)
+    for i, camera in enumerate(rig.cameras):
+        uv[:, i], depth[:, i] = camera.project(markers)
+        in_image[:, i] = np.all(camera.in_image(uv[:, i], margin_px), axis=-1)
+    in_front = np.all(depth > 0, axis=-1)
+    s, degenerate = features_from_pixels(uv, in_front)
+    return FeatureResult(s, uv, depth, in_front, in_image, degenerate)
 
 
 def features_of_pose(

@@ -29,6 +29,8 @@ __all__ = [
     "transform_to_pose",
     "pose_mm_deg_to_position_rotation",
     "rotation_error_rad",
+    "rotation_vector",
+    "rotation_from_vector",
     "direction_error_rad",
     "wrap_deg",
     "wrap_rad",
@@ -207,3 +209,37 @@ def skew(w: ArrayLike) -> NDArray[np.float64]:
     S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
     S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
     return S
+
+
+def rotation_vector(R: ArrayLike) -> NDArray[np.float64]:
+    """Axis-angle vector ``w`` (rad, ``|w|`` in [0, pi]) with ``exp([w]x) = R``.
+
+    Shape (..., 3, 3) -> (..., 3). Near ``pi`` the axis comes from the symmetric part
+    ``n n^T = ((R + R^T)/2 - cos(a) I) / (1 - cos(a))``; at exactly ``pi`` either sign is valid.
+    """
+    R = np.asarray(R, dtype=float)
+    angle = rotation_error_rad(np.broadcast_to(np.eye(3), R.shape), R)
+    vee = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
+    sin_a, cos_a = np.sin(angle), np.cos(angle)
+    # Regular case: vee = 2 sin(a) n; angle / (2 sin a) -> 1/2 as a -> 0.
+    regular = vee * np.where(sin_a > 1e-12, angle / (2.0 * np.where(sin_a > 1e-12, sin_a, 1.0)), 0.5)[..., None]
+    # Near pi: largest column of n n^T, sign from vee where it is informative.
+    nnT = (0.5 * (R + np.swapaxes(R, -1, -2)) - cos_a[..., None, None] * np.eye(3)) / np.maximum(
+        1.0 - cos_a, 1e-12)[..., None, None]
+    k = np.argmax(np.diagonal(nnT, axis1=-2, axis2=-1), axis=-1)
+    col = np.take_along_axis(nnT, k[..., None, None], axis=-1)[..., 0]
+    n = col / np.maximum(np.linalg.norm(col, axis=-1, keepdims=True), 1e-300)
+    n = n * np.where(np.sum(n * vee, axis=-1) < 0, -1.0, 1.0)[..., None]
+    return np.where((cos_a < -0.99)[..., None], n * angle[..., None], regular)
+
+
+def rotation_from_vector(w_rad: ArrayLike) -> NDArray[np.float64]:
+    """Rodrigues' formula: ``exp([w]x)`` for axis-angle vectors ``w`` (rad), shape (..., 3)."""
+    w = np.asarray(w_rad, dtype=float)
+    angle = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = skew(w)
+    small = angle < 1e-8
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe**2)
+    return np.eye(3) + a * K + b * (K @ K)

@@ -98,3 +98,18 @@ def test_wrap_deg_across_the_cut():
     assert wrap_deg(-121.8 - 177.4) == pytest.approx(60.8)
     assert wrap_deg(180.0) == 180.0
     assert wrap_deg(-180.0) == 180.0
+
+
+@given(rotation_matrix())
+def test_rotation_vector_inverts_rodrigues(R):
+    from bvs_theory.geometry import rotation_from_vector, rotation_vector
+
+    w = rotation_vector(R)
+    assert np.linalg.norm(w) <= np.pi + 1e-12
+    assert np.allclose(rotation_from_vector(w), R, atol=1e-9)
+    # Exactly pi (the case a naive vee(R - R^T) formula returns as zero).
+    assert np.allclose(rotation_from_vector(rotation_vector(Rz(np.pi))), Rz(np.pi), atol=1e-12)
+    assert np.allclose(rotation_from_vector(rotation_vector(Rx(np.pi - 1e-7) @ R @ R.T)), Rx(np.pi - 1e-7))
+    # Small angles: w ~ vee(R - I).
+    small = rotation_from_vector([1e-9, -2e-9, 3e-9])
+    assert np.allclose(rotation_vector(small), [1e-9, -2e-9, 3e-9], rtol=1e-6, atol=1e-18)

@@ -1,0 +1,100 @@
+"""Camera sensing for the closed loop: frame rate, latency, pixel noise, rounding.
+
+Frames are taken at ``t_k = k / frame_rate_hz``. The simulator calls
+:meth:`Sensor.capture` at its control ticks; a frame is taken at the first tick at or
+after each ``t_k`` (exact when the control rate is a multiple of the frame rate).
+A frame becomes available ``latency_frames`` frame periods after it was taken.
+Measured pixels are the true pixels of both markers plus Gaussian noise of standard
+deviation ``pixel_noise_px`` per coordinate (seeded), optionally rounded to whole
+pixels; the features are then computed from the measured pixels, as a real tracker
+would. Each frame also records the robot's own pose at capture time (its odometry),
+which the Jacobian estimators pair with feature changes.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from .camera import Rig
+from .config import SensingConfig
+from .features import FeatureResult, features, features_from_pixels
+
+__all__ = ["Frame", "Sensor"]
+
+
+@dataclass(frozen=True, eq=False)
+class Frame:
+    """One measurement of both cameras.
+
+    Attributes
+    ----------
+    t_s : float
+        Capture time, s.
+    s : ndarray, shape (6,)
+        Measured ``(u1, v1, th1, u2, v2, th2)`` (px, deg); NaN where undefined.
+    valid : bool
+        Both markers visible in both images and no degenerate segment (true geometry).
+    pose_p_m : ndarray, shape (3,)
+        The robot's own (odometry) tool position at capture, m.
+    pose_R : ndarray, shape (3, 3)
+        The robot's own tool orientation at capture.
+    truth : FeatureResult
+        The noise-free features at capture (for analysis only; controllers must not use it).
+    """
+
+    t_s: float
+    s: NDArray[np.float64]
+    valid: bool
+    pose_p_m: NDArray[np.float64]
+    pose_R: NDArray[np.float64]
+    truth: FeatureResult
+
+
+class Sensor:
+    """The two cameras as a sampled, delayed, noisy sensor (one per simulation run)."""
+
+    def __init__(self, rig: Rig, p2_offset_m: NDArray[np.float64], config: SensingConfig) -> None:
+        self.rig = rig
+        self.p2_offset_m = np.asarray(p2_offset_m, dtype=float)
+        self.config = config
+        self._rng = np.random.default_rng(config.seed)
+        self._period = 1.0 / config.frame_rate_hz
+        self._next_frame = 0
+        self._pending: deque[Frame] = deque()
+        self._latest: Frame | None = None
+
+    def measure(self, t_s: float, p_m: NDArray, R: NDArray) -> Frame:
+        """Take one frame now (noise drawn from the sensor's generator), without queueing it."""
+        truth = features(self.rig, p_m, R, self.p2_offset_m)
+        uv = truth.uv_px.copy()
+        if self.config.pixel_noise_px > 0:
+            uv += self._rng.normal(0.0, self.config.pixel_noise_px, uv.shape)
+        if self.config.round_to_pixel:
+            uv = np.round(uv)
+        s, degenerate = features_from_pixels(uv, truth.in_front)
+        valid = bool(truth.valid[0] and not degenerate.any())
+        return Frame(t_s, s[0], valid, np.array(p_m, dtype=float), np.array(R, dtype=float), truth)
+
+    def capture(self, t_s: float, p_m: NDArray, R: NDArray) -> Frame | None:
+        """Called at every control tick with the true tool pose; takes a frame when one is due.
+
+        Returns the frame taken now (or None), so that the simulator can check visibility.
+        """
+        taken = None
+        if t_s >= self._next_frame * self._period - 1e-12:
+            taken = self.measure(t_s, p_m, R)
+            self._pending.append(taken)
+            self._next_frame = int(np.floor(t_s / self._period + 1e-9)) + 1
+        delay = self.config.latency_frames * self._period
+        while self._pending and self._pending[0].t_s + delay <= t_s + 1e-12:
+            self._latest = self._pending.popleft()
+        return taken
+
+    @property
+    def latest(self) -> Frame | None:
+        """The newest frame available to the controller (None before the first one arrives)."""
+        return self._latest
