@@ -30,22 +30,11 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def _to_json(value: Any) -> Any:
-    """Replace NaN by None and NumPy types by Python ones, recursively."""
-    if isinstance(value, dict):
-        return {k: _to_json(v) for k, v in value.items()}
-    if isinstance(value, list | tuple | np.ndarray):
-        return [_to_json(v) for v in (value.tolist() if isinstance(value, np.ndarray) else value)]
-    if isinstance(value, np.generic):
-        value = value.item()
-    if isinstance(value, float) and not np.isfinite(value):
-        return None
-    return value
-
-
 def print_json(value: Any) -> None:
     """Print ``value`` as JSON on stdout (NaN and inf become null)."""
-    print(json.dumps(_to_json(value), indent=2))
+    from .results import to_jsonable
+
+    print(json.dumps(to_jsonable(value), indent=2))
 
 
 # --- bvs features -------------------------------------------------------------------------

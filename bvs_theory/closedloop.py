@@ -1,0 +1,340 @@
+"""The closed loop: cameras -> features -> servo law -> arm, and ``simulate(config)``.
+
+Two levels (THEORY §6):
+
+* ``cartesian``: every control period the law returns a Cartesian increment
+  ``dx = (X, Y, Z, rot X, rot Z)`` (rotation about world y commanded to zero), which the
+  arm's own controller executes through its kinematics (as the paper's Denso does):
+  the next configuration solves the commanded tool pose by Newton steps on the
+  world-aligned geometric Jacobian, warm-started at the current one.
+* ``torque``: ``tau = g(q) - Kd dq - J5^T Kp S e`` on the full dynamics
+  ``M ddq + C dq + g = tau`` (paper eqs. 27-28), integrated by
+  :func:`bvs_theory.integrate.simulate_dynamics` with zero-order hold.
+
+Before the run, one probing move per axis (executed by the arm's position controller,
+arm at rest before and after) gives the signs S for DP and the initial Jacobian for KP.
+The desired features ``s*`` are those of the desired pose (teaching by showing).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pinocchio as pin
+from numpy.typing import NDArray
+from tqdm import tqdm
+
+from . import __version__
+from .config import Config, ConfigError
+from .controllers import ProbeResult, dp_torque, make_law, saturate
+from .estimators import jacobian_from_probes
+from .features import feature_error5, features, image_jacobian5
+from .geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
+from .integrate import simulate_dynamics
+from .results import SimResult
+from .robot import IKError, Robot, inverse_kinematics, load_robot
+from .sensing import Frame, Sensor
+
+__all__ = ["CartesianStepError", "cartesian_step", "probe_axes", "robot_from_config", "simulate"]
+
+#: Residual below which a Cartesian command counts as executed (m, rad).
+_EXEC_TOL = (1e-7, 1e-7)
+
+
+class CartesianStepError(RuntimeError):
+    """The arm could not execute a Cartesian command (singular or unreachable)."""
+
+
+def robot_from_config(config: Config) -> Robot:
+    """Load the ``[robot]`` section's arm with its base placement and tool offset."""
+    r = config.robot
+    try:
+        return load_robot(r.model, armature=r.armature, base_placement=np.asarray(r.base_position_mm) * 1e-3,
+                          tool_offset_m=np.asarray(r.tool_offset_mm) * 1e-3)
+    except (ValueError, KeyError, RuntimeError, OSError) as exc:
+        raise ConfigError(f"[robot] model {r.model!r} cannot be loaded: {exc}") from None
+
+
+def _target(p_m: NDArray, R: NDArray, dx: NDArray) -> tuple[NDArray, NDArray]:
+    """Tool pose after a Cartesian increment (mm, deg) about the world axes at the tool point."""
+    w = np.radians([dx[3], 0.0, dx[4]])
+    return p_m + dx[:3] * 1e-3, rotation_from_vector(w) @ R
+
+
+def cartesian_step(robot: Robot, q: NDArray, p_target: NDArray, R_target: NDArray, line_tool: NDArray,
+                   max_iter: int = 8) -> NDArray:
+    """Configuration that puts the tool point at ``p_target`` (m) and the marker line along ``R_target line``.
+
+    The rotation about the line cannot be seen by the cameras and is not commanded: each
+    Newton step is the minimum-norm joint motion for the position and for the line's
+    direction (rotation rows projected onto the plane normal to the line), so the arm
+    does not wind its wrist about the line.
+
+    Parameters
+    ----------
+    robot : Robot
+    q : ndarray, shape (nq,)
+        Start configuration (warm start).
+    p_target : ndarray, shape (3,)
+        Tool point target, m, world frame.
+    R_target : ndarray, shape (3, 3)
+        Commanded tool orientation; only ``R_target @ line_tool`` is enforced.
+    line_tool : ndarray, shape (3,)
+        Unit direction of p1 -> p2 in the tool frame.
+
+    Raises
+    ------
+    CartesianStepError
+        The residual stays above 1e-7 m / 1e-7 rad (singular configuration or out of reach).
+    """
+    d_target = R_target @ line_tool
+    for _ in range(max_iter):
+        p, R = robot.tool_pose(q)
+        d = R @ line_tool
+        cross = np.cross(d, d_target)
+        angle = np.arctan2(np.linalg.norm(cross), d @ d_target)
+        w = cross / np.linalg.norm(cross) * angle if angle > 1e-15 else np.zeros(3)
+        err = np.concatenate([p_target - p, w])
+        if np.linalg.norm(err[:3]) < _EXEC_TOL[0] and angle < _EXEC_TOL[1]:
+            return q
+        J = robot.tool_jacobian(q)
+        J[3:] -= np.outer(d, d @ J[3:])  # drop the rotation about the line
+        dq = np.linalg.lstsq(J, err, rcond=1e-10)[0]
+        q = pin.integrate(robot.model, q, dq)
+    raise CartesianStepError(f"Cartesian command not executed: residual {np.linalg.norm(err[:3]) * 1e3:.3g} mm, "
+                             f"{np.degrees(angle):.3g} deg after {max_iter} Newton steps "
+                             "(singular or unreachable)")
+
+
+def probe_axes(robot: Robot, q0: NDArray, sensor: Sensor, steps: NDArray) -> tuple[ProbeResult, list[str]]:
+    """One probing move per axis (X, Y, Z, rot X, rot Z) from ``q0`` and back.
+
+    Only measured features are used: ``S_i = sign(ds_paired_i)``, ``J0[:, i] = ds / step_i``.
+    Returns the result and warnings (an axis whose paired feature did not respond).
+    """
+    p0, R0 = robot.tool_pose(q0)
+    line = sensor.p2_offset_m / np.linalg.norm(sensor.p2_offset_m)
+    base = sensor.measure(0.0, p0, R0)
+    ds = np.zeros((5, 5))
+    warnings = []
+    for axis in range(5):
+        dx = np.zeros(5)
+        dx[axis] = steps[axis]
+        q = cartesian_step(robot, q0, *_target(p0, R0, dx), line)
+        frame = sensor.measure(0.0, *robot.tool_pose(q))
+        if not (frame.valid and base.valid):
+            raise CartesianStepError(f"probing move {dx.tolist()} (mm, deg) lost a marker")
+        ds[axis] = feature_error5(frame.s, base.s)
+    noise = 3.0 * sensor.config.pixel_noise_px * np.sqrt(2) + 1e-9
+    signs = np.sign(np.diag(ds))
+    for axis in np.flatnonzero(np.abs(np.diag(ds)) <= noise):
+        warnings.append(f"probe of axis {axis}: paired feature changed by {ds[axis, axis]:.3g}, not above "
+                        f"the noise ({noise:.3g}); its sign is unreliable")
+    signs[signs == 0] = 1.0
+    return ProbeResult(signs, jacobian_from_probes(ds, steps), np.asarray(steps, float)), warnings
+
+
+@dataclass
+class _Tracker:
+    """Convergence bookkeeping on the true error (checked at every frame)."""
+
+    tolerance: NDArray
+    hold_s: float
+    since: float | None = None
+
+    def update(self, t: float, e: NDArray) -> bool:
+        inside = bool(np.all(np.abs(e) < self.tolerance))
+        if not inside:
+            self.since = None
+        elif self.since is None:
+            self.since = t
+        return inside and t - self.since >= self.hold_s - 1e-12
+
+
+def _frame_status(frame: Frame | None) -> str | None:
+    if frame is not None and not frame.valid:
+        return "feature_lost"
+    return None
+
+
+def simulate(config: Config, *, method: str | None = None, level: str | None = None,
+             progress: bool = False) -> SimResult:
+    """Run one closed-loop servo of ``config`` (``[scenario]`` required).
+
+    ``method`` and ``level`` override the ``[controller]`` keys. A failing run stops cleanly
+    and keeps its partial results; its ``status`` says why (:data:`bvs_theory.results.STATUSES`).
+    """
+    changes = {k: v for k, v in (("method", method), ("level", level)) if v is not None}
+    if changes:
+        config = config.with_controller(**changes)
+    if config.scenario is None:
+        raise ConfigError(f"{config.source}: section [scenario] is missing (initial_pose, desired_pose)")
+    c, sc = config.controller, config.scenario
+    robot = robot_from_config(config)
+    rig, offset = config.rig(), config.markers.p2_offset_m
+    sensor = Sensor(rig, offset, config.sensing)
+    p_star, R_star = pose_mm_deg_to_position_rotation(sc.desired_pose)
+    star = features(rig, p_star, R_star, offset)
+    if not star.valid[0]:
+        raise ConfigError(f"[scenario] desired_pose is not visible in both cameras: {star.events(0)}")
+    meta: dict[str, Any] = {"method": c.method, "level": c.level, "tolerance": list(c.tolerance),
+                            "p2_offset_mm": list(config.markers.p2_offset_mm), "config": dict(config.raw),
+                            "config_source": config.source, "bvs_theory_version": __version__, "warnings": []}
+    wall = time.perf_counter()
+    try:
+        q0 = inverse_kinematics(robot, *pose_mm_deg_to_position_rotation(sc.initial_pose))
+        probe, meta["warnings"] = probe_axes(robot, q0, sensor, np.asarray(c.probe_step))
+    except (IKError, CartesianStepError) as exc:
+        return _empty(robot, star.s[0], sc.desired_pose, "ik_failed", f"start-up: {exc}", meta)
+    run = _run_cartesian if c.level == "cartesian" else _run_torque
+    series, status, message = run(config, robot, sensor, q0, probe, star.s[0], progress)
+    meta["wall_time_s"] = time.perf_counter() - wall
+    return _finish(config, robot, series, probe, star.s[0], status, message, meta)
+
+
+def _empty(robot: Robot, s_star, desired, status, message, meta) -> SimResult:
+    z = np.zeros((0,))
+    return SimResult(z, np.zeros((0, robot.nq)), np.zeros((0, robot.nv)), np.zeros((0, robot.nv)),
+                     np.zeros((0, 6)), np.zeros((0, 6)), np.zeros((0, 6)), np.zeros((0, 5)), np.zeros((0, 5)),
+                     np.zeros((0, 5)), z, z, z, z, z, np.asarray(s_star), np.asarray(desired, float),
+                     np.full(5, np.nan), np.full((5, 5), np.nan), status, message, None, meta)
+
+
+def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeResult, s_star, progress):
+    c = config.controller
+    T = 1.0 / c.rate_hz
+    n = round(config.scenario.duration_s * c.rate_hz)
+    law = make_law(c.method, probe, c, rig=sensor.rig, p2_offset_m=sensor.p2_offset_m)
+    tracker = _Tracker(np.asarray(c.tolerance), c.hold_s)
+    line = sensor.p2_offset_m / np.linalg.norm(sensor.p2_offset_m)
+    rec: dict[str, list] = {k: [] for k in ("t", "q", "dq", "s_meas", "dx", "us")}
+    q, dq = q0.copy(), np.zeros(robot.nv)
+    status, message = "timeout", f"not converged within {config.scenario.duration_s} s"
+    for k in tqdm(range(n + 1), disable=not progress, desc=f"{c.method} cartesian", unit="tick", leave=False):
+        t = k * T
+        p, R = robot.tool_pose(q)
+        taken = sensor.capture(t, p, R)
+        frame = sensor.latest
+        dx = np.zeros(5)
+        us = np.nan
+        if frame is not None:
+            e_meas = feature_error5(frame.s, s_star)
+            t0 = time.perf_counter()
+            dx = saturate(law.step(e_meas, frame, T), T, c.max_speed_mm_s, c.max_rate_deg_s)
+            us = (time.perf_counter() - t0) * 1e6
+        for key, value in zip(rec, (t, q, dq, frame.s if frame is not None else np.full(6, np.nan), dx, us),
+                              strict=True):
+            rec[key].append(value)
+        lost = _frame_status(taken)
+        if lost:
+            status, message = lost, f"a marker left an image or the line degenerated at t = {t:.3f} s: " \
+                                    f"{taken.truth.events(0)}"
+            break
+        if taken is not None and tracker.update(t, feature_error5(taken.truth.s[0], s_star)):
+            status, message = "converged", f"all errors under tolerance for {c.hold_s} s"
+            break
+        if k == n:
+            break
+        try:
+            q_next = cartesian_step(robot, q, *_target(p, R, dx), line)
+        except CartesianStepError as exc:
+            status, message = "ik_failed", f"t = {t:.3f} s: {exc}"
+            break
+        if not robot.within_limits(q_next):
+            status, message = "joint_limit", f"t = {t:.3f} s: command leaves the joint limits"
+            break
+        dq = pin.difference(robot.model, q, q_next) / T
+        q = q_next
+    series = {"t": np.array(rec["t"]), "q": np.array(rec["q"]), "dq": np.array(rec["dq"]),
+              "tau": np.full((len(rec["t"]), robot.nv), np.nan), "s_meas": np.array(rec["s_meas"]),
+              "dx": np.array(rec["dx"]), "us": np.array(rec["us"])}
+    return series, status, message
+
+
+def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeResult, s_star, progress):
+    c = config.controller
+    T = 1.0 / c.rate_hz
+    kp, kd, signs = np.asarray(c.torque_kp), np.asarray(c.torque_kd), probe.signs
+    if kd.shape != (robot.nv,):
+        raise ConfigError(f"[controller] torque_kd has {kd.size} values, the arm has {robot.nv} joints")
+    tracker = _Tracker(np.asarray(c.tolerance), c.hold_s)
+    rec: dict[str, list] = {"s_meas": [], "us": []}
+    state: dict[str, Any] = {"stop": None, "message": ""}
+    bar = tqdm(total=round(config.scenario.duration_s * c.rate_hz), disable=not progress,
+               desc="dp torque", unit="tick", leave=False)
+
+    def controller(t: float, q: NDArray, dq: NDArray) -> NDArray:
+        bar.update(1)
+        p, R = robot.tool_pose(q)
+        taken = sensor.capture(t, p, R)
+        frame = sensor.latest
+        if taken is not None and state["stop"] is None:
+            if not taken.valid:
+                state["stop"] = "feature_lost"
+                state["message"] = f"t = {t:.3f} s: {taken.truth.events(0)}"
+            elif tracker.update(t, feature_error5(taken.truth.s[0], s_star)):
+                state["stop"] = "converged"
+                state["message"] = f"all errors under tolerance for {c.hold_s} s"
+        t0 = time.perf_counter()
+        e = feature_error5(frame.s, s_star) if frame is not None else np.zeros(5)
+        tau = dp_torque(robot.gravity(q), dq, robot.task_jacobian5(q), e, signs, kp, kd)
+        rec["us"].append((time.perf_counter() - t0) * 1e6)
+        rec["s_meas"].append(frame.s if frame is not None else np.full(6, np.nan))
+        return tau
+
+    res = simulate_dynamics(robot, q0, np.zeros(robot.nv), controller, control_period_s=T,
+                            duration_s=config.scenario.duration_s, method=c.integrator, dt_s=c.dt_s,
+                            stop=lambda t, q, dq: state["stop"])
+    bar.close()
+    k = len(rec["us"])
+    status = {"completed": "timeout", "joint_limit": "joint_limit", "diverged": "diverged"}.get(res.status)
+    message = res.message
+    if res.status.startswith("stopped:"):
+        status, message = state["stop"], state["message"]
+    elif status == "timeout":
+        message = f"not converged within {config.scenario.duration_s} s"
+    n = min(k, res.t.size)
+    series = {"t": res.t[:n], "q": res.q[:n], "dq": res.dq[:n], "tau": res.tau[:n],
+              "s_meas": np.array(rec["s_meas"][:n]).reshape(n, 6), "dx": np.full((n, 5), np.nan),
+              "us": np.array(rec["us"][:n])}
+    return series, status, message
+
+
+def _finish(config: Config, robot: Robot, series, probe: ProbeResult, s_star, status, message, meta) -> SimResult:
+    """Derived series, computed once after the run (off the hot path)."""
+    c = config.controller
+    rig, offset = config.rig(), config.markers.p2_offset_m
+    t, q, dq = series["t"], series["q"], series["dq"]
+    poses = [robot.tool_pose(qk) for qk in q]
+    p = np.array([x[0] for x in poses]).reshape(-1, 3)
+    R = np.array([x[1] for x in poses]).reshape(-1, 3, 3)
+    pose_mm_deg = np.array([robot.tool_pose_mm_deg(qk) for qk in q]).reshape(-1, 6)
+    truth = features(rig, p, R, offset)
+    e = feature_error5(truth.s, s_star)
+    e_meas = feature_error5(series["s_meas"], s_star)
+    nan = np.full(t.size, np.nan)
+    V = vdot_measured = vdot_paper = vdot_theory = nan
+    if c.level == "torque" and t.size:
+        kp, kd, S = np.asarray(c.torque_kp), np.asarray(c.torque_kd), probe.signs
+        M = np.array([robot.mass_matrix(qk) for qk in q])
+        J5 = np.array([robot.task_jacobian5(qk) for qk in q])
+        Js = image_jacobian5(rig, p, R, offset)  # px/m, px/rad, deg/m, deg/rad
+        V = 0.5 * np.einsum("ki,kij,kj->k", dq, M, dq) + 0.5 * np.sum(kp * e * e, axis=1)
+        vdot_measured = np.gradient(V, t) if t.size > 1 else nan
+        vdot_paper = -np.sum(kd * dq * dq, axis=1)
+        xdot = np.einsum("kij,kj->ki", J5, dq)
+        e_dot = np.einsum("kij,kj->ki", Js, xdot)
+        # V' = -dq^T Kd dq + e^T S Kp (S Js - I) J5 dq (S Kp S = Kp), with the error the law used.
+        vdot_theory = vdot_paper + np.sum(kp * e * e_dot, axis=1) - np.sum(kp * S * e_meas * xdot, axis=1)
+    converge = None
+    if status == "converged":
+        inside = np.all(np.abs(e) < np.asarray(c.tolerance), axis=1)
+        outside = np.flatnonzero(~inside)
+        converge = float(t[outside[-1] + 1]) if outside.size else float(t[0])
+    return SimResult(t, q, dq, series["tau"], pose_mm_deg, truth.s, series["s_meas"], e, e_meas, series["dx"],
+                     V, vdot_measured, vdot_paper, vdot_theory, series["us"], np.asarray(s_star),
+                     np.asarray(config.scenario.desired_pose, float), probe.signs, probe.J0, status, message,
+                     converge, meta)

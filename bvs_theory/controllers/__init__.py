@@ -1,0 +1,44 @@
+"""Servo laws: the paper's decoupled controller ("DP") and image-Jacobian baselines ("KP").
+
+Every law sees only what an uncalibrated system sees: the measured features (a
+:class:`~bvs_theory.sensing.Frame`), the desired features and the robot's own
+odometry; only ``kp-oracle`` (the calibrated reference) reads the camera model.
+Units: feature errors ``e = (u1, u2, v1, th1, th2)`` in (px, px, px, deg, deg);
+Cartesian increments ``dx = (X, Y, Z, rot X, rot Z)`` in (mm, mm, mm, deg, deg),
+rotations about the world axes at the tool point.
+"""
+
+from __future__ import annotations
+
+from .base import CartesianLaw, ProbeResult, frame_increment, saturate
+from .dp import DecoupledLaw, dp_torque
+from .kp import BroydenLaw, KalmanLaw, OracleLaw
+
+__all__ = [
+    "CartesianLaw",
+    "ProbeResult",
+    "frame_increment",
+    "saturate",
+    "DecoupledLaw",
+    "dp_torque",
+    "KalmanLaw",
+    "BroydenLaw",
+    "OracleLaw",
+    "make_law",
+]
+
+
+def make_law(method: str, probe: ProbeResult, controller_config, *, rig=None, p2_offset_m=None) -> CartesianLaw:
+    """The Cartesian-level law named ``method`` (``dp``, ``kp-kalman``, ``kp-broyden``, ``kp-oracle``)."""
+    c = controller_config
+    if method == "dp":
+        return DecoupledLaw(probe.signs, c.gain_per_s)
+    if method == "kp-kalman":
+        return KalmanLaw(probe.J0, c.kp_lambda_per_s, c.damping, p0=c.kalman_p0, q=c.kalman_q, r=c.kalman_r)
+    if method == "kp-broyden":
+        return BroydenLaw(probe.J0, c.kp_lambda_per_s, c.damping, alpha=c.broyden_alpha)
+    if method == "kp-oracle":
+        if rig is None or p2_offset_m is None:
+            raise ValueError("kp-oracle needs the true camera rig and marker offset")
+        return OracleLaw(rig, p2_offset_m, c.kp_lambda_per_s, c.damping)
+    raise ValueError(f"unknown method {method!r}; choose dp, kp-kalman, kp-broyden or kp-oracle")

@@ -1,0 +1,67 @@
+"""The paper's decoupled law "DP" (THEORY §6, paper eqs. 25-28).
+
+One feature per Cartesian axis: u1 -> X, u2 -> Y, v1 -> Z, th1 -> rot X, th2 -> rot Z,
+with the signs ``S`` found by probing and no image Jacobian.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..sensing import Frame
+
+__all__ = ["DecoupledLaw", "dp_torque"]
+
+
+@dataclass(frozen=True, eq=False)
+class DecoupledLaw:
+    """Cartesian level, paper eq. 25: ``dx_k = -T K S e_k``.
+
+    Parameters
+    ----------
+    signs : array_like, shape (5,)
+        Diagonal of ``S`` (+1 or -1).
+    gain_per_s : array_like, shape (5,)
+        Diagonal of ``K``: mm/px/s for X, Y, Z and deg/deg/s for rot X, rot Z.
+    """
+
+    signs: NDArray[np.float64]
+    gain_per_s: NDArray[np.float64]
+
+    def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
+        return -period_s * np.asarray(self.gain_per_s) * np.asarray(self.signs) * e
+
+
+def dp_torque(
+    gravity_Nm: ArrayLike, dq: ArrayLike, J5: ArrayLike, e: ArrayLike, signs: ArrayLike,
+    kp: ArrayLike, kd: ArrayLike,
+) -> NDArray[np.float64]:
+    """Torque level, paper eq. 28: ``tau = g(q) - Kd dq - J5^T Kp S e``.
+
+    Parameters
+    ----------
+    gravity_Nm : array_like, shape (nv,)
+        ``g(q)``, N m.
+    dq : array_like, shape (nv,)
+        Joint velocity, rad/s.
+    J5 : array_like, shape (5, nv)
+        Rows (vx, vy, vz, wx, wz) of the tool point's world-aligned Jacobian (m/rad, rad/rad).
+    e : array_like, shape (5,)
+        Feature error (px, px, px, deg, deg).
+    signs : array_like, shape (5,)
+        Diagonal of ``S``.
+    kp : array_like, shape (5,)
+        Diagonal of ``Kp``: N/px for the three point features, N m/deg for the angles.
+    kd : array_like, shape (nv,)
+        Diagonal of ``Kd``, N m s/rad.
+
+    Returns
+    -------
+    tau : ndarray, shape (nv,)
+        Joint torques, N m.
+    """
+    wrench = np.asarray(kp) * np.asarray(signs) * np.asarray(e)  # (N, N, N, N m, N m)
+    return np.asarray(gravity_Nm) - np.asarray(kd) * np.asarray(dq) - np.asarray(J5).T @ wrench
