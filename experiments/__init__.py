@@ -1,0 +1,8 @@
+"""Experiments: one module per paper figure or table, and the shipped TOML configurations."""
+
+from pathlib import Path
+
+#: Directory of the shipped configurations (paper.toml, paper_sim.toml, paper_exp.toml).
+CONFIGS = Path(__file__).resolve().parent / "configs"
+
+__all__ = ["CONFIGS"]
