@@ -32,7 +32,7 @@ from .config import Config, ConfigError
 from .controllers import ProbeResult, dp_torque, make_law, saturate
 from .estimators import jacobian_from_probes
 from .features import feature_error5, features, image_jacobian5
-from .geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
+from .geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, rotation_vector
 from .integrate import simulate_dynamics
 from .results import SimResult
 from .robot import IKError, Robot, inverse_kinematics, load_robot
@@ -64,59 +64,72 @@ def _target(p_m: NDArray, R: NDArray, dx: NDArray) -> tuple[NDArray, NDArray]:
     return p_m + dx[:3] * 1e-3, rotation_from_vector(w) @ R
 
 
-def cartesian_step(robot: Robot, q: NDArray, p_target: NDArray, R_target: NDArray, line_tool: NDArray,
+def cartesian_step(robot: Robot, q: NDArray, p_target: NDArray, R_target: NDArray, line_tool: NDArray | None,
                    max_iter: int = 8) -> NDArray:
-    """Configuration that puts the tool point at ``p_target`` (m) and the marker line along ``R_target line``.
+    """Configuration that executes a Cartesian command, by Newton steps warm-started at ``q``.
 
-    The rotation about the line cannot be seen by the cameras and is not commanded: each
-    Newton step is the minimum-norm joint motion for the position and for the line's
-    direction (rotation rows projected onto the plane normal to the line), so the arm
-    does not wind its wrist about the line.
+    Two ways to execute, as the arm's own controller would:
+
+    * ``line_tool = None`` ("pose"): the full tool pose ``(p_target [m], R_target)``, as an
+      industrial controller does with a 6-D target (rotation about world y commanded 0);
+    * ``line_tool`` given ("line"): only the tool point and the marker line's direction
+      ``R_target @ line_tool``; each step is the minimum-norm joint motion with the
+      rotation rows projected onto the plane normal to the line, so the arm does not wind
+      its wrist about the line, which the cameras cannot see.
 
     Parameters
     ----------
     robot : Robot
     q : ndarray, shape (nq,)
-        Start configuration (warm start).
     p_target : ndarray, shape (3,)
         Tool point target, m, world frame.
     R_target : ndarray, shape (3, 3)
-        Commanded tool orientation; only ``R_target @ line_tool`` is enforced.
-    line_tool : ndarray, shape (3,)
-        Unit direction of p1 -> p2 in the tool frame.
+        Commanded tool orientation.
+    line_tool : ndarray, shape (3,), or None
+        Unit direction of p1 -> p2 in the tool frame ("line" execution), or None ("pose").
 
     Raises
     ------
     CartesianStepError
         The residual stays above 1e-7 m / 1e-7 rad (singular configuration or out of reach).
     """
-    d_target = R_target @ line_tool
     for _ in range(max_iter):
         p, R = robot.tool_pose(q)
-        d = R @ line_tool
-        cross = np.cross(d, d_target)
-        angle = np.arctan2(np.linalg.norm(cross), d @ d_target)
-        w = cross / np.linalg.norm(cross) * angle if angle > 1e-15 else np.zeros(3)
+        if line_tool is None:
+            w = rotation_vector(R_target @ R.T)
+        else:
+            d, d_target = R @ line_tool, R_target @ line_tool
+            cross = np.cross(d, d_target)
+            sin_a = np.linalg.norm(cross)
+            w = cross / sin_a * np.arctan2(sin_a, d @ d_target) if sin_a > 1e-15 else np.zeros(3)
         err = np.concatenate([p_target - p, w])
-        if np.linalg.norm(err[:3]) < _EXEC_TOL[0] and angle < _EXEC_TOL[1]:
+        if np.linalg.norm(err[:3]) < _EXEC_TOL[0] and np.linalg.norm(w) < _EXEC_TOL[1]:
             return q
         J = robot.tool_jacobian(q)
-        J[3:] -= np.outer(d, d @ J[3:])  # drop the rotation about the line
+        if line_tool is not None:
+            J[3:] -= np.outer(d, d @ J[3:])  # drop the rotation about the line
         dq = np.linalg.lstsq(J, err, rcond=1e-10)[0]
         q = pin.integrate(robot.model, q, dq)
     raise CartesianStepError(f"Cartesian command not executed: residual {np.linalg.norm(err[:3]) * 1e3:.3g} mm, "
-                             f"{np.degrees(angle):.3g} deg after {max_iter} Newton steps "
+                             f"{np.degrees(np.linalg.norm(w)):.3g} deg after {max_iter} Newton steps "
                              "(singular or unreachable)")
 
 
-def probe_axes(robot: Robot, q0: NDArray, sensor: Sensor, steps: NDArray) -> tuple[ProbeResult, list[str]]:
+def _execution_line(config: Config) -> NDArray | None:
+    """``line_tool`` of :func:`cartesian_step` for the ``[controller] execution`` key."""
+    if config.controller.execution == "pose":
+        return None
+    return config.markers.p2_offset_m / np.linalg.norm(config.markers.p2_offset_m)
+
+
+def probe_axes(robot: Robot, q0: NDArray, sensor: Sensor, steps: NDArray,
+               line: NDArray | None = None) -> tuple[ProbeResult, list[str]]:
     """One probing move per axis (X, Y, Z, rot X, rot Z) from ``q0`` and back.
 
     Only measured features are used: ``S_i = sign(ds_paired_i)``, ``J0[:, i] = ds / step_i``.
     Returns the result and warnings (an axis whose paired feature did not respond).
     """
     p0, R0 = robot.tool_pose(q0)
-    line = sensor.p2_offset_m / np.linalg.norm(sensor.p2_offset_m)
     base = sensor.measure(0.0, p0, R0)
     ds = np.zeros((5, 5))
     warnings = []
@@ -186,7 +199,7 @@ def simulate(config: Config, *, method: str | None = None, level: str | None = N
     wall = time.perf_counter()
     try:
         q0 = inverse_kinematics(robot, *pose_mm_deg_to_position_rotation(sc.initial_pose))
-        probe, meta["warnings"] = probe_axes(robot, q0, sensor, np.asarray(c.probe_step))
+        probe, meta["warnings"] = probe_axes(robot, q0, sensor, np.asarray(c.probe_step), _execution_line(config))
     except (IKError, CartesianStepError) as exc:
         return _empty(robot, star.s[0], sc.desired_pose, "ik_failed", f"start-up: {exc}", meta)
     run = _run_cartesian if c.level == "cartesian" else _run_torque
@@ -196,11 +209,14 @@ def simulate(config: Config, *, method: str | None = None, level: str | None = N
 
 
 def _empty(robot: Robot, s_star, desired, status, message, meta) -> SimResult:
-    z = np.zeros((0,))
-    return SimResult(z, np.zeros((0, robot.nq)), np.zeros((0, robot.nv)), np.zeros((0, robot.nv)),
-                     np.zeros((0, 6)), np.zeros((0, 6)), np.zeros((0, 6)), np.zeros((0, 5)), np.zeros((0, 5)),
-                     np.zeros((0, 5)), z, z, z, z, z, np.asarray(s_star), np.asarray(desired, float),
-                     np.full(5, np.nan), np.full((5, 5), np.nan), status, message, None, meta)
+    """A result with no samples (the run could not start)."""
+    shapes = {"t_s": (), "q": (robot.nq,), "dq": (robot.nv,), "tau_Nm": (robot.nv,), "pose_mm_deg": (6,),
+              "s_true": (6,), "s_measured": (6,), "e": (5,), "e_measured": (5,), "dx_cmd": (5,), "V": (),
+              "vdot_measured": (), "vdot_paper": (), "vdot_theory": (), "controller_us": (), "J_hat": (5, 5)}
+    arrays = {name: np.zeros((0, *shape)) for name, shape in shapes.items()}
+    return SimResult(**arrays, s_star=np.asarray(s_star), desired_pose_mm_deg=np.asarray(desired, float),
+                     signs=np.full(5, np.nan), J0=np.full((5, 5), np.nan), status=status, message=message,
+                     time_to_converge_s=None, metadata=meta)
 
 
 def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeResult, s_star, progress):
@@ -209,14 +225,18 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: Prob
     n = round(config.scenario.duration_s * c.rate_hz)
     law = make_law(c.method, probe, c, rig=sensor.rig, p2_offset_m=sensor.p2_offset_m)
     tracker = _Tracker(np.asarray(c.tolerance), c.hold_s)
-    line = sensor.p2_offset_m / np.linalg.norm(sensor.p2_offset_m)
-    rec: dict[str, list] = {k: [] for k in ("t", "q", "dq", "s_meas", "dx", "us")}
+    line = _execution_line(config)
+    rec: dict[str, list] = {k: [] for k in ("t", "q", "dq", "s_meas", "dx", "us", "J")}
+    no_J = np.full((5, 5), np.nan)
     q, dq = q0.copy(), np.zeros(robot.nv)
+    # The orientation the arm reports: its setpoint. With "line" execution it differs from
+    # the true one by the (unseen, uncommanded) rotation about the marker line.
+    R_reported = robot.tool_pose(q)[1]
     status, message = "timeout", f"not converged within {config.scenario.duration_s} s"
     for k in tqdm(range(n + 1), disable=not progress, desc=f"{c.method} cartesian", unit="tick", leave=False):
         t = k * T
         p, R = robot.tool_pose(q)
-        taken = sensor.capture(t, p, R)
+        taken = sensor.capture(t, p, R, R_reported)
         frame = sensor.latest
         dx = np.zeros(5)
         us = np.nan
@@ -225,7 +245,8 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: Prob
             t0 = time.perf_counter()
             dx = saturate(law.step(e_meas, frame, T), T, c.max_speed_mm_s, c.max_rate_deg_s)
             us = (time.perf_counter() - t0) * 1e6
-        for key, value in zip(rec, (t, q, dq, frame.s if frame is not None else np.full(6, np.nan), dx, us),
+        J_used = getattr(law, "J", no_J)
+        for key, value in zip(rec, (t, q, dq, frame.s if frame is not None else np.full(6, np.nan), dx, us, J_used),
                               strict=True):
             rec[key].append(value)
         lost = _frame_status(taken)
@@ -239,7 +260,8 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: Prob
         if k == n:
             break
         try:
-            q_next = cartesian_step(robot, q, *_target(p, R, dx), line)
+            p_next, R_next = _target(p, R_reported, dx)
+            q_next = cartesian_step(robot, q, p_next, R_next, line)
         except CartesianStepError as exc:
             status, message = "ik_failed", f"t = {t:.3f} s: {exc}"
             break
@@ -248,9 +270,10 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: Prob
             break
         dq = pin.difference(robot.model, q, q_next) / T
         q = q_next
+        R_reported = R_next if line is not None else robot.tool_pose(q)[1]
     series = {"t": np.array(rec["t"]), "q": np.array(rec["q"]), "dq": np.array(rec["dq"]),
               "tau": np.full((len(rec["t"]), robot.nv), np.nan), "s_meas": np.array(rec["s_meas"]),
-              "dx": np.array(rec["dx"]), "us": np.array(rec["us"])}
+              "dx": np.array(rec["dx"]), "us": np.array(rec["us"]), "J": np.array(rec["J"]).reshape(-1, 5, 5)}
     return series, status, message
 
 
@@ -299,7 +322,7 @@ def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeRe
     n = min(k, res.t.size)
     series = {"t": res.t[:n], "q": res.q[:n], "dq": res.dq[:n], "tau": res.tau[:n],
               "s_meas": np.array(rec["s_meas"][:n]).reshape(n, 6), "dx": np.full((n, 5), np.nan),
-              "us": np.array(rec["us"][:n])}
+              "us": np.array(rec["us"][:n]), "J": np.full((n, 5, 5), np.nan)}
     return series, status, message
 
 
@@ -335,6 +358,6 @@ def _finish(config: Config, robot: Robot, series, probe: ProbeResult, s_star, st
         outside = np.flatnonzero(~inside)
         converge = float(t[outside[-1] + 1]) if outside.size else float(t[0])
     return SimResult(t, q, dq, series["tau"], pose_mm_deg, truth.s, series["s_meas"], e, e_meas, series["dx"],
-                     V, vdot_measured, vdot_paper, vdot_theory, series["us"], np.asarray(s_star),
+                     V, vdot_measured, vdot_paper, vdot_theory, series["us"], series["J"], np.asarray(s_star),
                      np.asarray(config.scenario.desired_pose, float), probe.signs, probe.J0, status, message,
                      converge, meta)

@@ -235,6 +235,8 @@ class ControllerConfig:
     method: str = spec("str", choices=METHODS, default="dp")
     level: str = spec("str", choices=LEVELS, default="cartesian")
     rate_hz: float = spec("float", sign="positive", unit="Hz", default=50.0)
+    execution: str = spec("str", choices=("line", "pose"),
+                          doc="cartesian level: the arm executes only point + line, or the full pose", default="line")
     tolerance: tuple[float, ...] = spec("float", length=5, sign="positive", unit="px, px, px, deg, deg",
                                         default=(1.0, 1.0, 1.0, 1.0, 1.0))
     hold_s: float = spec("float", sign="nonnegative", unit="s",
@@ -253,6 +255,8 @@ class ControllerConfig:
     kalman_r: float = spec("float", sign="positive", doc="KF measurement noise (px^2, deg^2)", default=0.1)
     kalman_p0: float = spec("float", sign="positive", doc="KF initial covariance per entry", default=1.0)
     broyden_alpha: float = spec("float", sign="positive", doc="Broyden step in (0, 1]", default=0.5)
+    estimator_min_step: float = spec("float", sign="nonnegative", unit="mm or deg (norm)",
+                                     doc="KP estimators skip moves smaller than this", default=0.5)
     torque_kp: tuple[float, ...] = spec("float", length=5, sign="nonnegative", unit="N/px, N m/deg",
                                         doc="DP torque-level Kp", default=(0.5, 0.5, 0.5, 0.2, 0.2))
     torque_kd: tuple[float, ...] = spec("float", length=6, sign="positive", unit="N m s/rad",

@@ -16,7 +16,7 @@ Both are immutable: ``update`` returns a new estimator.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -59,17 +59,18 @@ class KalmanJacobian:
     P: NDArray[np.float64]
     q: float = 1e-4
     r: float = 0.1
-    min_step: float = 1e-3
+    min_step: float = 0.0
 
     @classmethod
-    def start(cls, J0: ArrayLike, p0: float, q: float, r: float) -> KalmanJacobian:
+    def start(cls, J0: ArrayLike, p0: float, q: float, r: float, min_step: float = 0.0) -> KalmanJacobian:
+        """Filter with ``J = J0`` and covariance ``p0 I``; moves with ``|dr| < min_step`` are skipped."""
         J0 = np.array(J0, dtype=float)
-        return cls(J0, p0 * np.eye(J0.size), q, r)
+        return cls(J0, p0 * np.eye(J0.size), q, r, min_step)
 
     def update(self, ds: ArrayLike, dr: ArrayLike) -> KalmanJacobian:
         """One predict/correct step with a measured ``ds`` (5,) after a move ``dr`` (5,)."""
         ds, dr = np.asarray(ds, dtype=float), np.asarray(dr, dtype=float)
-        if np.linalg.norm(dr) < self.min_step or not np.all(np.isfinite(ds)):
+        if np.linalg.norm(dr) <= self.min_step or not np.all(np.isfinite(ds)):
             return self
         n = self.J.shape[0]
         H = np.kron(dr[None, :], np.eye(n))  # (n, n*m): ds = H vec(J), vec column-major
@@ -88,13 +89,13 @@ class BroydenJacobian:
 
     J: NDArray[np.float64]
     alpha: float = 0.5
-    min_step: float = field(default=1e-3)
+    min_step: float = 0.0
 
     def update(self, ds: ArrayLike, dr: ArrayLike) -> BroydenJacobian:
         """``J += alpha (ds - J dr) dr^T / (dr^T dr)``; no change for moves below ``min_step``."""
         ds, dr = np.asarray(ds, dtype=float), np.asarray(dr, dtype=float)
         norm2 = float(dr @ dr)
-        if norm2 < self.min_step**2 or not np.all(np.isfinite(ds)):
+        if norm2 <= self.min_step**2 or not np.all(np.isfinite(ds)):
             return self
         J = self.J + self.alpha * np.outer(ds - self.J @ dr, dr) / norm2
         return replace(self, J=J)

@@ -25,7 +25,7 @@ __all__ = ["STATUSES", "SimResult", "to_jsonable"]
 STATUSES = ("converged", "feature_lost", "ik_failed", "joint_limit", "diverged", "timeout")
 
 _ARRAYS = ("t_s", "q", "dq", "tau_Nm", "pose_mm_deg", "s_true", "s_measured", "e", "e_measured", "dx_cmd",
-           "V", "vdot_measured", "vdot_paper", "vdot_theory", "controller_us", "s_star", "desired_pose_mm_deg",
+           "V", "vdot_measured", "vdot_paper", "vdot_theory", "controller_us", "J_hat", "s_star", "desired_pose_mm_deg",
            "signs", "J0")
 
 
@@ -59,6 +59,7 @@ class SimResult:
     vdot_paper : (K,) the paper's claim -dq^T Kd dq.   vdot_theory : (K,) the exact expression
         -dq^T Kd dq + e^T S Kp (S Js - I) J5 dq with the true image Jacobian Js.
     controller_us : (K,) wall time of the control law per step, microseconds.
+    J_hat : (K, 5, 5) the Jacobian the law used (px or deg per mm or deg; NaN for DP).
     s_star : (6,) desired features.   desired_pose_mm_deg : (6,).
     signs : (5,) S found by probing.   J0 : (5, 5) probed Jacobian (px or deg per mm or deg).
     status : one of :data:`STATUSES`.   message : detail.
@@ -81,6 +82,7 @@ class SimResult:
     vdot_paper: NDArray[np.float64]
     vdot_theory: NDArray[np.float64]
     controller_us: NDArray[np.float64]
+    J_hat: NDArray[np.float64]
     s_star: NDArray[np.float64]
     desired_pose_mm_deg: NDArray[np.float64]
     signs: NDArray[np.float64]

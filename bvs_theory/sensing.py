@@ -41,7 +41,7 @@ class Frame:
     pose_p_m : ndarray, shape (3,)
         The robot's own (odometry) tool position at capture, m.
     pose_R : ndarray, shape (3, 3)
-        The robot's own tool orientation at capture.
+        The robot's own (reported) tool orientation at capture.
     truth : FeatureResult
         The noise-free features at capture (for analysis only; controllers must not use it).
     """
@@ -67,8 +67,12 @@ class Sensor:
         self._pending: deque[Frame] = deque()
         self._latest: Frame | None = None
 
-    def measure(self, t_s: float, p_m: NDArray, R: NDArray) -> Frame:
-        """Take one frame now (noise drawn from the sensor's generator), without queueing it."""
+    def measure(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None) -> Frame:
+        """Take one frame now (noise drawn from the sensor's generator), without queueing it.
+
+        ``R_reported`` is the orientation the robot reports (its setpoint) if it differs from
+        the true ``R`` by a rotation about the marker line (``execution = "line"``).
+        """
         truth = features(self.rig, p_m, R, self.p2_offset_m)
         uv = truth.uv_px.copy()
         if self.config.pixel_noise_px > 0:
@@ -77,16 +81,17 @@ class Sensor:
             uv = np.round(uv)
         s, degenerate = features_from_pixels(uv, truth.in_front)
         valid = bool(truth.valid[0] and not degenerate.any())
-        return Frame(t_s, s[0], valid, np.array(p_m, dtype=float), np.array(R, dtype=float), truth)
+        R_odo = R if R_reported is None else R_reported
+        return Frame(t_s, s[0], valid, np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth)
 
-    def capture(self, t_s: float, p_m: NDArray, R: NDArray) -> Frame | None:
+    def capture(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None) -> Frame | None:
         """Called at every control tick with the true tool pose; takes a frame when one is due.
 
         Returns the frame taken now (or None), so that the simulator can check visibility.
         """
         taken = None
         if t_s >= self._next_frame * self._period - 1e-12:
-            taken = self.measure(t_s, p_m, R)
+            taken = self.measure(t_s, p_m, R, R_reported)
             self._pending.append(taken)
             self._next_frame = int(np.floor(t_s / self._period + 1e-9)) + 1
         delay = self.config.latency_frames * self._period

@@ -34,9 +34,11 @@ def make_law(method: str, probe: ProbeResult, controller_config, *, rig=None, p2
     if method == "dp":
         return DecoupledLaw(probe.signs, c.gain_per_s)
     if method == "kp-kalman":
-        return KalmanLaw(probe.J0, c.kp_lambda_per_s, c.damping, p0=c.kalman_p0, q=c.kalman_q, r=c.kalman_r)
+        return KalmanLaw(probe.J0, c.kp_lambda_per_s, c.damping, p0=c.kalman_p0, q=c.kalman_q, r=c.kalman_r,
+                         min_step=c.estimator_min_step)
     if method == "kp-broyden":
-        return BroydenLaw(probe.J0, c.kp_lambda_per_s, c.damping, alpha=c.broyden_alpha)
+        return BroydenLaw(probe.J0, c.kp_lambda_per_s, c.damping, alpha=c.broyden_alpha,
+                          min_step=c.estimator_min_step)
     if method == "kp-oracle":
         if rig is None or p2_offset_m is None:
             raise ValueError("kp-oracle needs the true camera rig and marker offset")

@@ -48,15 +48,16 @@ class _EstimatedLaw:
 class KalmanLaw(_EstimatedLaw):
     """KP with the Kalman-filter estimate of vec(J) (Qian & Su 2002)."""
 
-    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, p0: float, q: float, r: float):
-        super().__init__(KalmanJacobian.start(J0, p0, q, r), lambda_per_s, damping)
+    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, p0: float, q: float, r: float,
+                 min_step: float = 0.0):
+        super().__init__(KalmanJacobian.start(J0, p0, q, r, min_step), lambda_per_s, damping)
 
 
 class BroydenLaw(_EstimatedLaw):
     """KP with Broyden's rank-one update (Jägersand 1997)."""
 
-    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, alpha: float):
-        super().__init__(BroydenJacobian(np.array(J0, dtype=float), alpha), lambda_per_s, damping)
+    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, alpha: float, min_step: float = 0.0):
+        super().__init__(BroydenJacobian(np.array(J0, dtype=float), alpha, min_step), lambda_per_s, damping)
 
 
 class OracleLaw:
@@ -65,7 +66,8 @@ class OracleLaw:
     def __init__(self, rig: Rig, p2_offset_m: ArrayLike, lambda_per_s: float, damping: float) -> None:
         self.rig, self.p2_offset_m = rig, np.asarray(p2_offset_m, dtype=float)
         self.lambda_per_s, self.damping = lambda_per_s, damping
+        self.J = np.full((5, 5), np.nan)
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        J = image_jacobian5(self.rig, frame.pose_p_m, frame.pose_R, self.p2_offset_m)[0] * _PER_MM_DEG
-        return -period_s * self.lambda_per_s * (damped_pinv(J, self.damping) @ e)
+        self.J = image_jacobian5(self.rig, frame.pose_p_m, frame.pose_R, self.p2_offset_m)[0] * _PER_MM_DEG
+        return -period_s * self.lambda_per_s * (damped_pinv(self.J, self.damping) @ e)
