@@ -1,0 +1,158 @@
+"""The closed loop (issue 5): convergence, every status, Lyapunov bookkeeping, reproducibility."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import REPO
+from hypothesis import given, settings
+from strategies import finite
+
+from bvs_theory.closedloop import simulate
+from bvs_theory.config import load_config, parse_config
+from bvs_theory.features import image_jacobian5
+from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.results import STATUSES, SimResult, to_jsonable
+
+CONFIGS = REPO / "experiments" / "configs"
+
+
+@pytest.fixture(scope="module")
+def exp_config():
+    return load_config(CONFIGS / "paper_exp.toml")
+
+
+@pytest.fixture(scope="module")
+def sim_config():
+    return load_config(CONFIGS / "paper_sim.toml")
+
+
+def near_goal(config, offset):
+    """The experiment's goal as start, shifted by offset (mm, deg): THEORY §5 says DP converges there."""
+    import dataclasses
+
+    start = tuple(np.asarray(config.scenario.desired_pose) + np.asarray(offset))
+    scenario = dataclasses.replace(config.scenario, initial_pose=start, duration_s=8.0)
+    return dataclasses.replace(config, scenario=scenario)
+
+
+@settings(max_examples=8, deadline=None)
+@given(finite(-30, 30), finite(-30, 30), finite(-30, 30), finite(-8, 8), finite(-8, 8))
+def test_dp_converges_from_poses_near_the_goal(exp_config, dx, dy, dz, dpsi, dtheta):
+    res = simulate(near_goal(exp_config, [dx, dy, dz, dpsi, dtheta, 0.0]), method="dp")
+    assert res.status == "converged", res.message
+    assert np.all(np.abs(res.e[-1]) < exp_config.controller.tolerance)
+    assert np.linalg.norm(res.position_error_mm()[-1]) < 1.0
+
+
+def test_paper_simulation_accuracy_dp(sim_config):
+    """THEORY §8 headline: final image error within 1 px / 1 deg, position under 1 mm, line under 1 deg."""
+    res = simulate(sim_config, method="dp")
+    assert res.status == "converged", res.message
+    assert np.all(np.abs(res.e[-1]) < 1.0)
+    assert np.all(np.abs(res.position_error_mm()[-1]) < 1.0)
+    assert res.line_direction_error_deg()[-1] < 1.0
+
+
+def test_probing_signs_match_the_true_jacobian(sim_config):
+    """The uncalibrated signs S equal the signs of the true paired sensitivities at the start."""
+    res = simulate(sim_config.with_controller(), method="dp")
+    p, R = pose_mm_deg_to_position_rotation(sim_config.scenario.initial_pose)
+    J = image_jacobian5(sim_config.rig(), p, R, sim_config.markers.p2_offset_m)[0]
+    assert res.signs.tolist() == np.sign(np.diag(J)).tolist()
+    # u1 grows with X, u2 falls with Y (P1, P2 of THEORY §5), v1 falls with Z (image-down = -z).
+    assert res.signs[:3].tolist() == [1.0, -1.0, -1.0]
+    # The probed Jacobian approximates the true one (probe steps 10 mm / 5 deg).
+    conv = np.array([1e-3, 1e-3, 1e-3, np.pi / 180, np.pi / 180])
+    assert np.allclose(res.J0, J * conv, atol=0.12)
+
+
+def test_same_seed_same_numbers_other_seed_other_numbers(exp_config):
+    a = simulate(exp_config, method="kp-kalman")
+    b = simulate(exp_config, method="kp-kalman")
+    assert np.array_equal(a.q, b.q) and np.array_equal(a.s_measured, b.s_measured, equal_nan=True)
+    import dataclasses
+
+    other = dataclasses.replace(exp_config, sensing=dataclasses.replace(exp_config.sensing, seed=1))
+    c = simulate(other, method="kp-kalman")
+    n = min(len(a.t_s), len(c.t_s))
+    assert not np.allclose(a.s_measured[1:n], c.s_measured[1:n], equal_nan=True)
+
+
+def test_status_timeout(exp_config):
+    cfg = near_goal(exp_config, [150, 0, 0, 0, 0, 0])
+    import dataclasses
+
+    cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=0.5))
+    res = simulate(cfg, method="dp")
+    assert res.status == "timeout" and res.t_s[-1] == pytest.approx(0.5)
+
+
+def test_status_feature_lost_when_a_marker_leaves_an_image(exp_config):
+    """Camera 1 shifted so that the start is near its right border (u1 ~ 940 px, p2 at ~980 px).
+    The goal is 250 mm nearer to camera 1 along Y: moving fast in Y (paired with u2) magnifies
+    u1 - u0 before the slow X loop (paired with u1) pulls it back, and p2 leaves image 1."""
+    goal = np.array(exp_config.scenario.desired_pose)
+    start = goal + [60, 250, 0, 0, 0, 0]
+    raw = {**exp_config.raw, "camera1": {**exp_config.raw["camera1"], "position_mm": [50.0, -2000.0, 1020.0]},
+           "scenario": {"initial_pose": start.tolist(), "desired_pose": goal.tolist(), "duration_s": 5.0}}
+    cfg = parse_config(raw).with_controller(gain_per_s=(0.05, 20.0, 1.0, 5.0, 2.0), max_speed_mm_s=2000.0)
+    res = simulate(cfg, method="dp")
+    assert res.status == "feature_lost", res.message
+    assert "camera1" in res.message and 0 < res.t_s[-1] < 1.0
+
+
+def test_status_ik_failed_for_an_unreachable_start(exp_config):
+    res = simulate(near_goal(exp_config, [0, -1500, 0, 0, 0, 0]), method="dp")
+    assert res.status == "ik_failed" and "start-up" in res.message
+    assert res.t_s.size == 0
+
+
+def test_status_joint_limit_when_kp_spins_the_wrist(sim_config):
+    """Finding (paper_sim.toml comments): with full-pose execution the KP law's rotation about
+    world x, nearly the invisible marker line, winds the Puma's wrist into its limit."""
+    res = simulate(sim_config.with_controller(execution="pose"), method="kp-oracle")
+    assert res.status == "joint_limit", res.message
+
+
+def test_status_diverged_with_absurd_torque_gains(exp_config):
+    cfg = exp_config.with_controller(level="torque", rate_hz=1000.0, torque_kp=(1e5, 1e5, 1e5, 1e4, 1e4),
+                                     torque_kd=(1e-3,) * 6)
+    res = simulate(cfg)
+    assert res.status in ("diverged", "joint_limit"), res.message
+    cfg = exp_config.with_controller(level="torque", rate_hz=1000.0, torque_kp=(1e7,) * 5)
+    assert simulate(cfg).status == "diverged"
+
+
+def test_every_status_is_named():
+    assert set(STATUSES) == {"converged", "feature_lost", "ik_failed", "joint_limit", "diverged", "timeout"}
+
+
+def test_torque_level_vdot_matches_the_exact_expression_not_the_paper(exp_config):
+    """THEORY §6: the measured dV/dt equals -dq^T Kd dq + e^T S Kp (S Js - I) J5 dq; the paper's
+    -dq^T Kd dq drops the second term, which is not small on this trajectory."""
+    import dataclasses
+
+    cfg = exp_config.with_controller(level="torque", rate_hz=1000.0)
+    cfg = dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, frame_rate_hz=1000.0, latency_frames=0,
+                                                               pixel_noise_px=0.0),
+                              scenario=dataclasses.replace(cfg.scenario, duration_s=1.0))
+    res = simulate(cfg)
+    inner = slice(5, -5)
+    measured, theory, paper = res.vdot_measured[inner], res.vdot_theory[inner], res.vdot_paper[inner]
+    scale = np.max(np.abs(measured))
+    assert np.max(np.abs(measured - theory)) < 0.02 * scale
+    assert np.max(np.abs(measured - paper)) > 0.2 * scale
+    # V is not monotone along this run although -dq^T Kd dq <= 0 everywhere.
+    assert np.all(paper <= 0)
+
+
+def test_result_save_load_round_trip(tmp_path, exp_config):
+    res = simulate(near_goal(exp_config, [10, 0, 0, 0, 0, 0]), method="kp-broyden")
+    npz, js = res.save(tmp_path / "run")
+    back = SimResult.load(tmp_path / "run")
+    assert npz.exists() and js.exists()
+    assert np.array_equal(back.q, res.q) and np.array_equal(back.J_hat, res.J_hat, equal_nan=True)
+    assert to_jsonable(back.summary()) == to_jsonable(res.summary())
+    assert back.metadata["config"]["controller"]["method"] == "kp-broyden"  # the override is recorded
+    assert back.metadata["bvs_theory_version"]
