@@ -38,7 +38,7 @@ from .results import SimResult
 from .robot import IKError, Robot, inverse_kinematics, load_robot
 from .sensing import Frame, Sensor
 
-__all__ = ["CartesianStepError", "cartesian_step", "probe_axes", "robot_from_config", "simulate"]
+__all__ = ["CartesianStepError", "ProbeLostError", "cartesian_step", "probe_axes", "robot_from_config", "simulate"]
 
 #: Residual below which a Cartesian command counts as executed (m, rad).
 _EXEC_TOL = (1e-7, 1e-7)
@@ -46,6 +46,10 @@ _EXEC_TOL = (1e-7, 1e-7)
 
 class CartesianStepError(RuntimeError):
     """The arm could not execute a Cartesian command (singular or unreachable)."""
+
+
+class ProbeLostError(RuntimeError):
+    """A probing move took a marker out of an image (or made the line degenerate)."""
 
 
 def robot_from_config(config: Config) -> Robot:
@@ -139,7 +143,8 @@ def probe_axes(robot: Robot, q0: NDArray, sensor: Sensor, steps: NDArray,
         q = cartesian_step(robot, q0, *_target(p0, R0, dx), line)
         frame = sensor.measure(0.0, *robot.tool_pose(q))
         if not (frame.valid and base.valid):
-            raise CartesianStepError(f"probing move {dx.tolist()} (mm, deg) lost a marker")
+            events = (frame if base.valid else base).truth.events(0)
+            raise ProbeLostError(f"probing move {dx.tolist()} (mm, deg): {events}")
         ds[axis] = feature_error5(frame.s, base.s)
     noise = 3.0 * sensor.config.pixel_noise_px * np.sqrt(2) + 1e-9
     signs = np.sign(np.diag(ds))
@@ -202,6 +207,8 @@ def simulate(config: Config, *, method: str | None = None, level: str | None = N
         probe, meta["warnings"] = probe_axes(robot, q0, sensor, np.asarray(c.probe_step), _execution_line(config))
     except (IKError, CartesianStepError) as exc:
         return _empty(robot, star.s[0], sc.desired_pose, "ik_failed", f"start-up: {exc}", meta)
+    except ProbeLostError as exc:
+        return _empty(robot, star.s[0], sc.desired_pose, "feature_lost", f"start-up: {exc}", meta)
     run = _run_cartesian if c.level == "cartesian" else _run_torque
     series, status, message = run(config, robot, sensor, q0, probe, star.s[0], progress)
     meta["wall_time_s"] = time.perf_counter() - wall

@@ -156,3 +156,14 @@ def test_result_save_load_round_trip(tmp_path, exp_config):
     assert to_jsonable(back.summary()) == to_jsonable(res.summary())
     assert back.metadata["config"]["controller"]["method"] == "kp-broyden"  # the override is recorded
     assert back.metadata["bvs_theory_version"]
+
+
+def test_status_feature_lost_during_probing(exp_config):
+    """A start whose probing move pushes a marker out of an image stops at start-up."""
+    goal = np.array(exp_config.scenario.desired_pose)
+    start = goal + [60, 250, 0, 0, 0, 0]
+    raw = {**exp_config.raw, "camera1": {**exp_config.raw["camera1"], "position_mm": [25.0, -2000.0, 1020.0]},
+           "scenario": {"initial_pose": start.tolist(), "desired_pose": goal.tolist(), "duration_s": 5.0}}
+    cfg = parse_config(raw).with_controller(probe_step=(40.0, 10.0, 10.0, 5.0, 5.0))
+    res = simulate(cfg, method="dp")
+    assert res.status == "feature_lost" and "probing move" in res.message, res.message
