@@ -32,7 +32,7 @@ from .config import Config, ConfigError
 from .controllers import ProbeResult, dp_torque, make_law, saturate
 from .estimators import jacobian_from_probes
 from .features import feature_error5, features, image_jacobian5
-from .geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, rotation_vector
+from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector, rotation_vector
 from .integrate import simulate_dynamics
 from .results import SimResult
 from .robot import IKError, Robot, inverse_kinematics, load_robot
@@ -287,46 +287,47 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: Prob
 def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeResult, s_star, progress):
     c = config.controller
     T = 1.0 / c.rate_hz
-    kp, kd, signs = np.asarray(c.torque_kp), np.asarray(c.torque_kd), probe.signs
+    kp, kd = np.asarray(c.torque_kp), np.asarray(c.torque_kd)
     if kd.shape != (robot.nv,):
         raise ConfigError(f"[controller] torque_kd has {kd.size} values, the arm has {robot.nv} joints")
+    signs = probe.signs
     tracker = _Tracker(np.asarray(c.tolerance), c.hold_s)
     rec: dict[str, list] = {"s_meas": [], "us": []}
-    state: dict[str, Any] = {"stop": None, "message": ""}
+    # Per-frame quantities, recomputed only when a new frame arrives (hot path: 1 kHz).
+    state: dict[str, Any] = {"stop": None, "message": "", "frame": None, "e": np.zeros(5), "s": np.full(6, np.nan)}
     bar = tqdm(total=round(config.scenario.duration_s * c.rate_hz), disable=not progress,
                desc="dp torque", unit="tick", leave=False)
 
     def controller(t: float, q: NDArray, dq: NDArray) -> NDArray:
         bar.update(1)
-        p, R = robot.tool_pose(q)
-        taken = sensor.capture(t, p, R)
-        frame = sensor.latest
-        if taken is not None and state["stop"] is None:
-            if not taken.valid:
-                state["stop"] = "feature_lost"
-                state["message"] = f"t = {t:.3f} s: {taken.truth.events(0)}"
-            elif tracker.update(t, feature_error5(taken.truth.s[0], s_star)):
-                state["stop"] = "converged"
-                state["message"] = f"all errors under tolerance for {c.hold_s} s"
+        if sensor.due(t):
+            taken = sensor.capture(t, *robot.tool_pose(q))
+            if state["stop"] is None and not taken.valid:
+                state["stop"], state["message"] = "feature_lost", f"t = {t:.3f} s: {taken.truth.events(0)}"
+            elif state["stop"] is None and tracker.update(t, feature_error5(taken.truth.s[0], s_star)):
+                state["stop"], state["message"] = "converged", f"all errors under tolerance for {c.hold_s} s"
+        else:
+            sensor.deliver(t)
         t0 = time.perf_counter()
-        e = feature_error5(frame.s, s_star) if frame is not None else np.zeros(5)
-        tau = dp_torque(robot.gravity(q), dq, robot.task_jacobian5(q), e, signs, kp, kd)
+        frame = sensor.latest
+        if frame is not state["frame"]:
+            state["frame"], state["s"], state["e"] = frame, frame.s, feature_error5(frame.s, s_star)
+        tau = dp_torque(robot.gravity(q), dq, robot.task_jacobian5(q), state["e"], signs, kp, kd)
         rec["us"].append((time.perf_counter() - t0) * 1e6)
-        rec["s_meas"].append(frame.s if frame is not None else np.full(6, np.nan))
+        rec["s_meas"].append(state["s"])
         return tau
 
     res = simulate_dynamics(robot, q0, np.zeros(robot.nv), controller, control_period_s=T,
                             duration_s=config.scenario.duration_s, method=c.integrator, dt_s=c.dt_s,
                             stop=lambda t, q, dq: state["stop"])
     bar.close()
-    k = len(rec["us"])
     status = {"completed": "timeout", "joint_limit": "joint_limit", "diverged": "diverged"}.get(res.status)
     message = res.message
     if res.status.startswith("stopped:"):
         status, message = state["stop"], state["message"]
     elif status == "timeout":
         message = f"not converged within {config.scenario.duration_s} s"
-    n = min(k, res.t.size)
+    n = min(len(rec["us"]), res.t.size)
     series = {"t": res.t[:n], "q": res.q[:n], "dq": res.dq[:n], "tau": res.tau[:n],
               "s_meas": np.array(rec["s_meas"][:n]).reshape(n, 6), "dx": np.full((n, 5), np.nan),
               "us": np.array(rec["us"][:n]), "J": np.full((n, 5, 5), np.nan)}
@@ -341,7 +342,7 @@ def _finish(config: Config, robot: Robot, series, probe: ProbeResult, s_star, st
     poses = [robot.tool_pose(qk) for qk in q]
     p = np.array([x[0] for x in poses]).reshape(-1, 3)
     R = np.array([x[1] for x in poses]).reshape(-1, 3, 3)
-    pose_mm_deg = np.array([robot.tool_pose_mm_deg(qk) for qk in q]).reshape(-1, 6)
+    pose_mm_deg = np.concatenate([p * 1e3, np.degrees(matrix_to_euler_xyz(R))], axis=1)
     truth = features(rig, p, R, offset)
     e = feature_error5(truth.s, s_star)
     e_meas = feature_error5(series["s_meas"], s_star)

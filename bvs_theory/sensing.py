@@ -84,19 +84,29 @@ class Sensor:
         R_odo = R if R_reported is None else R_reported
         return Frame(t_s, s[0], valid, np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth)
 
-    def capture(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None) -> Frame | None:
-        """Called at every control tick with the true tool pose; takes a frame when one is due.
+    def due(self, t_s: float) -> bool:
+        """Whether a frame is to be taken at time ``t_s`` (s)."""
+        return t_s >= self._next_frame * self._period - 1e-12
 
-        Returns the frame taken now (or None), so that the simulator can check visibility.
-        """
-        taken = None
-        if t_s >= self._next_frame * self._period - 1e-12:
-            taken = self.measure(t_s, p_m, R, R_reported)
-            self._pending.append(taken)
-            self._next_frame = int(np.floor(t_s / self._period + 1e-9)) + 1
+    def deliver(self, t_s: float) -> None:
+        """Make the frames whose latency has elapsed at ``t_s`` available as :attr:`latest`."""
         delay = self.config.latency_frames * self._period
         while self._pending and self._pending[0].t_s + delay <= t_s + 1e-12:
             self._latest = self._pending.popleft()
+
+    def capture(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None) -> Frame | None:
+        """Called at a control tick with the true tool pose; takes a frame when one is due.
+
+        Returns the frame taken now (or None), so that the simulator can check visibility.
+        Callers that need to save the pose computation can call :meth:`due` first and
+        :meth:`deliver` alone on ticks without a frame.
+        """
+        taken = None
+        if self.due(t_s):
+            taken = self.measure(t_s, p_m, R, R_reported)
+            self._pending.append(taken)
+            self._next_frame = int(np.floor(t_s / self._period + 1e-9)) + 1
+        self.deliver(t_s)
         return taken
 
     @property
