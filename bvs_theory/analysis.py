@@ -1,0 +1,145 @@
+"""Analyses of the paper's claims that need more than one run.
+
+* :func:`fit_paper_extrinsics`: can *any* optical centre reproduce the feature values the
+  paper prints (THEORY §8), with THEORY's camera conventions, intrinsics and tilts? A
+  least-squares fit of each camera's centre to its printed (u, v) at the two poses of a
+  scenario; a residual of a few px means "consistent", a large residual or a fit that puts
+  the points behind the camera means the printed numbers contradict the conventions.
+* :func:`pairing_along_path`: the true image Jacobian along a run, reduced to the numbers
+  that decide whether "one feature per axis" (paper Figs. 7-8) holds: the paired
+  sensitivities, the diagonal dominance of each row and the smallest singular value.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import least_squares
+
+from .camera import Camera, Intrinsics, camera1_rotation, camera2_rotation
+from .features import image_jacobian5
+from .geometry import pose_mm_deg_to_position_rotation
+
+__all__ = ["PAPER_SCENARIOS", "ExtrinsicsFit", "fit_paper_extrinsics", "PairingStats", "pairing_along_path"]
+
+#: THEORY §8: poses (mm, deg) and the features the paper prints for them (its own cameras).
+PAPER_SCENARIOS = {
+    "simulation": {
+        "poses": ((242.8, -439.6, 368.7, 46.9, 36.0, 0.0), (680.3, -114.1, 269.5, 46.9, 89.2, 52.2)),
+        "s": ((970.9, 178.9, -121.8, 961.0, 624.9, -36.1), (387.2, 522.3, 177.4, 527.1, 226.4, -96.6)),
+    },
+    "experiment": {
+        "poses": ((257.7, -190.3, 406.0, -68.3, 35.3, 166.4), (333.4, -275.7, 408.6, -91.8, 35.5, 175.0)),
+        "s": ((204.7, 257.1, 22.0, 790.4, 579.7, 66.6), (676.2, 442.8, -1.4, 422.6, 340.3, 88.3)),
+    },
+}
+#: Conversion of image_jacobian5's columns (per m, per rad) to per mm and per deg.
+_PER_MM_DEG = np.array([1e-3, 1e-3, 1e-3, np.pi / 180, np.pi / 180])
+
+
+@dataclass(frozen=True)
+class ExtrinsicsFit:
+    """Best optical centre of one camera for one scenario's printed pixels.
+
+    ``residual_px`` are the four (u, v) residuals at the two poses; ``depth_m`` the depths
+    of the two points at the fit; ``consistent`` means all |residual| < ``tol_px`` with the
+    points in front of the camera.
+    """
+
+    scenario: str
+    camera: int
+    position_mm: tuple[float, ...]
+    residual_px: tuple[float, ...]
+    depth_m: tuple[float, ...]
+    consistent: bool
+    reason: str
+
+
+def fit_paper_extrinsics(scenario: str, camera: int, *, psi_deg: float | None = None,
+                         tol_px: float = 15.0, restarts: int = 30, seed: int = 0) -> ExtrinsicsFit:
+    """Fit camera ``camera`` (1 or 2)'s centre to the paper's printed pixels of ``scenario``.
+
+    Intrinsics: the paper's (2560 px, (512, 384)); tilts: psi1 = -20 deg, psi2 = 60 deg unless
+    ``psi_deg`` is given. Multi-start least squares (seeded); among fits with both points in
+    front of the camera the best is returned, else the best overall.
+    """
+    if scenario not in PAPER_SCENARIOS:
+        raise ValueError(f"scenario must be one of {sorted(PAPER_SCENARIOS)}, got {scenario!r}")
+    if camera not in (1, 2):
+        raise ValueError(f"camera must be 1 or 2, got {camera!r}")
+    k = Intrinsics.from_sensor((1024, 768), (4.8, 3.6), 12.0)
+    psi = np.radians(psi_deg if psi_deg is not None else (-20.0 if camera == 1 else 60.0))
+    R_wc = camera1_rotation(psi) if camera == 1 else camera2_rotation(psi)
+    data = PAPER_SCENARIOS[scenario]
+    points = np.array([pose_mm_deg_to_position_rotation(pose)[0] for pose in data["poses"]])
+    cols = [0, 1] if camera == 1 else [3, 4]
+    target = np.array(data["s"])[:, cols]
+
+    def residual(t: NDArray) -> NDArray:
+        uv, _ = Camera(k, R_wc, t).project(points)
+        return (uv - target).ravel()
+
+    rng = np.random.default_rng(seed)
+    fits = [least_squares(residual, points.mean(0) + rng.normal(0.0, 2.0, 3)) for _ in range(restarts)]
+    depths = [Camera(k, R_wc, f.x).project(points)[1] for f in fits]
+    in_front = [i for i, d in enumerate(depths) if np.all(d > 0)]
+    pool = in_front if in_front else range(len(fits))
+    best = min(pool, key=lambda i: fits[i].cost)
+    res = fits[best].fun
+    ok = bool(np.all(depths[best] > 0) and np.all(np.abs(res) < tol_px))
+    reason = _ordering_reason(camera, points, target) or (
+        f"best fit residual {np.abs(res).max():.1f} px" + ("" if ok else f" > {tol_px} px or points behind"))
+    return ExtrinsicsFit(scenario, camera, tuple(float(x) for x in np.round(fits[best].x * 1e3, 1)),
+                         tuple(float(x) for x in np.round(res, 2)), tuple(float(x) for x in np.round(depths[best], 4)),
+                         ok, reason)
+
+
+def _ordering_reason(camera: int, points: NDArray, uv: NDArray) -> str:
+    """The exact sign argument, without fitting (THEORY §3, u0 = 512 px).
+
+    Camera 1: ``sign(u1 - u0) = sign(Xw - x1)`` for every point in front of it; camera 2:
+    ``sign(u2 - u0) = -sign(Yw - y2)``. Two points on opposite sides of u0 must therefore be
+    ordered in Xw (resp. Yw) accordingly, whatever x1 (y2) and the depths are.
+    """
+    axis, sign, name = (0, 1.0, "X") if camera == 1 else (1, -1.0, "Y")
+    side = np.sign(uv[:, 0] - 512.0) * sign  # sign of (coordinate - camera centre)
+    if side[0] * side[1] >= 0:
+        return ""
+    hi, lo = (0, 1) if side[0] > 0 else (1, 0)
+    if points[hi, axis] > points[lo, axis]:
+        return ""
+    return (f"impossible for any centre in front: u{camera} is {uv[0, 0]:.1f} then {uv[1, 0]:.1f} px (opposite "
+            f"sides of u0 = 512) which needs {name}w = {points[hi, axis] * 1e3:.1f} mm > "
+            f"{points[lo, axis] * 1e3:.1f} mm, but it is not")
+
+
+@dataclass(frozen=True, eq=False)
+class PairingStats:
+    """The paper's pairing along a path (arrays of shape (K,) or (K, 5)).
+
+    Attributes
+    ----------
+    paired : (K, 5) diagonal of J5 in (px/mm, px/mm, px/mm, deg/deg, deg/deg):
+        du1/dX, du2/dY, dv1/dZ, dth1/drotX, dth2/drotZ.
+    dominance : (K, 5) |paired| / max |off-diagonal| of the same row (the row's own axis
+        divided by its strongest other axis, in the same mm/deg units); < 1 means another
+        axis moves that feature more than its own.
+    sigma_min : (K,) smallest singular value of J5 (per mm / per deg).
+    """
+
+    paired: NDArray[np.float64]
+    dominance: NDArray[np.float64]
+    sigma_min: NDArray[np.float64]
+
+
+def pairing_along_path(rig, pose_mm_deg: ArrayLike, p2_offset_m: ArrayLike) -> PairingStats:
+    """:class:`PairingStats` of the true 5 x 5 image Jacobian at poses (K, 6) (mm, deg)."""
+    p, R = pose_mm_deg_to_position_rotation(np.atleast_2d(np.asarray(pose_mm_deg, dtype=float)))
+    J = image_jacobian5(rig, p, R, p2_offset_m) * _PER_MM_DEG
+    paired = np.diagonal(J, axis1=1, axis2=2)
+    off = np.abs(J) * (1 - np.eye(5))
+    with np.errstate(divide="ignore"):
+        dominance = np.abs(paired) / off.max(axis=2)
+    return PairingStats(paired, dominance, np.linalg.svd(J, compute_uv=False)[:, -1])
