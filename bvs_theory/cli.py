@@ -76,12 +76,86 @@ def _run_features(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- bvs simulate -------------------------------------------------------------------------
+
+def _add_simulate(p: argparse.ArgumentParser) -> None:
+    from .config import LEVELS, METHODS
+
+    p.add_argument("config", help="TOML configuration with [scenario] (e.g. experiments/configs/paper_sim.toml)")
+    p.add_argument("--method", choices=METHODS, help="override [controller] method")
+    p.add_argument("--level", choices=LEVELS, help="override [controller] level")
+    p.add_argument("--rate", type=float, metavar="HZ", help="override [controller] rate_hz")
+    p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
+    p.add_argument("--out", metavar="DIR", help="save the run (run.npz + run.json) in DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _run_simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .closedloop import simulate
+    from .config import load_config
+
+    cfg = load_config(args.config)
+    if args.rate is not None:
+        cfg = cfg.with_controller(rate_hz=args.rate)
+    result = simulate(cfg, method=args.method, level=args.level, progress=not (args.quiet or args.json))
+    summary = result.summary()
+    if args.out:
+        npz, _ = result.save(Path(args.out) / "run")
+        summary["saved"] = str(npz)
+    if args.json:
+        print_json(summary)
+    else:
+        _print_summary(summary)
+    return 0
+
+
+def _print_summary(summary: dict[str, Any]) -> None:
+    def fmt(values: Any) -> str:
+        return "n/a" if values is None else "(" + ", ".join(f"{v:.3f}" for v in values) + ")"
+
+    print(f"{summary['method']} ({summary['level']}): {summary['status']} - {summary['message']}")
+    ttc = summary["time_to_converge_s"]
+    print(f"  time to converge      : {'n/a' if ttc is None else f'{ttc:.2f} s'}")
+    print(f"  final feature error   : {fmt(summary['final_feature_error'])} px, px, px, deg, deg (u1 u2 v1 th1 th2)")
+    print(f"  final position error  : {fmt(summary['final_position_error_mm'])} mm")
+    print(f"  final line direction  : {summary['final_line_direction_error_deg']:.3f} deg")
+    print(f"  final rotation error  : {summary['final_rotation_error_deg']:.3f} deg (about the line: not controlled)")
+    print(f"  controller cost       : {summary['controller_us_per_step']:.1f} us/step (median)")
+    for warning in summary["warnings"]:
+        print(f"  warning: {warning}")
+    if "saved" in summary:
+        print(f"  saved                 : {summary['saved']}")
+
+
+# --- bvs robot urdf --------------------------------------------------------------------------
+
+def _add_robot(p: argparse.ArgumentParser) -> None:
+    sub = p.add_subparsers(dest="robot_command", metavar="ACTION", required=True, parser_class=_Parser)
+    urdf = sub.add_parser("urdf", help="print the URDF of a robot model (e.g. bvs robot urdf puma560 > puma560.urdf)")
+    urdf.add_argument("name", help="puma560 or an example-robot-data arm (ur5, ur10, ...)")
+
+
+def _run_robot(args: argparse.Namespace) -> int:
+    from .robot import urdf_text
+
+    try:
+        text = urdf_text(args.name)
+    except (ValueError, KeyError, RuntimeError, OSError) as exc:
+        raise UserError(f"cannot export robot {args.name!r}: {exc}") from None
+    sys.stdout.write(text if text.endswith("\n") else text + "\n")
+    return 0
+
+
 Command = tuple[str, str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
 
 def _commands() -> list[Command]:
     return [
         ("features", "features s = (u1, v1, th1, u2, v2, th2) of one tool pose", _add_features, _run_features),
+        ("simulate", "servo the simulated arm from the two cameras (DP or KP)", _add_simulate, _run_simulate),
+        ("robot", "robot models: export a URDF", _add_robot, _run_robot),
     ]
 
 
