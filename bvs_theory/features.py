@@ -43,6 +43,7 @@ FEATURE_UNITS = ("px", "px", "deg", "px", "px", "deg")
 #: Indices into ``s`` of the controller's features (u1, u2, v1, th1, th2).
 SELECT5 = (0, 3, 1, 2, 5)
 SELECT5_NAMES = tuple(FEATURE_NAMES[i] for i in SELECT5)
+_SELECT5 = np.array(SELECT5)
 #: Indices into the twist (vx, vy, vz, wx, wy, wz) of the controlled axes (X, Y, Z, rot X, rot Z).
 TWIST5 = (0, 1, 2, 3, 5)
 #: Segments shorter than this in an image (px) have no defined angle.
@@ -208,7 +209,7 @@ def features_of_pose(
 
 def select5(s: ArrayLike) -> NDArray[np.float64]:
     """The controller's features ``(u1, u2, v1, th1, th2)`` of ``s``, shape (..., 6) -> (..., 5)."""
-    return np.asarray(s, dtype=float)[..., list(SELECT5)]
+    return np.asarray(s, dtype=float)[..., _SELECT5]
 
 
 def feature_error5(s: ArrayLike, s_star: ArrayLike) -> NDArray[np.float64]:

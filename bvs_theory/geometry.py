@@ -16,6 +16,8 @@ gives rotations of shape ``(..., 3, 3)``.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
@@ -218,6 +220,8 @@ def rotation_vector(R: ArrayLike) -> NDArray[np.float64]:
     ``n n^T = ((R + R^T)/2 - cos(a) I) / (1 - cos(a))``; at exactly ``pi`` either sign is valid.
     """
     R = np.asarray(R, dtype=float)
+    if R.shape == (3, 3):
+        return _rotation_vector_single(R)
     angle = rotation_error_rad(np.broadcast_to(np.eye(3), R.shape), R)
     vee = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], axis=-1)
     sin_a, cos_a = np.sin(angle), np.cos(angle)
@@ -231,6 +235,18 @@ def rotation_vector(R: ArrayLike) -> NDArray[np.float64]:
     n = col / np.maximum(np.linalg.norm(col, axis=-1, keepdims=True), 1e-300)
     n = n * np.where(np.sum(n * vee, axis=-1) < 0, -1.0, 1.0)[..., None]
     return np.where((cos_a < -0.99)[..., None], n * angle[..., None], regular)
+
+
+def _rotation_vector_single(R: NDArray[np.float64]) -> NDArray[np.float64]:
+    """:func:`rotation_vector` of one matrix with scalar arithmetic (the closed loop's hot path)."""
+    vx, vy, vz = R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]
+    sin2 = math.sqrt(vx * vx + vy * vy + vz * vz)  # 2 sin(a)
+    cos_a = (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0
+    angle = math.atan2(sin2 / 2.0, cos_a)
+    if cos_a >= -0.99:
+        scale = angle / sin2 if sin2 > 1e-12 else 0.5
+        return np.array([vx * scale, vy * scale, vz * scale])
+    return rotation_vector(R[None])[0]  # near pi: the symmetric-part formula
 
 
 def rotation_from_vector(w_rad: ArrayLike) -> NDArray[np.float64]:

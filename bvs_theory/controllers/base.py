@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -61,8 +62,8 @@ def frame_increment(prev: Frame, frame: Frame) -> tuple[NDArray[np.float64], NDA
 def saturate(dx: ArrayLike, period_s: float, max_speed_mm_s: float, max_rate_deg_s: float) -> NDArray[np.float64]:
     """Scale the translation and rotation parts of ``dx`` so that neither exceeds its speed limit."""
     dx = np.array(dx, dtype=float)
-    for part, limit in ((slice(0, 3), max_speed_mm_s), (slice(3, 5), max_rate_deg_s)):
-        norm = np.linalg.norm(dx[part])
+    for lo, hi, limit in ((0, 3, max_speed_mm_s), (3, 5, max_rate_deg_s)):
+        norm = math.sqrt(float(dx[lo:hi] @ dx[lo:hi]))
         if norm > limit * period_s:
-            dx[part] *= limit * period_s / norm
+            dx[lo:hi] *= limit * period_s / norm
     return dx
