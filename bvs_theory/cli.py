@@ -148,6 +148,25 @@ def _run_robot(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- bvs reproduce ---------------------------------------------------------------------------
+
+def _add_reproduce(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", default="results", metavar="DIR", help="output directory (default: results)")
+    p.add_argument("--quick", action="store_true", help="every run stopped at 2 s (a smoke test, not the paper)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _run_reproduce(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .experiments.reproduce import reproduce
+
+    report = reproduce(Path(args.out), progress=not args.quiet, quick=args.quick)
+    if args.quiet:  # with progress, reproduce prints its own summary
+        print(f"wrote {len(report.paths)} files to {report.out_dir} in {report.wall_time_s:.1f} s")
+    return 0
+
+
 Command = tuple[str, str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
 
@@ -156,6 +175,8 @@ def _commands() -> list[Command]:
         ("features", "features s = (u1, v1, th1, u2, v2, th2) of one tool pose", _add_features, _run_features),
         ("simulate", "servo the simulated arm from the two cameras (DP or KP)", _add_simulate, _run_simulate),
         ("robot", "robot models: export a URDF", _add_robot, _run_robot),
+        ("reproduce", "run the paper's simulation and comparison; write figures, CSVs, table", _add_reproduce,
+         _run_reproduce),
     ]
 
 

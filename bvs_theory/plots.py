@@ -1,0 +1,344 @@
+"""Figures of the paper (Figs. 11-13, 15-20), drawn with matplotlib.
+
+This is the only module of the package that imports matplotlib. It draws; it does not
+compute: every plotted array comes from the pure data function of the figure's module in
+:mod:`bvs_theory.experiments` (e.g. :func:`bvs_theory.experiments.fig11_feature_errors.data`),
+the same function whose output is written to the figure's CSV, so the PNG and the CSV show
+the same numbers. Every data line carries the CSV column of its y values as its ``gid``
+(``line.get_gid()``); 3-D lines carry the column of their X values.
+
+Each function takes the run(s), optionally the Axes to draw into (``ax=`` for one panel,
+``axes=`` for two), creates a figure if none is given, and returns the Figure. Figures are
+created without pyplot (no global state; safe in any backend).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+
+from .camera import Rig
+from .experiments import fig11_feature_errors as _fig11
+from .experiments import fig12_pose_errors as _fig12
+from .experiments import fig13_path_3d as _fig13
+from .experiments import fig15_18_compare_features as _fig15
+from .experiments import fig19_compare_pose as _fig19
+from .results import SimResult
+
+__all__ = [
+    "METHOD_LABELS",
+    "METHOD_COLORS",
+    "method_label",
+    "save_figure",
+    "plot_feature_errors",
+    "plot_pose_errors",
+    "plot_path_3d",
+    "plot_compare_errors",
+    "plot_compare_features",
+    "plot_compare_pose",
+]
+
+#: Legend label of each method (DP is the paper's method; KP-Kalman is the paper's "KP").
+METHOD_LABELS: dict[str, str] = {
+    "dp": "DP (paper's method)",
+    "kp-kalman": "KP, Kalman estimator (paper's KP, ref. 9)",
+    "kp-broyden": "KP, Broyden estimator",
+    "kp-oracle": "KP, true Jacobian (oracle)",
+}
+#: Colour of each method in comparison figures.
+METHOD_COLORS: dict[str, str] = {"dp": "tab:red", "kp-kalman": "tab:blue", "kp-broyden": "tab:green",
+                                 "kp-oracle": "tab:gray"}
+_UNITS = {"px": "px", "deg": "deg", "mm": "mm", "s": "s"}
+
+
+def method_label(name: str, result: SimResult | None = None) -> str:
+    """Legend label of a method; a run that did not converge gets its status appended."""
+    label = METHOD_LABELS.get(name, name)
+    if result is not None and result.status != "converged":
+        label += f" [{result.status}]"
+    return label
+
+
+def save_figure(fig: Figure, path: Path, dpi: int = 120) -> Path:
+    """Save ``fig`` as ``path`` (PNG by suffix), creating the directory; return ``path``."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path
+
+
+def _panels(axes: Sequence[Axes] | None, n: int, size: tuple[float, float]) -> tuple[Figure, list[Axes]]:
+    if axes is None:
+        fig = Figure(figsize=size, layout="constrained")
+        return fig, list(fig.subplots(n, 1, sharex=True, squeeze=False)[:, 0])
+    axes = list(axes)
+    if len(axes) != n:
+        raise ValueError(f"this figure has {n} panels, got {len(axes)} axes")
+    return axes[0].figure, axes
+
+
+def _band(ax: Axes, bound: float, unit: str) -> None:
+    """Shade the paper's accuracy bound (a patch, not a line: ``ax.lines`` holds data only)."""
+    ax.axhspan(-bound, bound, color="0.85", alpha=0.6, lw=0, zorder=0, label=f"paper's bound ±{bound:g} {unit}")
+
+
+def _status(result: SimResult) -> str:
+    return "converged" if result.status == "converged" else f"{result.status}: {result.message}"
+
+
+def _line(ax: Axes, x: np.ndarray, y: np.ndarray, gid: str, **kw: Any) -> None:
+    (line,) = ax.plot(x, y, **kw)
+    line.set_gid(gid)
+
+
+def plot_feature_errors(result: SimResult, axes: Sequence[Axes] | None = None) -> Figure:
+    """Paper Fig. 11: image-feature errors vs time, point errors (px) and angle errors (deg).
+
+    Parameters
+    ----------
+    result : SimResult
+        Normally the simulation run with DP.
+    axes : pair of Axes, optional
+        (point panel, angle panel); a new figure if None.
+
+    Returns
+    -------
+    Figure
+        Lines (gid = CSV column of :func:`bvs_theory.experiments.fig11_feature_errors.data`):
+        ``u1, u2, v1`` and dotted ``v2`` (not controlled) in panel 1; ``th1, th2`` in panel 2.
+    """
+    d = _fig11.data(result)
+    fig, (ax_p, ax_a) = _panels(axes, 2, (7.0, 6.0))
+    for col in _fig11.POINT_COLUMNS:
+        name = col.split("_")[0]
+        if name == "v2":
+            _line(ax_p, d["t_s"], d[col], col, ls=":", label=f"{name} - {name}* (not controlled)")
+        else:
+            _line(ax_p, d["t_s"], d[col], col, label=f"{name} - {name}*")
+    for col in _fig11.ANGLE_COLUMNS:
+        name = col.split("_")[0]
+        _line(ax_a, d["t_s"], d[col], col, label=f"{name} - {name}* (wrapped)")
+    _band(ax_p, 1.0, "px")
+    _band(ax_a, 1.0, "deg")
+    ax_p.set_ylabel("point error (px)")
+    ax_a.set_ylabel("angle error (deg)")
+    ax_a.set_xlabel("time (s)")
+    for ax in (ax_p, ax_a):
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    ax_p.set_title(f"Fig. {_fig11.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
+                   f"image-feature errors\n{_status(result)}", fontsize="medium")
+    return fig
+
+
+def plot_pose_errors(result: SimResult, axes: Sequence[Axes] | None = None) -> Figure:
+    """Paper Fig. 12: position error X, Y, Z (mm) and orientation errors (deg) vs time.
+
+    Parameters
+    ----------
+    result : SimResult
+    axes : pair of Axes, optional
+        (position panel, orientation panel); a new figure if None.
+
+    Returns
+    -------
+    Figure
+        Lines ``X, Y, Z`` (mm) in panel 1; line direction and dashed full rotation (deg) in
+        panel 2 (gid = CSV column of :func:`bvs_theory.experiments.fig12_pose_errors.data`).
+    """
+    d = _fig12.data(result)
+    fig, (ax_p, ax_o) = _panels(axes, 2, (7.0, 6.0))
+    for col in _fig12.POSITION_COLUMNS:
+        _line(ax_p, d["t_s"], d[col], col, label=f"{col[0]} - {col[0]}*")
+    _line(ax_o, d["t_s"], d["line_direction_err_deg"], "line_direction_err_deg",
+          label="line direction p1p2 (servoed)")
+    _line(ax_o, d["t_s"], d["rotation_err_deg"], "rotation_err_deg", ls="--",
+          label="full rotation (incl. unobserved rotation about the line)")
+    _band(ax_p, 1.0, "mm")
+    _band(ax_o, 1.0, "deg")
+    ax_p.set_ylabel("position error (mm)")
+    ax_o.set_ylabel("orientation error (deg)")
+    ax_o.set_xlabel("time (s)")
+    for ax in (ax_p, ax_o):
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    ax_p.set_title(f"Fig. {_fig12.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
+                   f"pose errors (on rotation matrices)\n{_status(result)}", fontsize="medium")
+    return fig
+
+
+def _draw_paths(ax: Any, d: Mapping[str, np.ndarray], results: Mapping[str, SimResult], cameras: bool) -> None:
+    def line3(prefix: str, **kw: Any) -> None:
+        (line,) = ax.plot(d[f"{prefix}_X_mm"], d[f"{prefix}_Y_mm"], d[f"{prefix}_Z_mm"], **kw)
+        line.set_gid(f"{prefix}_X_mm")
+
+    for name, r in results.items():
+        line3(name, color=METHOD_COLORS.get(name), lw=2.0 if name == "dp" else 1.2, label=method_label(name, r))
+    line3("start", ls="", marker="o", color="k", label="start")
+    line3("goal", ls="", marker="*", ms=12, color="gold", mec="k", label="goal")
+    if cameras:
+        for c in (1, 2):
+            color = "tab:purple" if c == 1 else "tab:orange"
+            line3(f"camera{c}", ls="", marker="s", color=color, label=f"camera {c} (optical centre)")
+            line3(f"camera{c}_frustum", color=color, lw=0.8)
+            ax.text(d[f"camera{c}_X_mm"][0], d[f"camera{c}_Y_mm"][0], d[f"camera{c}_Z_mm"][0], f"  camera {c}",
+                    color=color, fontsize="small")
+    ax.set_xlabel("X (mm)")
+    ax.set_ylabel("Y (mm)")
+    ax.set_zlabel("Z (mm)")
+    ax.set_aspect("equal")
+    ax.legend(loc="upper left", fontsize="x-small")
+
+
+def plot_path_3d(results: Mapping[str, SimResult], rig: Rig, ax: Axes | None = None, *, figure: int = 13,
+                 scenario: str = "simulation", cameras: bool = True) -> Figure:
+    """Paper Figs. 13 and 20: 3-D path of the tool point, start, goal and both cameras (mm).
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Runs keyed by method name (one for Fig. 13, several for Fig. 20).
+    rig : Rig
+        The cameras the runs used (optical centre and viewing frustum are drawn).
+    ax : Axes3D, optional
+        A 3-D axes (``projection="3d"``) to draw everything into. If None, a new figure with
+        two 3-D panels: the whole scene with the cameras, and a close-up of the paths.
+    figure : int
+        Paper figure number for the title.
+    scenario : str
+        ``"simulation"`` or ``"experiment"``, for the title.
+    cameras : bool
+        Draw the cameras in ``ax``.
+
+    Returns
+    -------
+    Figure
+        3-D lines, each with gid = CSV column of its X values in
+        :func:`bvs_theory.experiments.fig13_path_3d.path_data`: one path per run, start, goal,
+        and (with ``cameras``) per camera its centre and frustum.
+    """
+    d = _fig13.path_data(results, rig)
+    what = "tool-point path" if len(results) == 1 else "KP vs DP tool-point paths"
+    if ax is None:
+        fig = Figure(figsize=(13.0, 6.5), layout="constrained")
+        ax = fig.add_subplot(1, 2, 1, projection="3d")
+        zoom = fig.add_subplot(1, 2, 2, projection="3d")
+        _draw_paths(zoom, d, results, cameras=False)
+        zoom.set_title("close-up of the path", fontsize="medium")
+        fig.suptitle(f"Fig. {figure} ({scenario}): {what}, world frame")
+        _draw_paths(ax, d, results, cameras=cameras)
+        ax.set_title("scene with both cameras", fontsize="medium")
+        return fig
+    _draw_paths(ax, d, results, cameras=cameras)
+    ax.set_title(f"Fig. {figure} ({scenario}): {what}", fontsize="medium")
+    return ax.figure
+
+
+def plot_compare_errors(results: Mapping[str, SimResult], which: str, ax: Axes | None = None, *,
+                        figure: int | None = None) -> Figure:
+    """Paper Figs. 15-18 (one panel): one feature's error vs time for several methods.
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Runs keyed by method name (``dp``, ``kp-kalman``, ...).
+    which : str
+        Feature: ``u1, v1, th1, u2, v2, th2`` (true features ``s - s*``, angles wrapped).
+    ax : Axes, optional
+        A new figure if None.
+    figure : int, optional
+        Paper figure number for the title (inferred from ``which`` if None).
+
+    Returns
+    -------
+    Figure
+        One line per run, gid ``<method>_<which>_err_<unit>`` (the CSV column of
+        :func:`bvs_theory.experiments.fig15_18_compare_features.compare_data`).
+    """
+    d = _fig15.compare_data(results, which)
+    column = _fig15.feature_column(which)
+    unit = column.rsplit("_", 1)[1]
+    if figure is None:
+        figure = next(f for f, feats in _fig15.FIGURES.items() if which in feats)
+    if ax is None:
+        fig = Figure(figsize=(7.0, 3.4), layout="constrained")
+        ax = fig.add_subplot()
+    fig = ax.figure
+    for method, r in results.items():
+        _line(ax, d[f"{method}_t_s"], d[f"{method}_{column}"], f"{method}_{column}",
+              color=METHOD_COLORS.get(method), lw=2.0 if method == "dp" else 1.2, label=method_label(method, r))
+    _band(ax, 1.0, unit)
+    cam = which[-1]
+    kind = "angle" if which.startswith("th") else "point"
+    ax.set_ylabel(f"{which} - {which}* ({_UNITS[unit]})")
+    ax.set_xlabel("time (s)")
+    ax.set_title(f"Fig. {figure} (experiment): {kind} error {which} in camera {cam}", fontsize="medium")
+    ax.legend(loc="best", fontsize="small")
+    ax.grid(True, alpha=0.3)
+    return fig
+
+
+def plot_compare_features(results: Mapping[str, SimResult], features: Sequence[str],
+                          axes: Sequence[Axes] | None = None, *, figure: int | None = None) -> Figure:
+    """Paper Figs. 15-18: :func:`plot_compare_errors` of each feature, one panel each.
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Runs keyed by method name.
+    features : sequence of str
+        E.g. ``("u1", "v1")`` (Fig. 15) or ``("th2",)`` (Fig. 18).
+    axes : sequence of Axes, optional
+        One per feature; a new figure if None.
+    figure : int, optional
+        Paper figure number for the titles (inferred from the first feature if None).
+    """
+    features = tuple(features)
+    if figure is None:
+        figure = next(f for f, feats in _fig15.FIGURES.items() if features[0] in feats)
+    fig, panels = _panels(axes, len(features), (7.0, 2.8 * len(features) + 0.6))
+    for ax, feature in zip(panels, features, strict=True):
+        plot_compare_errors(results, feature, ax=ax, figure=figure)
+        if ax is not panels[-1]:
+            ax.set_xlabel("")
+    cams = sorted({f[-1] for f in features})
+    kind = "angle" if all(f.startswith("th") for f in features) else "point"
+    fig.suptitle(f"Fig. {figure} (experiment): KP vs DP, {kind} errors in camera {', '.join(cams)}")
+    return fig
+
+
+def plot_compare_pose(results: Mapping[str, SimResult], axes: Sequence[Axes] | None = None) -> Figure:
+    """Paper Fig. 19: position-error norm (mm) and line-direction error (deg) vs time, per method.
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Runs keyed by method name.
+    axes : pair of Axes, optional
+        (position panel, direction panel); a new figure if None.
+
+    Returns
+    -------
+    Figure
+        One line per run and panel, gid = CSV column of
+        :func:`bvs_theory.experiments.fig19_compare_pose.data`.
+    """
+    d = _fig19.data(results)
+    fig, panels = _panels(axes, 2, (7.0, 6.0))
+    for ax, col in zip(panels, _fig19.COLUMNS, strict=True):
+        for method, r in results.items():
+            _line(ax, d[f"{method}_t_s"], d[f"{method}_{col}"], f"{method}_{col}", color=METHOD_COLORS.get(method),
+                  lw=2.0 if method == "dp" else 1.2, label=method_label(method, r))
+        _band(ax, 1.0, "mm" if col.endswith("mm") else "deg")
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    panels[0].set_ylabel("|position error| (mm)")
+    panels[1].set_ylabel("line-direction error (deg)")
+    panels[1].set_xlabel("time (s)")
+    panels[0].set_title(f"Fig. {_fig19.FIGURE} (experiment): KP vs DP pose errors", fontsize="medium")
+    return fig

@@ -1,0 +1,94 @@
+"""Paper Fig. 19: KP vs DP pose errors vs time in the comparison experiment.
+
+Runs ``exp_<method>`` for DP (the paper's method), ``kp-kalman`` (the paper's KP, ref. 9),
+``kp-broyden`` and ``kp-oracle``. Two panels: the norm of the tool point's position error
+(mm) and the line-direction error (deg, the orientation the cameras see), both computed by
+the :class:`~bvs_theory.results.SimResult` methods (rotation matrices, never Euler
+differences). The full rotation error, which includes the unobservable rotation about the
+line, is in Fig. 12's data and in the accuracy table.
+
+Run alone: ``python -m bvs_theory.experiments.fig19_compare_pose --out results/``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..results import SimResult
+from .fig12_pose_errors import pose_error_columns
+from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_csv
+
+if TYPE_CHECKING:
+    from ..plots import Figure
+
+__all__ = ["FIGURE", "STEM", "SCENARIO", "COLUMNS", "data", "plot", "main"]
+
+#: The paper's figure number.
+FIGURE = 19
+#: File stem of the PNG and CSV.
+STEM = "fig19_compare_pose_errors"
+#: The scenario of the comparison.
+SCENARIO = "exp"
+#: Per-run columns, one panel each: position-error norm (mm), line-direction error (deg).
+COLUMNS = ("position_err_norm_mm", "line_direction_err_deg")
+
+
+def data(results: Mapping[str, SimResult]) -> dict[str, NDArray[np.float64]]:
+    """The numbers of Fig. 19.
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Runs keyed by method name.
+
+    Returns
+    -------
+    dict of str to ndarray
+        ``<method>_t_s``, ``<method>_position_err_norm_mm``, ``<method>_line_direction_err_deg``
+        per run (lengths differ: runs stop at convergence).
+    """
+    out: dict[str, NDArray[np.float64]] = {}
+    for method, r in results.items():
+        cols = pose_error_columns(r)
+        out[f"{method}_t_s"] = cols["t_s"]
+        for c in COLUMNS:
+            out[f"{method}_{c}"] = cols[c]
+    return out
+
+
+def plot(results: Mapping[str, SimResult], axes: Sequence[Any] | None = None) -> Figure:
+    """Draw Fig. 19 (see :func:`bvs_theory.plots.plot_compare_pose`)."""
+    from .. import plots
+
+    return plots.plot_compare_pose(results, axes=axes)
+
+
+def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+    """Write ``fig19_compare_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths.
+
+    Parameters
+    ----------
+    out_dir : Path
+    cache : RunCache, optional
+        Shared runs; a new one saving into ``out_dir`` if None.
+    quick : bool
+        Shorter runs (only used when ``cache`` is None).
+    """
+    from .. import plots
+
+    out_dir = Path(out_dir)
+    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+    results = scenario_results(cache, SCENARIO, METHOD_ORDER)
+    csv_path = write_csv(out_dir / f"{STEM}.csv", data(results))
+    png_path = plots.save_figure(plot(results), out_dir / f"{STEM}.png")
+    return [png_path, csv_path]
+
+
+if __name__ == "__main__":
+    sys.exit(figure_cli(main, __doc__.splitlines()[0]))

@@ -1,0 +1,91 @@
+"""Paper Fig. 20: KP vs DP 3-D paths of the tool point in the comparison experiment.
+
+Runs ``exp_<method>`` for DP (the paper's method), ``kp-kalman`` (the paper's KP, ref. 9),
+``kp-broyden`` and ``kp-oracle``, drawn in world coordinates (mm) with the common start,
+the goal and both cameras (optical centre and viewing frustum, see
+:func:`bvs_theory.experiments.fig13_path_3d.camera_frustum_mm`).
+
+Run alone: ``python -m bvs_theory.experiments.fig20_compare_paths --out results/``.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..camera import Rig
+from ..results import SimResult
+from .fig13_path_3d import path_data
+from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_csv
+
+if TYPE_CHECKING:
+    from ..plots import Figure
+
+__all__ = ["FIGURE", "STEM", "SCENARIO", "data", "plot", "path_lengths_mm", "main"]
+
+#: The paper's figure number.
+FIGURE = 20
+#: File stem of the PNG and CSV.
+STEM = "fig20_compare_paths_3d"
+#: The scenario of the comparison.
+SCENARIO = "exp"
+
+
+def data(results: Mapping[str, SimResult], rig: Rig) -> dict[str, NDArray[np.float64]]:
+    """The numbers of Fig. 20: :func:`~bvs_theory.experiments.fig13_path_3d.path_data` of all runs (mm).
+
+    Parameters
+    ----------
+    results : mapping of str to SimResult
+        Runs keyed by method name.
+    rig : Rig
+        The cameras of the experiment scenario.
+    """
+    return path_data(results, rig)
+
+
+def path_lengths_mm(results: Mapping[str, SimResult]) -> dict[str, float]:
+    """Length of each run's tool-point path, mm (a straight line from start to goal is the shortest)."""
+    out = {}
+    for method, r in results.items():
+        xyz = np.asarray(r.pose_mm_deg, float).reshape(-1, 6)[:, :3]
+        out[method] = float(np.sum(np.linalg.norm(np.diff(xyz, axis=0), axis=1))) if len(xyz) > 1 else 0.0
+    return out
+
+
+def plot(results: Mapping[str, SimResult], rig: Rig, ax: Any = None) -> Figure:
+    """Draw Fig. 20 (see :func:`bvs_theory.plots.plot_path_3d`)."""
+    from .. import plots
+
+    return plots.plot_path_3d(results, rig, ax=ax, figure=FIGURE, scenario="experiment")
+
+
+def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+    """Write ``fig20_compare_paths_3d.png`` and ``.csv`` into ``out_dir``; return the paths.
+
+    Parameters
+    ----------
+    out_dir : Path
+    cache : RunCache, optional
+        Shared runs; a new one saving into ``out_dir`` if None.
+    quick : bool
+        Shorter runs (only used when ``cache`` is None).
+    """
+    from .. import plots
+
+    out_dir = Path(out_dir)
+    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+    results = scenario_results(cache, SCENARIO, METHOD_ORDER)
+    rig = cache.config(SCENARIO).rig()
+    csv_path = write_csv(out_dir / f"{STEM}.csv", data(results, rig))
+    png_path = plots.save_figure(plot(results, rig), out_dir / f"{STEM}.png")
+    return [png_path, csv_path]
+
+
+if __name__ == "__main__":
+    sys.exit(figure_cli(main, __doc__.splitlines()[0]))

@@ -1,0 +1,204 @@
+"""The closed-loop runs behind the paper's figures and table, a cache, and CSV I/O.
+
+Every figure module asks a :class:`RunCache` for the runs it needs by name (see
+:data:`RUNS`); the cache simulates each run once, saves it with
+:meth:`bvs_theory.results.SimResult.save` under ``out_dir/runs/<name>`` (so every figure's
+data can be traced back to the run and its configuration) and hands the same
+:class:`~bvs_theory.results.SimResult` to every later caller. ``reproduce`` shares one
+cache between all figures, so no simulation runs twice.
+
+Run names are ``<scenario>_<method>`` (Cartesian level) or ``<scenario>_<method>_torque``:
+scenario ``sim`` is ``paper_sim.toml`` (the paper's simulation, Figs. 11-13) and ``exp``
+is ``paper_exp.toml`` (the comparison experiment, Figs. 15-20: 30 Hz, one frame of
+latency, 0.3 px noise). Torque-level runs use a 1 kHz control rate.
+
+CSV files written by :func:`write_csv` have one header row whose names carry the unit
+(``t_s``, ``u1_px``, ``th1_deg``, the project's ``x_mm`` habit), columns of unequal length
+padded with ``nan``, and every number written with :func:`repr` (shortest exact round trip),
+so the file holds exactly the numbers the figure plots.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from ..closedloop import simulate
+from ..config import Config, load_config
+from ..results import SimResult
+from . import CONFIGS
+
+__all__ = [
+    "SCENARIOS",
+    "METHOD_ORDER",
+    "QUICK_DURATION_S",
+    "TORQUE_RATE_HZ",
+    "RunSpec",
+    "RUNS",
+    "RunCache",
+    "scenario_results",
+    "write_csv",
+    "read_csv",
+    "figure_cli",
+]
+
+#: Scenario name -> shipped configuration file.
+SCENARIOS: dict[str, Path] = {"sim": CONFIGS / "paper_sim.toml", "exp": CONFIGS / "paper_exp.toml"}
+#: Order of the methods in comparison figures and the table (DP, the paper's method, first).
+METHOD_ORDER = ("dp", "kp-kalman", "kp-broyden", "kp-oracle")
+#: Simulated duration of every run in ``quick`` mode (tests), s.
+QUICK_DURATION_S = 2.0
+#: Control rate of the torque-level runs, Hz.
+TORQUE_RATE_HZ = 1000.0
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One closed-loop run: scenario, method and level."""
+
+    scenario: str
+    method: str
+    level: str = "cartesian"
+
+    @property
+    def name(self) -> str:
+        """``<scenario>_<method>`` plus ``_torque`` at the torque level."""
+        return f"{self.scenario}_{self.method}" + ("_torque" if self.level == "torque" else "")
+
+
+#: Every run of ``reproduce``, by name: the four methods on both scenarios at the Cartesian
+#: level, and DP at the torque level (1 kHz) on both.
+RUNS: dict[str, RunSpec] = {
+    spec.name: spec
+    for spec in [
+        *(RunSpec("sim", m) for m in METHOD_ORDER),
+        RunSpec("sim", "dp", "torque"),
+        *(RunSpec("exp", m) for m in METHOD_ORDER),
+        RunSpec("exp", "dp", "torque"),
+    ]
+}
+
+
+class RunCache:
+    """Simulate each named run at most once; optionally save it under ``out_dir/runs``.
+
+    Parameters
+    ----------
+    out_dir : Path, optional
+        Where to save the runs (``out_dir/runs/<name>.npz`` + ``.json``); nothing is saved if None.
+    quick : bool
+        Cap every run's simulated duration at :data:`QUICK_DURATION_S` (for tests).
+    """
+
+    def __init__(self, out_dir: Path | None = None, *, quick: bool = False) -> None:
+        self.out_dir = None if out_dir is None else Path(out_dir)
+        self.quick = quick
+        self._results: dict[str, SimResult] = {}
+        self._configs: dict[str, Config] = {}
+        #: Files written by :meth:`get`, in order.
+        self.saved: list[Path] = []
+
+    def config(self, scenario: str) -> Config:
+        """The scenario's configuration (duration capped in quick mode)."""
+        if scenario not in self._configs:
+            if scenario not in SCENARIOS:
+                raise KeyError(f"unknown scenario {scenario!r}; known: {', '.join(SCENARIOS)}")
+            cfg = load_config(SCENARIOS[scenario])
+            if self.quick and cfg.scenario is not None:
+                duration = min(cfg.scenario.duration_s, QUICK_DURATION_S)
+                raw = {**cfg.raw, "scenario": {**cfg.raw.get("scenario", {}), "duration_s": duration}}
+                cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=duration),
+                                          raw=raw)
+            self._configs[scenario] = cfg
+        return self._configs[scenario]
+
+    def __contains__(self, name: object) -> bool:
+        return name in self._results
+
+    def get(self, name: str) -> SimResult:
+        """The run ``name`` (a key of :data:`RUNS`), simulated on first request."""
+        if name in self._results:
+            return self._results[name]
+        if name not in RUNS:
+            raise KeyError(f"unknown run {name!r}; known: {', '.join(RUNS)}")
+        spec = RUNS[name]
+        cfg = self.config(spec.scenario)
+        if spec.level == "torque":
+            cfg = cfg.with_controller(rate_hz=TORQUE_RATE_HZ)
+        result = simulate(cfg, method=spec.method, level=spec.level)
+        result = result.replace(metadata={**result.metadata, "run_name": name, "quick": self.quick})
+        if self.out_dir is not None:
+            self.saved.extend(result.save(self.out_dir / "runs" / name))
+        self._results[name] = result
+        return result
+
+    def results(self) -> dict[str, SimResult]:
+        """Every run simulated so far, by name."""
+        return dict(self._results)
+
+
+def scenario_results(cache: RunCache, scenario: str, methods: Iterable[str] = METHOD_ORDER,
+                     level: str = "cartesian") -> dict[str, SimResult]:
+    """The runs of one scenario and level, keyed by method (in the order given)."""
+    return {m: cache.get(RunSpec(scenario, m, level).name) for m in methods}
+
+
+def _cell(x: float) -> str:
+    return repr(float(x)) if np.isfinite(x) else "nan"
+
+
+def write_csv(path: Path, columns: Mapping[str, ArrayLike]) -> Path:
+    """Write named 1-D columns (unequal lengths padded with ``nan``) to ``path``.
+
+    Parameters
+    ----------
+    path : Path
+        Output file; parent directories are created.
+    columns : mapping of str to array_like
+        Header name (with unit, e.g. ``"t_s"``) -> 1-D values (scalars count as length 1).
+
+    Returns
+    -------
+    Path
+        ``path``.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in columns.items()}
+    for k, a in arrays.items():
+        if a.ndim != 1:
+            raise ValueError(f"column {k!r} must be 1-D, got shape {a.shape}")
+    n = max((a.size for a in arrays.values()), default=0)
+    with path.open("w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(arrays)
+        for i in range(n):
+            writer.writerow([_cell(a[i]) if i < a.size else "nan" for a in arrays.values()])
+    return path
+
+
+def read_csv(path: Path) -> dict[str, NDArray[np.float64]]:
+    """Read a file written by :func:`write_csv`: header name -> column (padding kept as NaN)."""
+    with Path(path).open(newline="") as fh:
+        rows = list(csv.reader(fh))
+    header, body = rows[0], rows[1:]
+    return {name: np.array([float(r[j]) for r in body]) for j, name in enumerate(header)}
+
+
+def figure_cli(main: Callable[..., Sequence[Path]], description: str, argv: Sequence[str] | None = None) -> int:
+    """Command line of a figure module: ``python -m bvs_theory.experiments.<module> --out DIR [--quick]``."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("--out", type=Path, default=Path("results"), help="output directory (default: results)")
+    parser.add_argument("--quick", action="store_true", help=f"cap runs at {QUICK_DURATION_S} s simulated")
+    args = parser.parse_args(argv)
+    paths = main(args.out, quick=args.quick)
+    for p in paths:
+        print(p)
+    return 0
