@@ -148,6 +148,33 @@ def _run_robot(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- bvs prove -------------------------------------------------------------------------------
+
+def _add_prove(p: argparse.ArgumentParser) -> None:
+    p.add_argument("ids", nargs="*", metavar="ID", help="proofs to run (P1 P2 P3 P4 lyapunov pairing; default all)")
+    p.add_argument("--json", action="store_true", help="print a JSON list of {id, claim, verdict, condition, delta}")
+    p.add_argument("--out", metavar="DIR", help="write a Markdown + LaTeX report of each derivation into DIR")
+
+
+def _run_prove(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from .prover import format_table, results_to_json, run_proofs, write_report
+
+    try:
+        results = run_proofs(args.ids or None, progress=not args.json)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    if args.json:
+        print_json(results_to_json(results))
+    else:
+        print(format_table(results))
+    if args.out:
+        paths = write_report(results, Path(args.out))
+        print(f"report: {paths[0]}", file=sys.stderr if args.json else sys.stdout)
+    return 0
+
+
 # --- bvs reproduce ---------------------------------------------------------------------------
 
 def _add_reproduce(p: argparse.ArgumentParser) -> None:
@@ -174,6 +201,7 @@ def _commands() -> list[Command]:
     return [
         ("features", "features s = (u1, v1, th1, u2, v2, th2) of one tool pose", _add_features, _run_features),
         ("simulate", "servo the simulated arm from the two cameras (DP or KP)", _add_simulate, _run_simulate),
+        ("prove", "SymPy proofs of Properties 1-4, the Lyapunov step and the pairing", _add_prove, _run_prove),
         ("robot", "robot models: export a URDF", _add_robot, _run_robot),
         ("reproduce", "run the paper's simulation and comparison; write figures, CSVs, table", _add_reproduce,
          _run_reproduce),

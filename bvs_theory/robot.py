@@ -16,14 +16,18 @@ Models
 Frames: world W (z up, gravity (0, 0, -9.81) m/s^2). Every :class:`Robot` has a frame
 ``"flange"`` and a frame ``"tool"`` = flange * tool offset, whose origin is the visual
 feature point p1 and whose z axis is the tool's approach axis (p2 lies on it). Default tool
-offset: none (tool point = flange = Puma wrist centre, see ``tests/test_robot.py`` for the
-reachability of the paper's poses). Units are SI throughout.
+offset: none, the tool point is the flange (= the Puma's wrist centre). With it and ``d1 = 0``
+all four poses of the paper (THEORY section 8) are reachable inside the joint limits (so they
+stay with a tool offset of up to 0.2 m along the approach axis; 0.3 m is not). Units are SI.
+
+``Robot.data`` is Pinocchio's mutable scratch space: every method overwrites it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
 
 import numpy as np
 import pinocchio as pin
@@ -126,6 +130,8 @@ class Robot:
     ``lower`` / ``upper`` (nq,) bound the configuration coordinates (rad or m), +-inf for
     unbounded ones (continuous joints). ``friction`` (None = off) is added by
     :meth:`forward_dynamics`, :meth:`inverse_dynamics` and the simulator, nowhere else.
+    ``wrist_flip`` = DOF indices (i4, i5, i6) of a roll-pitch-roll wrist for which
+    ``(q4 + pi, -q5, q6 + pi)`` gives the same tool pose (Puma: (3, 4, 5)), used by the IK.
     """
 
     name: str
@@ -137,6 +143,7 @@ class Robot:
     upper: Array
     named_poses: Mapping[str, Array]
     friction: Friction | None = None
+    wrist_flip: tuple[int, int, int] | None = None
 
     @property
     def nq(self) -> int:
@@ -345,7 +352,7 @@ def load_robot(name: str, *, armature: bool | ArrayLike = True,
                       np.array([abs(L.G) * L.Tc[1] for L in PUMA560_DH]))
     else:
         model, flange = _load_erd(name, base)
-        named = {k: np.array(v) for k, v in model.referenceConfigurations}
+        named = {e.key(): np.array(e.data(), dtype=float) for e in model.referenceConfigurations}
         fr = Friction(model.damping.copy(), model.friction.copy(), -model.friction.copy())
     if armature is False:
         model.armature = np.zeros(model.nv)
@@ -360,8 +367,12 @@ def load_robot(name: str, *, armature: bool | ArrayLike = True,
             lower[jm.idx_q:jm.idx_q + jm.nq], upper[jm.idx_q:jm.idx_q + jm.nq] = -np.inf, np.inf
     lower[np.abs(lower) > 1e10], upper[np.abs(upper) > 1e10] = -np.inf, np.inf
     named.setdefault("neutral", pin.neutral(model))
+    for a in (lower, upper, *named.values()):
+        a.flags.writeable = False  # a frozen Robot: limits and named poses are read-only
     fric = friction if isinstance(friction, Friction) else (fr if friction else None)
-    return Robot(name.lower(), model, model.createData(), tool, flange, lower, upper, named, fric)
+    flip = (3, 4, 5) if name.lower() == "puma560" else None
+    return Robot(name.lower(), model, model.createData(), tool, flange, lower, upper, MappingProxyType(named),
+                 fric, flip)
 
 
 # --- inverse kinematics -----------------------------------------------------------------
@@ -382,10 +393,27 @@ class IKError(ValueError):
 Residual = Callable[[Array], tuple[Array, Array, float, float]]
 
 
+def _dof_bounds(robot: Robot) -> tuple[NDArray[np.intp], Array, Array]:
+    """Index into q of each DOF and its bounds (nv,), +-inf for continuous joints."""
+    iq = np.zeros(robot.nv, dtype=np.intp)
+    lo, hi = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
+    for jm in robot.model.joints[1:]:
+        iq[jm.idx_v:jm.idx_v + jm.nv] = jm.idx_q + np.arange(jm.nv)
+        if jm.nq == jm.nv:
+            lo[jm.idx_v:jm.idx_v + jm.nv] = robot.lower[jm.idx_q:jm.idx_q + jm.nq]
+            hi[jm.idx_v:jm.idx_v + jm.nv] = robot.upper[jm.idx_q:jm.idx_q + jm.nq]
+    return iq, lo, hi
+
+
 def _levenberg_marquardt(robot: Robot, q: Array, residual: Residual, clamp: bool, max_iter: int,
                          tol_m: float, tol_rad: float) -> tuple[Array, float, float, int, bool]:
-    """Damped least squares with Sugihara's (2011) damping E + 1e-9, steps <= 0.5 rad."""
+    """Damped least squares with Sugihara's (2011) damping E + 1e-9, steps <= 0.5 rad.
+
+    With ``clamp``, configurations are projected on the limits and joints held at a bound
+    by the step are frozen (active set).
+    """
     best, stall = np.inf, 0
+    iq, lo, hi = _dof_bounds(robot)
     pe = ae = np.inf
     for it in range(max_iter):
         r, J, pe, ae = residual(q)
@@ -396,7 +424,17 @@ def _levenberg_marquardt(robot: Robot, q: Array, residual: Residual, clamp: bool
         best = min(best, E)
         if stall > 15:
             return q, pe, ae, it, False
-        dv = -np.linalg.solve(J.T @ J + (E + 1e-9) * np.eye(robot.nv), J.T @ r)
+        damp = (E + 1e-9) * np.eye(robot.nv)
+        dv = -np.linalg.solve(J.T @ J + damp, J.T @ r)
+        if clamp:  # active set: freeze joints at a bound that the step pushes outwards
+            free = np.ones(robot.nv, dtype=bool)
+            for _ in range(robot.nv):
+                push = free & (((q[iq] <= lo) & (dv < 0)) | ((q[iq] >= hi) & (dv > 0)))
+                if not push.any():
+                    break
+                free &= ~push
+                Jf = J * free
+                dv = -np.linalg.solve(Jf.T @ Jf + damp, Jf.T @ r) * free
         n = np.linalg.norm(dv)
         q = pin.integrate(robot.model, q, dv * min(1.0, 0.5 / n) if n > 0 else dv)
         if clamp:
@@ -404,32 +442,55 @@ def _levenberg_marquardt(robot: Robot, q: Array, residual: Residual, clamp: bool
     return q, pe, ae, max_iter, False
 
 
-def _wrap_into_limits(robot: Robot, q: Array) -> Array | None:
-    """Shift revolute angles by multiples of 2 pi into the limits; None if impossible."""
+def _wrap_into_limits(robot: Robot, q: Array, tol: float = 1e-10) -> Array | None:
+    """Shift revolute angles by multiples of 2 pi into the limits (+-tol, then clipped)."""
     q = q.copy()
     for jm in robot.model.joints[1:]:
         i = jm.idx_q
-        if jm.shortname() in _REVOLUTE and np.isfinite(robot.lower[i]):
-            q[i] = robot.lower[i] + np.mod(q[i] - robot.lower[i], 2 * np.pi)
+        if jm.shortname() in _REVOLUTE and np.isfinite(robot.lower[i]) and np.isfinite(robot.upper[i]):
+            for k in (0, -1, 1, -2, 2):
+                if robot.lower[i] - tol <= q[i] + 2 * np.pi * k <= robot.upper[i] + tol:
+                    q[i] += 2 * np.pi * k
+                    break
+    q = np.where(np.abs(q - np.clip(q, robot.lower, robot.upper)) <= tol,
+                 np.clip(q, robot.lower, robot.upper), q)
     return q if robot.within_limits(q) else None
+
+
+def _equivalents(robot: Robot, q: Array) -> list[Array]:
+    """``q`` and, for a roll-pitch-roll wrist, its flipped twin (same tool pose)."""
+    if robot.wrist_flip is None:
+        return [q]
+    i4, i5, i6 = robot.wrist_flip
+    flipped = q.copy()
+    flipped[[i4, i5, i6]] = q[i4] + np.pi, -q[i5], q[i6] + np.pi
+    return [q, flipped]
 
 
 def _solve(robot: Robot, residual: Residual, q0: ArrayLike | None, restarts: int, seed: int,
            max_iter: int, tol_m: float, tol_rad: float) -> Array:
     rng = np.random.default_rng(seed)
-    starts = ([] if q0 is None else [_f(q0)]) + list(robot.named_poses.values())
+    starts: list[Array] = []
+    for q in ([] if q0 is None else [_f(q0)]) + list(robot.named_poses.values()):
+        if not any(np.array_equal(q, s) for s in starts):
+            starts.append(q)
     starts += [robot.random_configuration(rng) for _ in range(max(0, restarts - len(starts)))]
     starts = starts[:max(restarts, 1)]
     total, best, outside = 0, (np.inf, np.inf, starts[0]), None
     for clamp in (False, True):
+        if clamp and outside is None:  # no start reached the pose even ignoring the limits
+            break
         for start in starts:
             q, pe, ae, it, ok = _levenberg_marquardt(robot, start, residual, clamp, max_iter,
                                                      tol_m, tol_rad)
             total += it
             if ok:
-                wrapped = _wrap_into_limits(robot, q)
-                if wrapped is not None:
-                    return wrapped
+                for cand in _equivalents(robot, q):
+                    wrapped = _wrap_into_limits(robot, cand)
+                    if wrapped is not None:
+                        _, _, pe, ae = residual(wrapped)
+                        if pe <= 10 * tol_m and ae <= 10 * tol_rad:
+                            return wrapped
                 outside = q
             elif pe + ae < best[0] + best[1]:
                 best = (pe, ae, q)
@@ -441,18 +502,20 @@ def _solve(robot: Robot, residual: Residual, q0: ArrayLike | None, restarts: int
                       q_best=outside)
     pe, ae, q = best
     raise IKError(f"unreachable pose: residual {pe * 1e3:.4g} mm / {np.rad2deg(ae):.4g} deg after "
-                  f"{total} iterations ({len(starts)} starts, with and without joint limits)",
+                  f"{total} iterations ({len(starts)} starts, joint limits ignored)",
                   reason="unreachable", residual_m=pe, residual_rad=ae, iterations=total, q_best=q)
 
 
 def inverse_kinematics(robot: Robot, p_m: ArrayLike, R: ArrayLike, q0: ArrayLike | None = None, *,
-                       restarts: int = 12, seed: int = 0, max_iter: int = 100, tol_m: float = 1e-9,
+                       restarts: int = 24, seed: int = 0, max_iter: int = 100, tol_m: float = 1e-9,
                        tol_rad: float = 1e-9) -> Array:
     """Configuration (nq,) inside the joint limits whose tool frame has pose (p_m, R).
 
     Levenberg-Marquardt on the 6-D error ``log6(oMtool^-1 oMdes)`` (local twist), from ``q0``,
-    then the named poses, then seeded random configurations (``restarts`` starts in all);
-    revolute angles are shifted by 2 pi into the limits, then a pass clamped to the limits.
+    then the named poses, then seeded random configurations (``restarts`` starts in all),
+    first ignoring the joint limits (solutions are then shifted by 2 pi, and wrist-flipped if
+    ``robot.wrist_flip``, into the limits), then, if every solution found lay outside the
+    limits, a second pass with an active-set projection on the limits.
 
     Parameters
     ----------
@@ -464,12 +527,16 @@ def inverse_kinematics(robot: Robot, p_m: ArrayLike, R: ArrayLike, q0: ArrayLike
         ``reason="unreachable"`` with the best residual (mm / deg), or ``"joint_limit"`` when
         the pose is reached only outside the limits.
     """
-    oMdes = pin.SE3(np.asarray(R, dtype=float), _f(p_m))
+    R = np.asarray(R, dtype=float)
+    if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-8) or np.linalg.det(R) < 0:
+        raise ValueError("R must be a 3 x 3 rotation matrix")
+    oMdes = pin.SE3(R, _f(p_m))
     model, data, fid = robot.model, robot.data, robot.tool_frame_id
 
     def residual(q: Array) -> tuple[Array, Array, float, float]:
-        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL)  # also runs FK
+        pin.computeJointJacobians(model, data, q)  # FK + joint Jacobians into data
         oMf = pin.updateFramePlacement(model, data, fid)
+        J = pin.getFrameJacobian(model, data, fid, pin.LOCAL)
         iMd = oMf.actInv(oMdes)
         r = pin.log6(iMd).vector
         return (r, -pin.Jlog6(iMd.inverse()) @ J, float(np.linalg.norm(oMf.translation - oMdes.translation)),
@@ -479,7 +546,7 @@ def inverse_kinematics(robot: Robot, p_m: ArrayLike, R: ArrayLike, q0: ArrayLike
 
 
 def inverse_kinematics5(robot: Robot, p_m: ArrayLike, axis_w: ArrayLike, q0: ArrayLike | None = None, *,
-                        axis_tool: ArrayLike = (0.0, 0.0, 1.0), restarts: int = 12, seed: int = 0,
+                        axis_tool: ArrayLike = (0.0, 0.0, 1.0), restarts: int = 24, seed: int = 0,
                         max_iter: int = 100, tol_m: float = 1e-9, tol_rad: float = 1e-9) -> Array:
     """5-DOF IK: tool point at ``p_m`` (3,) m and tool axis ``axis_tool`` along ``axis_w`` (3,).
 
@@ -492,8 +559,9 @@ def inverse_kinematics5(robot: Robot, p_m: ArrayLike, axis_w: ArrayLike, q0: Arr
     model, data, fid = robot.model, robot.data, robot.tool_frame_id
 
     def residual(q: Array) -> tuple[Array, Array, float, float]:
-        J = pin.computeFrameJacobian(model, data, q, fid, pin.LOCAL_WORLD_ALIGNED)
+        pin.computeJointJacobians(model, data, q)
         oMf = pin.updateFramePlacement(model, data, fid)
+        J = pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED)
         p, a = oMf.translation, oMf.rotation @ a_tool
         Jr = np.vstack([J[:3], -skew(a) @ J[3:]])
         return (np.concatenate([p - p_des, a - a_des]), Jr, float(np.linalg.norm(p - p_des)),
@@ -506,10 +574,13 @@ def inverse_kinematics5(robot: Robot, p_m: ArrayLike, axis_w: ArrayLike, q0: Arr
 _URDF_AXES = {"X": "1 0 0", "Y": "0 1 0", "Z": "0 0 1"}
 
 
+def _num(*xs: float) -> str:
+    """Shortest round-trip decimal form of floats (``-0`` written as ``0``)."""
+    return " ".join(repr(float(x) + 0.0) for x in xs)
+
+
 def _origin(M: pin.SE3) -> str:
-    xyz = " ".join(f"{x:.17g}" for x in M.translation)
-    rpy = " ".join(f"{x:.17g}" for x in pin.rpy.matrixToRpy(M.rotation))
-    return f'<origin xyz="{xyz}" rpy="{rpy}"/>'
+    return f'<origin xyz="{_num(*M.translation)}" rpy="{_num(*pin.rpy.matrixToRpy(M.rotation))}"/>'
 
 
 def robot_to_urdf(robot: Robot) -> str:
@@ -522,8 +593,13 @@ def robot_to_urdf(robot: Robot) -> str:
     Infinite effort / velocity limits are written as 1e6 (URDF needs numbers).
     """
     m = robot.model
-    link = ["base_link"] + [f"{m.names[j]}_link" for j in range(1, m.njoints)]
-    armature = " ".join(f"{x:.17g}" for x in m.armature)
+    link = ["base_link"]
+    for j in range(1, m.njoints):  # name of the joint's body frame if it is the joint frame
+        body = [f.name for f in m.frames if f.type == pin.FrameType.BODY and f.parentJoint == j
+                and f.placement.isIdentity()]
+        ok = body and body[0] not in (*link, "flange", "tool")
+        link.append(body[0] if ok else f"{m.names[j]}_link")
+    armature = _num(*m.armature)
     out = ['<?xml version="1.0"?>', f'<robot name="{robot.name}">',
            "  <!-- exported by bvs_theory.robot.robot_to_urdf; units SI -->",
            f"  <!-- armature (rotor inertia, kg m^2), not representable in URDF: {armature} -->",
@@ -532,7 +608,7 @@ def robot_to_urdf(robot: Robot) -> str:
         jm, Y = m.joints[j], m.inertias[j]
         short = jm.shortname().removeprefix("JointModel")
         if short == "RevoluteUnaligned":
-            kind, axis = "revolute", " ".join(f"{x:.17g}" for x in jm.axis)
+            kind, axis = "revolute", _num(*jm.axis)
         elif short[:-1] in ("R", "RUB", "P"):
             kind = {"R": "revolute", "RUB": "continuous", "P": "prismatic"}[short[:-1]]
             axis = _URDF_AXES[short[-1]]
@@ -540,10 +616,9 @@ def robot_to_urdf(robot: Robot) -> str:
             raise ValueError(f"robot_to_urdf: joint type {jm.shortname()} is not supported")
         I = Y.inertia
         out += [f'  <link name="{link[j]}">', "    <inertial>",
-                f'      <origin xyz="{" ".join(f"{x:.17g}" for x in Y.lever)}" rpy="0 0 0"/>',
-                f'      <mass value="{Y.mass:.17g}"/>',
-                f'      <inertia ixx="{I[0, 0]:.17g}" ixy="{I[0, 1]:.17g}" ixz="{I[0, 2]:.17g}" '
-                f'iyy="{I[1, 1]:.17g}" iyz="{I[1, 2]:.17g}" izz="{I[2, 2]:.17g}"/>',
+                f'      <origin xyz="{_num(*Y.lever)}" rpy="0 0 0"/>', f'      <mass value="{_num(Y.mass)}"/>',
+                f'      <inertia ixx="{_num(I[0, 0])}" ixy="{_num(I[0, 1])}" ixz="{_num(I[0, 2])}" '
+                f'iyy="{_num(I[1, 1])}" iyz="{_num(I[1, 2])}" izz="{_num(I[2, 2])}"/>',
                 "    </inertial>", "  </link>",
                 f'  <joint name="{m.names[j]}" type="{kind}">', f"    {_origin(m.jointPlacements[j])}",
                 f'    <parent link="{link[m.parents[j]]}"/>', f'    <child link="{link[j]}"/>',
@@ -551,8 +626,8 @@ def robot_to_urdf(robot: Robot) -> str:
         eff = m.effortLimit[jm.idx_v] if np.isfinite(m.effortLimit[jm.idx_v]) else 1e6
         vel = m.velocityLimit[jm.idx_v] if np.isfinite(m.velocityLimit[jm.idx_v]) else 1e6
         bounds = "" if kind == "continuous" else (
-            f'lower="{m.lowerPositionLimit[jm.idx_q]:.17g}" upper="{m.upperPositionLimit[jm.idx_q]:.17g}" ')
-        out += [f'    <limit {bounds}effort="{eff:.17g}" velocity="{vel:.17g}"/>', "  </joint>"]
+            f'lower="{_num(m.lowerPositionLimit[jm.idx_q])}" upper="{_num(m.upperPositionLimit[jm.idx_q])}" ')
+        out += [f'    <limit {bounds}effort="{_num(eff)}" velocity="{_num(vel)}"/>', "  </joint>"]
     for fid in (robot.flange_frame_id, robot.tool_frame_id):
         fr = m.frames[fid]
         out += [f'  <link name="{fr.name}"/>', f'  <joint name="{fr.name}_joint" type="fixed">',

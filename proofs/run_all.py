@@ -1,0 +1,179 @@
+"""Run the proof notebooks and render their results (the functions behind ``bvs prove``).
+
+Also re-exported by :mod:`bvs_theory.prover`. As a script::
+
+    python proofs/run_all.py [ID ...] [--out DIR] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import sys
+import textwrap
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from bvs_theory.prover import ProofResult
+
+__all__ = ["PROOFS", "proof_ids", "run_proofs", "format_table", "results_to_json", "write_report", "main"]
+
+#: Proof id -> module of bvs_theory.proofs, in report order.
+PROOFS: dict[str, str] = {
+    "P1": "p1_u1_vs_x",
+    "P2": "p2_u2_vs_y",
+    "P3": "p3_v1_vs_z",
+    "P4": "p4_line_angle",
+    "lyapunov": "lyapunov",
+    "pairing": "pairing",
+}
+
+
+def proof_ids() -> list[str]:
+    """The valid proof ids, in report order."""
+    return list(PROOFS)
+
+
+def _normalise(ids: Sequence[str] | None) -> list[str]:
+    if ids is None or len(ids) == 0:
+        return proof_ids()
+    by_lower = {k.lower(): k for k in PROOFS}
+    out: list[str] = []
+    for raw in ids:
+        key = by_lower.get(str(raw).strip().lower())
+        if key is None:
+            raise ValueError(f"unknown proof id {raw!r}; choose from {', '.join(PROOFS)}")
+        if key not in out:
+            out.append(key)
+    return out
+
+
+def run_proofs(ids: list[str] | None = None, progress: bool = False) -> list[ProofResult]:
+    """Run the proofs ``ids`` (default all, case-insensitive) and return their results in order.
+
+    Parameters
+    ----------
+    ids : list of str, optional
+        Any of "P1", "P2", "P3", "P4", "lyapunov", "pairing".
+    progress : bool
+        Print one line per proof on stderr.
+
+    Raises
+    ------
+    ValueError
+        An unknown id (the message lists the valid ones).
+    """
+    selected = _normalise(ids)
+    results = []
+    for i, key in enumerate(selected, 1):
+        if progress:
+            print(f"[{i}/{len(selected)}] {key} ...", end="", file=sys.stderr, flush=True)
+        module = importlib.import_module(f"bvs_theory.proofs.{PROOFS[key]}")
+        result = module.prove()
+        if progress:
+            print(f" {result.verdict} ({result.seconds:.1f} s)", file=sys.stderr, flush=True)
+        results.append(result)
+    return results
+
+
+def _wrap(text: str, width: int) -> list[str]:
+    return textwrap.wrap(text, width) or [""]
+
+
+def format_table(results: Sequence[ProofResult]) -> str:
+    """Plain-text table: id, claim, paper equation, verdict, condition, seconds (long cells wrapped)."""
+    head = ("id", "claim", "paper equation", "verdict", "condition", "s")
+    widths = (8, 44, 22, 24, 52, 6)
+    rows = [[r.id, r.claim, r.paper_equation, r.verdict, r.condition or "-", f"{r.seconds:.2f}"] for r in results]
+    lines = ["  ".join(h.ljust(w) for h, w in zip(head, widths, strict=True)).rstrip(),
+             "  ".join("-" * w for w in widths)]
+    for row in rows:
+        cells = [_wrap(c, w) for c, w in zip(row, widths, strict=True)]
+        for k in range(max(len(c) for c in cells)):
+            lines.append("  ".join((c[k] if k < len(c) else "").ljust(w)
+                                   for c, w in zip(cells, widths, strict=True)).rstrip())
+    total = sum(r.seconds for r in results)
+    lines.append(f"{len(results)} proofs, {total:.1f} s")
+    return "\n".join(lines)
+
+
+def _clean(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {str(k): _clean(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_clean(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def results_to_json(results: Sequence[ProofResult]) -> list[dict]:
+    """JSON-ready dicts: ``id, claim, verdict, condition, delta`` (srepr or None) and the details.
+
+    Extra keys: ``paper_equation``, ``assumptions``, ``closed_form`` (LaTeX), ``seconds``,
+    ``counterexample``, ``findings``, ``metrics``. Non-finite numbers become None.
+    """
+    out = []
+    for r in results:
+        out.append(_clean({
+            "id": r.id, "claim": r.claim, "verdict": r.verdict, "condition": r.condition, "delta": r.delta,
+            "paper_equation": r.paper_equation, "assumptions": list(r.assumptions), "closed_form": r.closed_form,
+            "seconds": r.seconds,
+            "counterexample": None if r.counterexample is None else r.counterexample.to_dict(),
+            "findings": [f.to_dict() for f in r.findings], "metrics": dict(r.metrics),
+        }))
+    return out
+
+
+def write_report(results: Sequence[ProofResult], out_dir: Path) -> list[Path]:
+    """Write ``<id>.md`` per proof and ``index.md`` (summary table) under ``out_dir``; return the paths."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    paths = []
+    index = ["# Symbolic proofs of the paper's claims", "",
+             "Each claim's verdict is computed (SymPy factor signs under the stated assumptions, confirmed on "
+             "sampled points; counterexamples checked with the NumPy camera code), never typed in.", "",
+             "| id | claim | paper | verdict | condition | s |", "|---|---|---|---|---|---|"]
+    for r in results:
+        path = out_dir / f"{r.id}.md"
+        path.write_text(r.report, encoding="utf-8")
+        paths.append(path)
+        index.append(f"| [{r.id}]({path.name}) | {r.claim} | {r.paper_equation} | **{r.verdict}** | "
+                     f"{r.condition or '-'} | {r.seconds:.2f} |")
+    index.append("")
+    index.append(f"Total: {sum(r.seconds for r in results):.1f} s.")
+    index_path = out_dir / "index.md"
+    index_path.write_text("\n".join(index) + "\n", encoding="utf-8")
+    return [index_path, *paths]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Command-line entry: run, print the table (or JSON), optionally write the reports."""
+    parser = argparse.ArgumentParser(description="Run the symbolic proofs of the bi-axial servoing paper.")
+    parser.add_argument("ids", nargs="*", help=f"proof ids ({', '.join(PROOFS)}); default all")
+    parser.add_argument("--out", type=Path, help="write Markdown reports to this directory")
+    parser.add_argument("--json", action="store_true", help="print JSON instead of the table")
+    args = parser.parse_args(argv)
+    t0 = time.perf_counter()
+    try:
+        results = run_proofs(args.ids or None, progress=not args.json)
+    except ValueError as exc:
+        print(f"run_all: error: {exc}", file=sys.stderr)
+        return 2
+    if args.json:
+        print(json.dumps(results_to_json(results), indent=2))
+    else:
+        print(format_table(results))
+        print(f"wall time {time.perf_counter() - t0:.1f} s")
+    if args.out:
+        for path in write_report(results, args.out):
+            print(path, file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
