@@ -143,8 +143,26 @@ def test_torque_level_vdot_matches_the_exact_expression_not_the_paper(exp_config
     scale = np.max(np.abs(measured))
     assert np.max(np.abs(measured - theory)) < 0.02 * scale
     assert np.max(np.abs(measured - paper)) > 0.2 * scale
-    # V is not monotone along this run although -dq^T Kd dq <= 0 everywhere.
     assert np.all(paper <= 0)
+    # Cross-check with the proofs issue's expression (bvs_theory.proofs.lyapunov), computed
+    # independently from the robot's M, Mdot, C, the true image Jacobian and the recorded run.
+    from bvs_theory.proofs.lyapunov import lyapunov_vdot_terms
+    from bvs_theory.robot import load_robot
+
+    robot = load_robot("puma560")
+    ks = range(5, len(res.t_s) - 5, 50)
+    q, dq, e = res.q[list(ks)], res.dq[list(ks)], res.e[list(ks)]
+    p, R = pose_mm_deg_to_position_rotation(res.pose_mm_deg[list(ks)])
+    Js = image_jacobian5(cfg.rig(), p, R, cfg.markers.p2_offset_m)
+    mats = [(robot.mass_matrix(a), robot.mass_matrix_dot(a, b), robot.coriolis_matrix(a, b), robot.task_jacobian5(a))
+            for a, b in zip(q, dq, strict=True)]
+    M, Mdot, C, J5 = (np.array([m[i] for m in mats]) for i in range(4))
+    c = cfg.controller
+    paper_sym, dropped, total = lyapunov_vdot_terms(M, Mdot, C, np.diag(c.torque_kd), np.diag(c.torque_kp),
+                                                    np.diag(res.signs), Js, J5, dq, e)
+    assert np.allclose(paper_sym, res.vdot_paper[list(ks)])
+    assert np.allclose(total, res.vdot_theory[list(ks)], rtol=1e-6, atol=1e-6 * scale)
+    assert np.max(np.abs(dropped)) > 0.2 * scale
 
 
 def test_result_save_load_round_trip(tmp_path, exp_config):

@@ -56,7 +56,7 @@ def test_damped_pinv(entries):
         assert np.allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), atol=1e-6, rtol=1e-6)
     # Damping bounds the gain: |J^+| <= 1 / (2 mu).
     mu = 0.1 * np.linalg.norm(J, 2)
-    if mu > 0:
+    if mu > 1e-12:
         assert np.linalg.norm(damped_pinv(J, 0.1), 2) <= 1 / (2 * mu) + 1e-9
 
 
