@@ -20,8 +20,9 @@ import numpy as np
 import pinocchio as pin
 
 from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.ik import IKError, inverse_kinematics
 from bvs_theory.integrate import pd_gravity_controller, simulate_dynamics
-from bvs_theory.robot import IKError, inverse_kinematics, load_robot
+from bvs_theory.robot import load_robot
 
 REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "puma560_rtb_reference.json"
 PAPER_POSES = {"sim_initial": (242.8, -439.6, 368.7, 46.9, 36.0, 0.0),

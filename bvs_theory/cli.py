@@ -138,7 +138,7 @@ def _add_robot(p: argparse.ArgumentParser) -> None:
 
 
 def _run_robot(args: argparse.Namespace) -> int:
-    from .robot import urdf_text
+    from .urdf import urdf_text
 
     try:
         text = urdf_text(args.name)

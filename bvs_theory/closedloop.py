@@ -33,9 +33,10 @@ from .controllers import ProbeResult, dp_torque, make_law, saturate
 from .estimators import jacobian_from_probes
 from .features import feature_error5, features, image_jacobian5
 from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector, rotation_vector
+from .ik import IKError, inverse_kinematics
 from .integrate import simulate_dynamics
 from .results import SimResult
-from .robot import IKError, Robot, inverse_kinematics, load_robot
+from .robot import Robot, load_robot
 from .sensing import Frame, Sensor
 
 __all__ = ["CartesianStepError", "ProbeLostError", "cartesian_step", "probe_axes", "robot_from_config", "simulate"]

@@ -20,15 +20,9 @@ from bvs_theory.geometry import (
     pose_mm_deg_to_position_rotation,
     rotation_error_rad,
 )
-from bvs_theory.robot import (
-    PUMA560_DH,
-    IKError,
-    inverse_kinematics,
-    inverse_kinematics5,
-    load_robot,
-    robot_to_urdf,
-    urdf_text,
-)
+from bvs_theory.ik import IKError, inverse_kinematics, inverse_kinematics5
+from bvs_theory.robot import PUMA560_DH, load_robot
+from bvs_theory.urdf import robot_to_urdf, urdf_text
 
 REF = json.loads((Path(__file__).parent / "data" / "puma560_rtb_reference.json").read_text())
 ROBOTS = {name: load_robot(name) for name in ("puma560", "ur5", "kinova")}
