@@ -27,6 +27,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from functools import cached_property
 from types import MappingProxyType
 
 import numpy as np
@@ -184,8 +185,14 @@ class Robot:
     # --- dynamics -------------------------------------------------------------------------
     def mass_matrix(self, q: ArrayLike) -> Array:
         """Joint-space inertia M(q) (nv, nv), kg m^2, armature included, symmetrised."""
-        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
-        return np.triu(M) + np.triu(M, 1).T
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float)).copy()
+        lower = self._strict_lower
+        M[lower] = M.T[lower]  # crba fills the upper triangle
+        return M
+
+    @cached_property
+    def _strict_lower(self) -> tuple[NDArray[np.intp], NDArray[np.intp]]:
+        return np.tril_indices(self.nv, -1)
 
     def coriolis_matrix(self, q: ArrayLike, dq: ArrayLike) -> Array:
         """Coriolis matrix C(q, dq) (nv, nv) of Pinocchio (Christoffel form), N m s/rad."""

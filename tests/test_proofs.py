@@ -344,7 +344,7 @@ def test_all_proofs_within_budget():
 
 @pytest.mark.parametrize("name", NOTEBOOKS)
 def test_notebooks_are_jupytext_percent(name):
-    jupytext = pytest.importorskip("jupytext")
+    import jupytext  # in the test extra: a missing one is an error, not a skip
     nb = jupytext.read(REPO / "proofs" / f"{name}.py", fmt="py:percent")
     kinds = [c.cell_type for c in nb.cells]
     assert "markdown" in kinds and kinds.count("code") >= 2
