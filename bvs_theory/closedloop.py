@@ -29,9 +29,9 @@ from tqdm import tqdm
 
 from . import __version__
 from .config import Config, ConfigError
-from .controllers import ProbeResult, dp_torque, make_law, saturate
+from .controllers import ProbeResult, make_law, saturate
 from .estimators import jacobian_from_probes
-from .features import feature_error5, features, image_jacobian5
+from .features import TWIST5, feature_error5, features, image_jacobian5
 from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector, rotation_vector
 from .ik import IKError, inverse_kinematics
 from .integrate import simulate_dynamics
@@ -41,6 +41,7 @@ from .sensing import Frame, Sensor
 
 __all__ = ["CartesianStepError", "ProbeLostError", "cartesian_step", "probe_axes", "robot_from_config", "simulate"]
 
+_TWIST5 = np.array(TWIST5)
 #: Residual below which a Cartesian command counts as executed (m, rad).
 _EXEC_TOL = (1e-7, 1e-7)
 
@@ -291,11 +292,15 @@ def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeRe
     kp, kd = np.asarray(c.torque_kp), np.asarray(c.torque_kd)
     if kd.shape != (robot.nv,):
         raise ConfigError(f"[controller] torque_kd has {kd.size} values, the arm has {robot.nv} joints")
-    signs = probe.signs
     tracker = _Tracker(np.asarray(c.tolerance), c.hold_s)
     rec: dict[str, list] = {"s_meas": [], "us": []}
-    # Per-frame quantities, recomputed only when a new frame arrives (hot path: 1 kHz).
-    state: dict[str, Any] = {"stop": None, "message": "", "frame": None, "e": np.zeros(5), "s": np.full(6, np.nan)}
+    # Per-frame quantities, recomputed only when a new frame arrives (hot path: 1 kHz):
+    # the wrench Kp S e on (vx, vy, vz, wx, wy, wz), zero about world y, so that
+    # J5^T Kp S e = J^T wrench6 with the full world-aligned Jacobian J (no row selection).
+    kp_s = kp * probe.signs
+    state: dict[str, Any] = {"stop": None, "message": "", "frame": None, "wrench6": np.zeros(6),
+                             "s": np.full(6, np.nan)}
+    gravity, jacobian, perf = robot.gravity, robot.tool_jacobian, time.perf_counter
     bar = tqdm(total=round(config.scenario.duration_s * c.rate_hz), disable=not progress,
                desc="dp torque", unit="tick", leave=False)
 
@@ -309,12 +314,14 @@ def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeRe
                 state["stop"], state["message"] = "converged", f"all errors under tolerance for {c.hold_s} s"
         else:
             sensor.deliver(t)
-        t0 = time.perf_counter()
+        t0 = perf()
         frame = sensor.latest
         if frame is not state["frame"]:
-            state["frame"], state["s"], state["e"] = frame, frame.s, feature_error5(frame.s, s_star)
-        tau = dp_torque(robot.gravity(q), dq, robot.task_jacobian5(q), state["e"], signs, kp, kd)
-        rec["us"].append((time.perf_counter() - t0) * 1e6)
+            state["wrench6"][_TWIST5] = kp_s * feature_error5(frame.s, s_star)
+            state["frame"], state["s"] = frame, frame.s
+        # Paper eq. 28, tau = g(q) - Kd dq - J5^T Kp S e (= controllers.dp_torque; a test checks it).
+        tau = gravity(q) - kd * dq - jacobian(q).T @ state["wrench6"]
+        rec["us"].append((perf() - t0) * 1e6)
         rec["s_meas"].append(state["s"])
         return tau
 

@@ -93,6 +93,8 @@ PUMA560_NAMED_POSES_DEG: Mapping[str, tuple[float, ...]] = {
 }
 _ERD_TOOL_FRAMES = {"ur3": "tool0", "ur5": "tool0", "ur10": "tool0",
                     "kinova": "j2s6s200_end_effector", "bravo7_no_ee": "end_effector_ball"}
+#: Rows (vx, vy, vz, wx, wz) of the world-aligned tool Jacobian: J5 of THEORY section 6.
+_TASK5_ROWS = np.array([0, 1, 2, 3, 5])
 _REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 
 
@@ -258,7 +260,7 @@ class Robot:
 
     def task_jacobian5(self, q: ArrayLike) -> Array:
         """Rows (vx, vy, vz, wx, wz) (5, nv) of :meth:`tool_jacobian`: J5 of THEORY section 6."""
-        return self.tool_jacobian(q)[[0, 1, 2, 3, 5]]
+        return self.tool_jacobian(q)[_TASK5_ROWS]
 
 
 def _f(x: ArrayLike) -> Array:

@@ -165,6 +165,24 @@ def test_torque_level_vdot_matches_the_exact_expression_not_the_paper(exp_config
     assert np.max(np.abs(dropped)) > 0.2 * scale
 
 
+def test_torque_level_applies_paper_eq28(exp_config):
+    """The simulator's lean hot path applies exactly controllers.dp_torque (paper eq. 28)."""
+    import dataclasses
+
+    from bvs_theory.controllers import dp_torque
+    from bvs_theory.robot import load_robot
+
+    cfg = exp_config.with_controller(level="torque", rate_hz=1000.0)
+    cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=0.3))
+    res = simulate(cfg)
+    robot = load_robot("puma560")
+    c = cfg.controller
+    for k in range(40, len(res.t_s) - 1, 37):  # after the first frame arrived (latency 1 frame)
+        expected = dp_torque(robot.gravity(res.q[k]), res.dq[k], robot.task_jacobian5(res.q[k]), res.e_measured[k],
+                             res.signs, c.torque_kp, c.torque_kd)
+        assert np.allclose(res.tau_Nm[k], expected, rtol=1e-12, atol=1e-9)
+
+
 def test_result_save_load_round_trip(tmp_path, exp_config):
     res = simulate(near_goal(exp_config, [10, 0, 0, 0, 0, 0]), method="kp-broyden")
     npz, js = res.save(tmp_path / "run")
