@@ -41,6 +41,8 @@ __all__ = [
     "plot_compare_errors",
     "plot_compare_features",
     "plot_compare_pose",
+    "plot_pairing",
+    "plot_vdot",
 ]
 
 #: Legend label of each method (DP is the paper's method; KP-Kalman is the paper's "KP").
@@ -342,3 +344,45 @@ def plot_compare_pose(results: Mapping[str, SimResult], axes: Sequence[Axes] | N
     panels[1].set_xlabel("time (s)")
     panels[0].set_title(f"Fig. {_fig19.FIGURE} (experiment): KP vs DP pose errors", fontsize="medium")
     return fig
+
+
+def plot_pairing(data: Mapping[str, np.ndarray], axes: Sequence[Axes] | None = None) -> Figure:
+    """Finding: the paired rotation sensitivities (deg/deg) and sigma_min of J5 along a path.
+
+    ``data`` is :func:`bvs_theory.experiments.findings.pairing_data`.
+    """
+    fig, (top, bottom) = _panels(axes, 2, (8.0, 5.5))
+    t = data["t_s"]
+    _line(top, t, data["dth1_drotX_deg_per_deg"], "dth1_drotX_deg_per_deg", label="d th1 / d rotX (paired)")
+    _line(top, t, data["dth2_drotZ_deg_per_deg"], "dth2_drotZ_deg_per_deg", label="d th2 / d rotZ (paired)")
+    top.axhline(0.0, color="0.5", lw=0.8)
+    top.set_ylabel("sensitivity (deg/deg)")
+    top.set_title("Pairing along the simulation's DP path (true image Jacobian)")
+    top.legend(loc="best")
+    _line(bottom, t, data["sigma_min"], "sigma_min", color="tab:purple", label="smallest singular value of J5")
+    bottom.set_yscale("log")
+    bottom.set_ylabel("sigma_min (per mm, per deg)")
+    bottom.set_xlabel("time (s)")
+    bottom.legend(loc="best")
+    return fig
+
+
+def plot_vdot(data: Mapping[str, np.ndarray], ax: Axes | None = None) -> Figure:
+    """Finding: measured dV/dt against the exact expression and the paper's -dq^T Kd dq (eq. 34).
+
+    ``data`` is :func:`bvs_theory.experiments.findings.lyapunov_data`.
+    """
+    if ax is None:
+        fig = Figure(figsize=(8.0, 4.0), layout="constrained")
+        ax = fig.subplots()
+    t = data["t_s"]
+    _line(ax, t, data["vdot_measured"], "vdot_measured", color="k", lw=2.0, label="measured dV/dt")
+    _line(ax, t, data["vdot_theory"], "vdot_theory", color="tab:orange", ls="--",
+          label="exact: -dq'Kd dq + e'S Kp (S Js - I) J5 dq")
+    _line(ax, t, data["vdot_paper"], "vdot_paper", color="tab:blue", ls=":", label="paper eq. 34: -dq'Kd dq")
+    ax.axhline(0.0, color="0.5", lw=0.8)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("dV/dt (V units per s)")
+    ax.set_title("Lyapunov step along the torque-level DP run (experiment)")
+    ax.legend(loc="best")
+    return ax.figure

@@ -43,6 +43,7 @@ from . import (
     fig15_18_compare_features,
     fig19_compare_pose,
     fig20_compare_paths,
+    findings,
     table_accuracy,
 )
 from .runs import QUICK_DURATION_S, RUNS, RunCache
@@ -58,6 +59,7 @@ FIGURE_MODULES: dict[str, Callable[..., list[Path]]] = {
     "fig19_compare_pose": fig19_compare_pose.main,
     "fig20_compare_paths": fig20_compare_paths.main,
     "table_accuracy": table_accuracy.main,
+    "findings": findings.main,
 }
 
 
@@ -108,6 +110,8 @@ def expected_files(out_dir: Path) -> list[Path]:
              *fig15_18_compare_features.STEMS.values(), fig19_compare_pose.STEM, fig20_compare_paths.STEM]
     files = [out_dir / f"{s}.{ext}" for s in stems for ext in ("png", "csv")]
     files += [out_dir / f"{table_accuracy.STEM}.md", out_dir / f"{table_accuracy.STEM}.csv"]
+    files += [out_dir / f"findings_{s}.{ext}" for s in ("pairing", "lyapunov") for ext in ("png", "csv")]
+    files += [out_dir / "findings.md"]
     files += [out_dir / "runs" / f"{name}.{ext}" for name in RUNS for ext in ("npz", "json")]
     return files
 

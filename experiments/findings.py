@@ -1,0 +1,167 @@
+"""Where the paper's theory breaks, with the evidence: ``findings.md`` and two figures.
+
+Written by ``bvs reproduce`` beside the paper's figures:
+
+* ``findings_pairing.png/.csv``: the true image Jacobian along the simulation's DP path
+  (``sim_dp``): the paired rotation sensitivities d th1/d rotX and d th2/d rotZ (deg/deg) and
+  the smallest singular value of the 5 x 5 Jacobian. "One feature per axis" (paper Figs. 7-8)
+  needs the paired entries to dominate; at the paper's goal d th1/d rotX nearly vanishes.
+* ``findings_lyapunov.png/.csv``: dV/dt along the experiment's torque-level DP run
+  (``exp_dp_torque``): measured (finite differences of V), the exact expression and the
+  paper's -dq^T Kd dq (eq. 34).
+* ``findings.md``: the numbers: the paper's printed features against THEORY's cameras
+  (:func:`bvs_theory.analysis.fit_paper_extrinsics`), the pairing at the start and the goal,
+  why ``sim_dp_torque`` and ``sim_kp-broyden`` fail, and how far V-dot is from the paper's.
+
+Run alone: ``python -m bvs_theory.experiments.findings --out results/``.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
+from ..features import image_jacobian5
+from ..geometry import pose_mm_deg_to_position_rotation
+from ..results import SimResult
+from .runs import RunCache, figure_cli, write_csv
+
+__all__ = ["pairing_data", "lyapunov_data", "evidence", "markdown", "main"]
+
+_PER_MM_DEG = np.array([1e-3, 1e-3, 1e-3, np.pi / 180, np.pi / 180])
+
+
+def pairing_data(result: SimResult, rig, p2_offset_m: NDArray) -> dict[str, NDArray[np.float64]]:
+    """Paired sensitivities (px/mm, deg/deg) and sigma_min of the true J5 along ``result``'s path."""
+    stats = pairing_along_path(rig, result.pose_mm_deg, p2_offset_m)
+    names = ("du1_dX_px_per_mm", "du2_dY_px_per_mm", "dv1_dZ_px_per_mm", "dth1_drotX_deg_per_deg",
+             "dth2_drotZ_deg_per_deg")
+    out = {"t_s": result.t_s}
+    out.update({name: stats.paired[:, i] for i, name in enumerate(names)})
+    out["th1_dominance"] = stats.dominance[:, 3]
+    out["sigma_min"] = stats.sigma_min
+    return out
+
+
+def lyapunov_data(result: SimResult) -> dict[str, NDArray[np.float64]]:
+    """V and the three dV/dt series of a torque-level run (units of V per s)."""
+    return {"t_s": result.t_s, "V": result.V, "vdot_measured": result.vdot_measured,
+            "vdot_theory": result.vdot_theory, "vdot_paper": result.vdot_paper}
+
+
+def _jacobian_row_error(cache: RunCache, name: str) -> dict[str, Any]:
+    """The estimated vs true th1 row of J at the end of a KP run."""
+    r = cache.get(name)
+    cfg = cache.config(name.split("_")[0])
+    p, R = pose_mm_deg_to_position_rotation(r.pose_mm_deg[-1])
+    J_true = image_jacobian5(cfg.rig(), p, R, cfg.markers.p2_offset_m)[0] * _PER_MM_DEG
+    return {"run": name, "status": r.status, "message": r.message, "th1_row_estimated": r.J_hat[-1, 3].tolist(),
+            "th1_row_true": J_true[3].tolist(), "final_th1_error_deg": float(r.e[-1, 3])}
+
+
+def evidence(cache: RunCache) -> dict[str, Any]:
+    """Every number of ``findings.md``, computed from the runs in ``cache`` (pure)."""
+    sim = cache.config("sim")
+    out: dict[str, Any] = {"paper_consistency": [fit_paper_extrinsics(s, c) for s in PAPER_SCENARIOS
+                                                 for c in (1, 2)]}
+    start, goal = sim.scenario.initial_pose, sim.scenario.desired_pose
+    stats = pairing_along_path(sim.rig(), [start, goal], sim.markers.p2_offset_m)
+    _, R_goal = pose_mm_deg_to_position_rotation(goal)
+    line = R_goal @ (sim.markers.p2_offset_m / np.linalg.norm(sim.markers.p2_offset_m))
+    out["pairing"] = {"dth1_drotX": stats.paired[:, 3].tolist(), "dth2_drotZ": stats.paired[:, 4].tolist(),
+                      "sigma_min": stats.sigma_min.tolist(),
+                      "goal_line_angle_to_world_x_deg": float(np.degrees(np.arccos(abs(line[0]))))}
+    torque = cache.get("sim_dp_torque")
+    robot_q6 = np.degrees(torque.q[:, 5])
+    out["sim_dp_torque"] = {"status": torque.status, "message": torque.message,
+                            "q6_start_deg": float(robot_q6[0]), "q6_end_deg": float(robot_q6[-1]),
+                            "final_th1_error_deg": float(torque.e[-1, 3]) if torque.e.size else None,
+                            "final_rotation_error_deg": float(torque.rotation_error_deg()[-1])}
+    out["sim_kp_broyden"] = _jacobian_row_error(cache, "sim_kp-broyden")
+    out["sim_kp_kalman"] = _jacobian_row_error(cache, "sim_kp-kalman")
+    lyap = cache.get("exp_dp_torque")
+    inner = slice(5, -5)  # central differences need neighbours; before the first frame e is undefined
+    series = np.stack([lyap.vdot_measured[inner], lyap.vdot_theory[inner], lyap.vdot_paper[inner]])
+    measured, theory, paper = series[:, np.all(np.isfinite(series), axis=0)]
+    out["lyapunov"] = {"run": "exp_dp_torque", "samples": int(measured.size),
+                       "fraction_vdot_positive": float(np.mean(measured > 0)),
+                       "max_vdot_measured": float(np.max(measured)),
+                       "max_abs_measured_minus_theory": float(np.max(np.abs(measured - theory))),
+                       "max_abs_measured_minus_paper": float(np.max(np.abs(measured - paper))),
+                       "max_abs_measured": float(np.max(np.abs(measured)))}
+    return out
+
+
+def markdown(ev: dict[str, Any]) -> str:
+    """``findings.md`` from :func:`evidence`."""
+    lines = ["# Findings: where the paper's argument holds and where it breaks", ""]
+    lines += ["## 1. The paper's printed features against THEORY's cameras", "",
+              "Least-squares fit of each camera's optical centre to the printed (u, v) at the two poses of "
+              "a scenario (intrinsics and tilts as printed):", "",
+              "| scenario | camera | consistent | reason | fitted centre (mm) |", "|---|---|---|---|---|"]
+    for f in ev["paper_consistency"]:
+        centre = ", ".join(f"{x:.0f}" for x in f.position_mm) if f.consistent else "-"
+        lines.append(f"| {f.scenario} | {f.camera} | {'yes' if f.consistent else '**no**'} | {f.reason} | "
+                     f"{centre} |")
+    p = ev["pairing"]
+    lines += ["", "## 2. One feature per axis collapses at the simulation's goal", "",
+              f"At the desired pose the marker line is {p['goal_line_angle_to_world_x_deg']:.2f} deg from world "
+              f"x, so rotation about world x hardly moves th1: d th1/d rotX = {p['dth1_drotX'][0]:.3f} deg/deg "
+              f"at the start and {p['dth1_drotX'][1]:.4f} at the goal; the smallest singular value of the "
+              f"5 x 5 image Jacobian falls from {p['sigma_min'][0]:.3f} to {p['sigma_min'][1]:.4f} "
+              "(see findings_pairing.png).", ""]
+    t = ev["sim_dp_torque"]
+    lines += ["## 3. Why the torque-level DP fails on the simulation", "",
+              f"Status **{t['status']}**: {t['message']}. The wrist roll q6 went from {t['q6_start_deg']:.1f} "
+              f"to {t['q6_end_deg']:.1f} deg: near the goal the rot X moment of J5^T Kp S e acts about "
+              "an axis nearly parallel to the marker line, which the cameras cannot see, so the th1 error "
+              f"(still {t['final_th1_error_deg']:.1f} deg) keeps winding the wrist until the joint limit "
+              f"(full rotation error {t['final_rotation_error_deg']:.0f} deg).", ""]
+    fmt = lambda row: "(" + ", ".join(f"{x:.3f}" for x in row) + ")"  # noqa: E731
+    lines += ["## 4. The estimated Jacobians at the end of the simulation", "",
+              "The th1 row of the estimate each KP law used last, against the true row at the same pose "
+              "(columns X, Y, Z in deg/mm, rot X, rot Z in deg/deg):", "",
+              "| run | status | final th1 error (deg) | estimated th1 row | true th1 row | largest error |",
+              "|---|---|---|---|---|---|"]
+    for key in ("sim_kp_broyden", "sim_kp_kalman"):
+        b = ev[key]
+        err = np.abs(np.subtract(b["th1_row_estimated"], b["th1_row_true"]))
+        lines.append(f"| `{b['run']}` | {b['status']} | {b['final_th1_error_deg']:.2f} | "
+                     f"{fmt(b['th1_row_estimated'])} | {fmt(b['th1_row_true'])} | {err.max():.3f} |")
+    lines.append("")
+    ly = ev["lyapunov"]
+    lines += ["## 5. The Lyapunov step (paper eq. 34)", "",
+              f"Along `{ly['run']}` ({ly['samples']} samples) the measured dV/dt is positive in "
+              f"{100 * ly['fraction_vdot_positive']:.1f} % of the samples (max {ly['max_vdot_measured']:.3g}), "
+              "although the paper's -dq^T Kd dq is never positive. It matches the exact expression "
+              f"(max |difference| {ly['max_abs_measured_minus_theory']:.3g}) and not the paper's (max "
+              f"|difference| {ly['max_abs_measured_minus_paper']:.3g}, against max |dV/dt| "
+              f"{ly['max_abs_measured']:.3g}); see findings_lyapunov.png.", ""]
+    return "\n".join(lines)
+
+
+def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+    """Write ``findings.md`` and the two figures (PNG + CSV) into ``out_dir``; return the paths."""
+    from .. import plots
+
+    out_dir = Path(out_dir)
+    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+    sim = cache.config("sim")
+    pairing = pairing_data(cache.get("sim_dp"), sim.rig(), sim.markers.p2_offset_m)
+    lyap = lyapunov_data(cache.get("exp_dp_torque"))
+    paths = [write_csv(out_dir / "findings_pairing.csv", pairing),
+             plots.save_figure(plots.plot_pairing(pairing), out_dir / "findings_pairing.png"),
+             write_csv(out_dir / "findings_lyapunov.csv", lyap),
+             plots.save_figure(plots.plot_vdot(lyap), out_dir / "findings_lyapunov.png")]
+    md = out_dir / "findings.md"
+    md.write_text(markdown(evidence(cache)))
+    return [*paths, md]
+
+
+if __name__ == "__main__":
+    sys.exit(figure_cli(main, __doc__.splitlines()[0]))

@@ -1,0 +1,68 @@
+"""The findings report: its numbers come from the runs and the analyses, its CSVs are what is plotted."""
+
+import numpy as np
+import pytest
+
+from bvs_theory.analysis import pairing_along_path
+from bvs_theory.experiments import findings
+from bvs_theory.experiments.runs import RunCache, read_csv
+
+
+@pytest.fixture(scope="module")
+def written(tmp_path_factory):
+    out = tmp_path_factory.mktemp("findings")
+    cache = RunCache(out, quick=True)
+    return out, cache, findings.main(out, cache=cache)
+
+
+def test_files_and_sections(written):
+    out, _, paths = written
+    assert {p.name for p in paths} == {"findings_pairing.png", "findings_pairing.csv", "findings_lyapunov.png",
+                                       "findings_lyapunov.csv", "findings.md"}
+    assert all(p.stat().st_size > 0 for p in paths)
+    text = (out / "findings.md").read_text()
+    for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## 5."):
+        assert heading in text
+    assert "nan" not in text.lower()
+
+
+def test_pairing_csv_is_the_analysis_along_the_run(written):
+    out, cache, _ = written
+    csv = read_csv(out / "findings_pairing.csv")
+    run = cache.get("sim_dp")
+    cfg = cache.config("sim")
+    stats = pairing_along_path(cfg.rig(), run.pose_mm_deg, cfg.markers.p2_offset_m)
+    assert np.array_equal(csv["t_s"], run.t_s)
+    assert np.array_equal(csv["dth1_drotX_deg_per_deg"], stats.paired[:, 3])
+    assert np.array_equal(csv["sigma_min"], stats.sigma_min)
+
+
+def test_plotted_lines_are_the_csv_columns(written):
+    out, cache, _ = written
+    from bvs_theory import plots
+
+    for stem, data_fn, plot_fn in (
+        ("findings_pairing", lambda: findings.pairing_data(cache.get("sim_dp"), cache.config("sim").rig(),
+                                                           cache.config("sim").markers.p2_offset_m),
+         plots.plot_pairing),
+        ("findings_lyapunov", lambda: findings.lyapunov_data(cache.get("exp_dp_torque")), plots.plot_vdot),
+    ):
+        csv = read_csv(out / f"{stem}.csv")
+        fig = plot_fn(data_fn())
+        lines = [line for ax in fig.axes for line in ax.lines if line.get_gid()]
+        assert lines
+        for line in lines:
+            assert np.array_equal(line.get_ydata(), csv[line.get_gid()], equal_nan=True)
+
+
+def test_evidence_numbers_come_from_the_runs(written):
+    _, cache, _ = written
+    ev = findings.evidence(cache)
+    torque = cache.get("sim_dp_torque")
+    assert ev["sim_dp_torque"]["status"] == torque.status
+    assert ev["sim_dp_torque"]["q6_end_deg"] == pytest.approx(np.degrees(torque.q[-1, 5]))
+    assert ev["pairing"]["goal_line_angle_to_world_x_deg"] == pytest.approx(0.80, abs=0.01)
+    assert [f.consistent for f in ev["paper_consistency"]] == [False, True, True, False]
+    ly = ev["lyapunov"]
+    assert 0.0 <= ly["fraction_vdot_positive"] <= 1.0
+    assert ly["max_abs_measured_minus_theory"] < 0.05 * ly["max_abs_measured"]
