@@ -129,7 +129,9 @@ def world2cam(P_w: ArrayLike, R_wc: ArrayLike, t_wc: ArrayLike) -> NDArray[np.fl
     Pc : ndarray, shape (..., 3)
         Points in the camera frame, m.
     """
-    return (np.asarray(P_w, dtype=float) - np.asarray(t_wc, dtype=float)) @ np.asarray(R_wc, dtype=float)
+    P = np.asarray(P_w, dtype=float)
+    d = (P - np.asarray(t_wc, dtype=float)).reshape(-1, 3)  # 2-D: one BLAS call, not a stack of them
+    return (d @ np.asarray(R_wc, dtype=float)).reshape(P.shape)
 
 
 def cam2pixel(Pc: ArrayLike, intrinsics: Intrinsics) -> NDArray[np.float64]:
@@ -138,11 +140,14 @@ def cam2pixel(Pc: ArrayLike, intrinsics: Intrinsics) -> NDArray[np.float64]:
     No visibility test: points with ``Zc <= 0`` give meaningless (or infinite) pixels.
     """
     Pc = np.asarray(Pc, dtype=float)
+    uv = np.empty(Pc.shape[:-1] + (2,))
     with np.errstate(divide="ignore", invalid="ignore"):
         inv_z = 1.0 / Pc[..., 2]
-        u = intrinsics.ax_px * Pc[..., 0] * inv_z + intrinsics.u0_px
-        v = intrinsics.ay_px * Pc[..., 1] * inv_z + intrinsics.v0_px
-    return np.stack([u, v], axis=-1)
+        np.multiply(Pc[..., 0], inv_z, out=uv[..., 0])
+        np.multiply(Pc[..., 1], inv_z, out=uv[..., 1])
+    uv *= (intrinsics.ax_px, intrinsics.ay_px)
+    uv += (intrinsics.u0_px, intrinsics.v0_px)
+    return uv
 
 
 @dataclass(frozen=True, eq=False)
