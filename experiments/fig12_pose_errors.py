@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..results import SimResult
-from .runs import RunCache, figure_cli, write_csv
+from .runs import RunCache, figure_cli, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -109,14 +109,10 @@ def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -
     quick : bool
         Shorter runs (only used when ``cache`` is None).
     """
-    from .. import plots
-
     out_dir = Path(out_dir)
     cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     result = cache.get(RUN)
-    csv_path = write_csv(out_dir / f"{STEM}.csv", data(result))
-    png_path = plots.save_figure(plot(result), out_dir / f"{STEM}.png")
-    return [png_path, csv_path]
+    return write_figure(out_dir, STEM, data(result), plot(result))
 
 
 if __name__ == "__main__":

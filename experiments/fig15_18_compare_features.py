@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from ..features import FEATURE_NAMES, FEATURE_UNITS
 from ..results import SimResult
 from .fig11_feature_errors import feature_error_columns
-from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_csv
+from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -106,17 +106,11 @@ def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -
     quick : bool
         Shorter runs (only used when ``cache`` is None).
     """
-    from .. import plots
-
     out_dir = Path(out_dir)
     cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     results = scenario_results(cache, SCENARIO, METHOD_ORDER)
-    paths: list[Path] = []
-    for figure, stem in STEMS.items():
-        csv_path = write_csv(out_dir / f"{stem}.csv", data(results, figure))
-        png_path = plots.save_figure(plot(results, figure), out_dir / f"{stem}.png")
-        paths += [png_path, csv_path]
-    return paths
+    return [path for figure, stem in STEMS.items()
+            for path in write_figure(out_dir, stem, data(results, figure), plot(results, figure))]
 
 
 if __name__ == "__main__":

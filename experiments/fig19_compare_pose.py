@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from ..results import SimResult
 from .fig12_pose_errors import pose_error_columns
-from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_csv
+from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -80,14 +80,10 @@ def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -
     quick : bool
         Shorter runs (only used when ``cache`` is None).
     """
-    from .. import plots
-
     out_dir = Path(out_dir)
     cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     results = scenario_results(cache, SCENARIO, METHOD_ORDER)
-    csv_path = write_csv(out_dir / f"{STEM}.csv", data(results))
-    png_path = plots.save_figure(plot(results), out_dir / f"{STEM}.png")
-    return [png_path, csv_path]
+    return write_figure(out_dir, STEM, data(results), plot(results))
 
 
 if __name__ == "__main__":

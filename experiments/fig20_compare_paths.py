@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from ..camera import Rig
 from ..results import SimResult
 from .fig13_path_3d import path_data
-from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_csv
+from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -76,15 +76,11 @@ def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -
     quick : bool
         Shorter runs (only used when ``cache`` is None).
     """
-    from .. import plots
-
     out_dir = Path(out_dir)
     cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     results = scenario_results(cache, SCENARIO, METHOD_ORDER)
     rig = cache.config(SCENARIO).rig()
-    csv_path = write_csv(out_dir / f"{STEM}.csv", data(results, rig))
-    png_path = plots.save_figure(plot(results, rig), out_dir / f"{STEM}.png")
-    return [png_path, csv_path]
+    return write_figure(out_dir, STEM, data(results, rig), plot(results, rig))
 
 
 if __name__ == "__main__":

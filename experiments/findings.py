@@ -29,7 +29,7 @@ from ..analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
 from ..features import image_jacobian5
 from ..geometry import pose_mm_deg_to_position_rotation
 from ..results import SimResult
-from .runs import RunCache, figure_cli, write_csv
+from .runs import RunCache, figure_cli, write_figure
 
 __all__ = ["pairing_data", "lyapunov_data", "evidence", "markdown", "main"]
 
@@ -154,10 +154,8 @@ def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -
     sim = cache.config("sim")
     pairing = pairing_data(cache.get("sim_dp"), sim.rig(), sim.markers.p2_offset_m)
     lyap = lyapunov_data(cache.get("exp_dp_torque"))
-    paths = [write_csv(out_dir / "findings_pairing.csv", pairing),
-             plots.save_figure(plots.plot_pairing(pairing), out_dir / "findings_pairing.png"),
-             write_csv(out_dir / "findings_lyapunov.csv", lyap),
-             plots.save_figure(plots.plot_vdot(lyap), out_dir / "findings_lyapunov.png")]
+    paths = [*write_figure(out_dir, "findings_pairing", pairing, plots.plot_pairing(pairing)),
+             *write_figure(out_dir, "findings_lyapunov", lyap, plots.plot_vdot(lyap))]
     md = out_dir / "findings.md"
     md.write_text(markdown(evidence(cache)))
     return [*paths, md]

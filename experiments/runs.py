@@ -26,6 +26,7 @@ import dataclasses
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -46,6 +47,7 @@ __all__ = [
     "scenario_results",
     "write_csv",
     "read_csv",
+    "write_figure",
     "figure_cli",
 ]
 
@@ -182,6 +184,14 @@ def write_csv(path: Path, columns: Mapping[str, ArrayLike]) -> Path:
         for i in range(n):
             writer.writerow([_cell(a[i]) if i < a.size else "nan" for a in arrays.values()])
     return path
+
+
+def write_figure(out_dir: Path, stem: str, columns: Mapping[str, ArrayLike], figure: Any) -> list[Path]:
+    """Write ``stem.png`` (the matplotlib ``figure``) and ``stem.csv`` (its ``columns``); return both paths."""
+    from .. import plots
+
+    csv_path = write_csv(Path(out_dir) / f"{stem}.csv", columns)
+    return [plots.save_figure(figure, Path(out_dir) / f"{stem}.png"), csv_path]
 
 
 def read_csv(path: Path) -> dict[str, NDArray[np.float64]]:
