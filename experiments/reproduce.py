@@ -17,6 +17,8 @@ table as Markdown and CSV:
 ``fig19_compare_pose_errors``        Fig. 19, experiment: position norm (mm), line direction (deg)
 ``fig20_compare_paths_3d``           Fig. 20, experiment: 3-D paths (mm)
 ``table_accuracy.md`` / ``.csv``     final errors vs the paper's numbers, verdicts, cost
+``findings.md`` (+ 2 figures)        where the theory breaks, with the numbers
+``marker_sweep.md`` / ``.csv``       outcome of every method for five p2 placements
 ``runs/<name>.npz`` / ``.json``      every run (time series; status, summary, config)
 ===================================  ===================================================
 
@@ -44,6 +46,7 @@ from . import (
     fig19_compare_pose,
     fig20_compare_paths,
     findings,
+    marker_sweep,
     table_accuracy,
 )
 from .runs import QUICK_DURATION_S, RUNS, RunCache
@@ -60,6 +63,7 @@ FIGURE_MODULES: dict[str, Callable[..., list[Path]]] = {
     "fig20_compare_paths": fig20_compare_paths.main,
     "table_accuracy": table_accuracy.main,
     "findings": findings.main,
+    "marker_sweep": marker_sweep.main,
 }
 
 
@@ -111,7 +115,7 @@ def expected_files(out_dir: Path) -> list[Path]:
     files = [out_dir / f"{s}.{ext}" for s in stems for ext in ("png", "csv")]
     files += [out_dir / f"{table_accuracy.STEM}.md", out_dir / f"{table_accuracy.STEM}.csv"]
     files += [out_dir / f"findings_{s}.{ext}" for s in ("pairing", "lyapunov") for ext in ("png", "csv")]
-    files += [out_dir / "findings.md"]
+    files += [out_dir / "findings.md", out_dir / "marker_sweep.md", out_dir / "marker_sweep.csv"]
     files += [out_dir / "runs" / f"{name}.{ext}" for name in RUNS for ext in ("npz", "json")]
     return files
 
