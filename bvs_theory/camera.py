@@ -165,6 +165,9 @@ class Camera:
             raise ValueError(f"{self.name}.R_wc is not a rotation matrix")
         object.__setattr__(self, "R_wc", R)
         object.__setattr__(self, "t_wc_m", _frozen(self.t_wc_m, (3,), f"{self.name}.t_wc_m"))
+        P = self.projection_matrix()
+        object.__setattr__(self, "_P_lin", np.ascontiguousarray(P[:, :3].T))  # (3, 3): h = X @ _P_lin + _P_off
+        object.__setattr__(self, "_P_off", P[:, 3].copy())
 
     def world2cam(self, P_w: ArrayLike) -> NDArray[np.float64]:
         """Camera coordinates (m) of world points (m), shape (..., 3)."""
@@ -184,15 +187,20 @@ class Camera:
         depth_m : ndarray, shape (...)
             ``Zc``; the point is in front of the lens when ``Zc > 0``.
         """
-        Pc = self.world2cam(P_w)
-        return cam2pixel(Pc, self.intrinsics), Pc[..., 2]
+        # Homogeneous form h = K [R^T | -R^T t] (P, 1): the last row of K is (0, 0, 1), so h_z = Zc.
+        # Same numbers as cam2pixel(world2cam(P)) (a test checks it) with a third of the NumPy calls.
+        P = np.asarray(P_w, dtype=float)
+        h = (P.reshape(-1, 3) @ self._P_lin + self._P_off).reshape(P.shape)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = h[..., :2] / h[..., 2:3]
+        return uv, h[..., 2]
 
     def in_image(self, uv_px: ArrayLike, margin_px: float = 0.0) -> NDArray[np.bool_]:
         """Whether pixels lie inside the image shrunk by ``margin_px`` on every side."""
         uv = np.asarray(uv_px, dtype=float)
         k = self.intrinsics
-        return ((uv[..., 0] >= margin_px) & (uv[..., 0] <= k.width_px - margin_px)
-                & (uv[..., 1] >= margin_px) & (uv[..., 1] <= k.height_px - margin_px))
+        u, v = uv[..., 0], uv[..., 1]
+        return (u >= margin_px) & (u <= k.width_px - margin_px) & (v >= margin_px) & (v <= k.height_px - margin_px)
 
     def visible(self, P_w: ArrayLike, margin_px: float = 0.0) -> NDArray[np.bool_]:
         """Whether world points are in front of the lens and inside the image."""

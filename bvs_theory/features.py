@@ -151,14 +151,15 @@ def features_from_pixels(
         The segment is shorter than ``DEGENERATE_PX`` in image ``i``.
     """
     uv = np.asarray(uv_px, dtype=float)
-    d = uv[:, :, 1] - uv[:, :, 0]  # (N, 2, 2): p2 - p1 per camera
-    degenerate = d[..., 0] ** 2 + d[..., 1] ** 2 < DEGENERATE_PX**2
-    theta = np.degrees(np.arctan2(d[..., 1], d[..., 0]))
-    theta[theta == -180.0] = 180.0  # atan2 is in [-pi, pi]; the convention is (-180, 180]
-    theta[degenerate] = np.nan
+    du = uv[:, :, 1, 0] - uv[:, :, 0, 0]  # (N, 2): p2 - p1 per camera
+    dv = uv[:, :, 1, 1] - uv[:, :, 0, 1]
+    degenerate = du * du + dv * dv < DEGENERATE_PX**2
     s = np.empty((uv.shape[0], 2, 3))
     s[:, :, :2] = uv[:, :, 0]
-    s[:, :, 2] = theta
+    # atan2 is in [-pi, pi], -pi only for dv = -0.0; adding +0.0 turns -0.0 into +0.0, so the
+    # angle lies in (-180, 180] as THEORY §4 requires.
+    np.degrees(np.arctan2(dv + 0.0, du), out=s[:, :, 2])
+    s[:, :, 2][degenerate] = np.nan
     s[~np.asarray(in_front, dtype=bool)] = np.nan
     return s.reshape(-1, 6), degenerate
 

@@ -89,8 +89,9 @@ def euler_xyz_to_matrix(euler_rad: ArrayLike) -> NDArray[np.float64]:
     if e.shape[-1:] != (3,):
         raise ValueError(f"euler angles must have shape (..., 3), got {e.shape}")
     # Closed form of Rx(a) Ry(b) Rz(c) (fast for large batches).
-    ca, cb, cc = np.cos(e[..., 0]), np.cos(e[..., 1]), np.cos(e[..., 2])
-    sa, sb, sc = np.sin(e[..., 0]), np.sin(e[..., 1]), np.sin(e[..., 2])
+    c, s = np.cos(e), np.sin(e)  # two calls on contiguous data, not six on strided columns
+    ca, cb, cc = c[..., 0], c[..., 1], c[..., 2]
+    sa, sb, sc = s[..., 0], s[..., 1], s[..., 2]
     R = np.empty(e.shape[:-1] + (3, 3))
     R[..., 0, 0] = cb * cc
     R[..., 0, 1] = -cb * sc

@@ -8,7 +8,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 from strategies import PAPER_INTRINSICS, finite, misaligned_rig
 
-from bvs_theory.camera import Camera, Intrinsics, bi_axial_rig, camera1_rotation, camera2_rotation
+from bvs_theory.camera import (
+    Camera,
+    Intrinsics,
+    bi_axial_rig,
+    cam2pixel,
+    camera1_rotation,
+    camera2_rotation,
+    world2cam,
+)
 
 
 def test_paper_intrinsics():
@@ -68,12 +76,13 @@ def test_camera_coordinates_match_theory_closed_forms(psi1, psi2, v):
 
 @given(misaligned_rig(), st.lists(finite(-1, 1), min_size=3, max_size=3))
 def test_projection_matrix_agrees_with_structured_projection(rig, v):
+    """Camera.project (homogeneous, through K [R^T | -R^T t]) = cam2pixel(world2cam(P)) (eqs. 3, 7)."""
     P = np.array([0.45, -0.3, 0.35]) + np.array(v) * 0.3
     for cam in rig.cameras:
         uv, z = cam.project(P)
-        h = cam.projection_matrix() @ np.append(P, 1.0)
-        assert h[2] == pytest.approx(z, rel=1e-12)
-        assert h[:2] / h[2] == pytest.approx(uv, rel=1e-9, abs=1e-9)
+        Pc = world2cam(P, cam.R_wc, cam.t_wc_m)
+        assert z == pytest.approx(Pc[2], rel=1e-12)
+        assert uv == pytest.approx(cam2pixel(Pc, cam.intrinsics), rel=1e-9, abs=1e-9)
 
 
 def test_projection_is_vectorised():

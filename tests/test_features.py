@@ -64,6 +64,17 @@ def test_behind_camera_gives_null_features_and_event(paper_rig):
     assert res.events(0)[0]["kind"] == "behind_camera" and res.events(0)[0]["camera"] == 1
 
 
+def test_segment_angle_is_in_the_half_open_interval():
+    """THEORY §4: th in (-180, 180]; a segment pointing to -u gives +180 even when dv is -0.0."""
+    from bvs_theory.features import features_from_pixels
+
+    uv = np.zeros((2, 2, 2, 2))
+    uv[0, 0, 1] = (-5.0, -0.0)
+    uv[1, 0, 1] = (0.0, -5.0)
+    s, _ = features_from_pixels(uv, np.ones((2, 2), dtype=bool))
+    assert s[0, 2] == 180.0 and s[1, 2] == -90.0
+
+
 def test_degenerate_line_is_an_event():
     # p2 straight behind p1 along camera 1's optical axis (world +y at psi1 = 0).
     rig = bi_axial_rig(PAPER_INTRINSICS, (0, 0, 0), (-2, 0, 0), 0.0, 0.0)
