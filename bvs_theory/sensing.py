@@ -74,12 +74,14 @@ class Sensor:
         the true ``R`` by a rotation about the marker line (``execution = "line"``).
         """
         truth = features(self.rig, p_m, R, self.p2_offset_m)
-        uv = truth.uv_px.copy()
-        if self.config.pixel_noise_px > 0:
-            uv += self._rng.normal(0.0, self.config.pixel_noise_px, uv.shape)
-        if self.config.round_to_pixel:
-            uv = np.round(uv)
-        s, degenerate = features_from_pixels(uv, truth.in_front)
+        s, degenerate = truth.s, truth.degenerate  # an ideal camera measures the truth
+        if self.config.pixel_noise_px > 0 or self.config.round_to_pixel:
+            uv = truth.uv_px.copy()
+            if self.config.pixel_noise_px > 0:
+                uv += self._rng.normal(0.0, self.config.pixel_noise_px, uv.shape)
+            if self.config.round_to_pixel:
+                uv = np.round(uv)
+            s, degenerate = features_from_pixels(uv, truth.in_front)
         valid = bool(truth.valid[0] and not degenerate.any())
         R_odo = R if R_reported is None else R_reported
         return Frame(t_s, s[0], valid, np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth)
