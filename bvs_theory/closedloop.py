@@ -37,7 +37,7 @@ from .ik import IKError, inverse_kinematics
 from .integrate import simulate_dynamics
 from .results import SimResult
 from .robot import Robot, load_robot
-from .sensing import Frame, Sensor
+from .sensing import Sensor
 
 __all__ = ["CartesianStepError", "ProbeLostError", "cartesian_step", "probe_axes", "robot_from_config", "simulate"]
 
@@ -174,12 +174,6 @@ class _Tracker:
         return inside and t - self.since >= self.hold_s - 1e-12
 
 
-def _frame_status(frame: Frame | None) -> str | None:
-    if frame is not None and not frame.valid:
-        return "feature_lost"
-    return None
-
-
 def simulate(config: Config, *, method: str | None = None, level: str | None = None,
              progress: bool = False) -> SimResult:
     """Run one closed-loop servo of ``config`` (``[scenario]`` required).
@@ -207,6 +201,10 @@ def simulate(config: Config, *, method: str | None = None, level: str | None = N
     try:
         q0 = inverse_kinematics(robot, *pose_mm_deg_to_position_rotation(sc.initial_pose))
         probe, meta["warnings"] = probe_axes(robot, q0, sensor, np.asarray(c.probe_step), _execution_line(config))
+        try:  # a goal the arm cannot reach makes the run time out: say so up front
+            inverse_kinematics(robot, p_star, R_star, q0)
+        except IKError as exc:
+            meta["warnings"].append(f"desired_pose is not reachable by {robot.name}: {exc}")
     except (IKError, CartesianStepError) as exc:
         return _empty(robot, star.s[0], sc.desired_pose, "ik_failed", f"start-up: {exc}", meta)
     except ProbeLostError as exc:
@@ -258,10 +256,9 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: Prob
         for key, value in zip(rec, (t, q, dq, frame.s if frame is not None else np.full(6, np.nan), dx, us, J_used),
                               strict=True):
             rec[key].append(value)
-        lost = _frame_status(taken)
-        if lost:
-            status, message = lost, f"a marker left an image or the line degenerated at t = {t:.3f} s: " \
-                                    f"{taken.truth.events(0)}"
+        if taken is not None and not taken.valid:
+            status = "feature_lost"
+            message = f"a marker left an image or the line degenerated at t = {t:.3f} s: {taken.truth.events(0)}"
             break
         if taken is not None and tracker.update(t, feature_error5(taken.truth.s[0], s_star)):
             status, message = "converged", f"all errors under tolerance for {c.hold_s} s"

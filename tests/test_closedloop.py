@@ -203,3 +203,15 @@ def test_status_feature_lost_during_probing(exp_config):
     cfg = parse_config(raw).with_controller(probe_step=(40.0, 10.0, 10.0, 5.0, 5.0))
     res = simulate(cfg, method="dp")
     assert res.status == "feature_lost" and "probing move" in res.message, res.message
+
+
+def test_unreachable_goal_is_warned(exp_config):
+    """A desired pose out of the arm's reach (but visible) is reported up front, not left to time out.
+    The cameras are moved 2 m back along their optical axes so that a goal at X = 1.1 m is in view."""
+    raw = {**exp_config.raw,
+           "camera1": {**exp_config.raw["camera1"], "position_mm": [480.0, -3879.0, 1704.0]},
+           "camera2": {**exp_config.raw["camera2"], "position_mm": [-1620.0, -310.0, 3962.0]},
+           "scenario": {**exp_config.raw["scenario"], "desired_pose": [1100.0, -275.7, 408.6, -91.8, 35.5, 175.0],
+                        "duration_s": 0.2}}
+    res = simulate(parse_config(raw), method="dp")
+    assert any("not reachable" in w for w in res.metadata["warnings"]), res.metadata["warnings"]
