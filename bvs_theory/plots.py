@@ -43,6 +43,7 @@ __all__ = [
     "plot_compare_pose",
     "plot_pairing",
     "plot_vdot",
+    "plot_jacobian_error",
 ]
 
 #: Legend label of each method (DP is the paper's method; KP-Kalman is the paper's "KP").
@@ -385,4 +386,26 @@ def plot_vdot(data: Mapping[str, np.ndarray], ax: Axes | None = None) -> Figure:
     ax.set_ylabel("dV/dt (V units per s)")
     ax.set_title("Lyapunov step along the torque-level DP run (experiment)")
     ax.legend(loc="best")
+    return ax.figure
+
+
+def plot_jacobian_error(data: Mapping[str, np.ndarray], ax: Axes | None = None) -> Figure:
+    """Relative error of the KP Jacobian estimates along their runs (log scale).
+
+    ``data`` holds ``<scenario>_<method>_t_s`` and ``<scenario>_<method>_relative_error`` columns
+    (:func:`bvs_theory.experiments.findings.jacobian_error_data`).
+    """
+    if ax is None:
+        fig = Figure(figsize=(8.0, 4.0), layout="constrained")
+        ax = fig.subplots()
+    for key in (k[: -len("_relative_error")] for k in data if k.endswith("_relative_error")):
+        scenario, method = key.split("_", 1)
+        _line(ax, data[f"{key}_t_s"], data[f"{key}_relative_error"], f"{key}_relative_error",
+              color=METHOD_COLORS.get(method), ls="-" if scenario == "sim" else "--",
+              label=f"{METHOD_LABELS.get(method, method)}, {'simulation' if scenario == 'sim' else 'experiment'}")
+    ax.set_yscale("log")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("||J_hat - J|| / ||J|| (-)")
+    ax.set_title("KP Jacobian estimates against the true image Jacobian")
+    ax.legend(loc="best", fontsize="small")
     return ax.figure

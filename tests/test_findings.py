@@ -18,7 +18,8 @@ def written(tmp_path_factory):
 def test_files_and_sections(written):
     out, _, paths = written
     assert {p.name for p in paths} == {"findings_pairing.png", "findings_pairing.csv", "findings_lyapunov.png",
-                                       "findings_lyapunov.csv", "findings.md"}
+                                       "findings_lyapunov.csv", "findings_jacobian.png", "findings_jacobian.csv",
+                                       "findings.md"}
     assert all(p.stat().st_size > 0 for p in paths)
     text = (out / "findings.md").read_text()
     for heading in ("## 1.", "## 2.", "## 3.", "## 4.", "## 5."):
@@ -46,13 +47,17 @@ def test_plotted_lines_are_the_csv_columns(written):
                                                            cache.config("sim").markers.p2_offset_m),
          plots.plot_pairing),
         ("findings_lyapunov", lambda: findings.lyapunov_data(cache.get("exp_dp_torque")), plots.plot_vdot),
+        ("findings_jacobian", lambda: {f"{sc}_{k}": v for sc in ("sim", "exp")
+                                       for k, v in findings.jacobian_error_data(cache, sc).items()},
+         plots.plot_jacobian_error),
     ):
         csv = read_csv(out / f"{stem}.csv")
         fig = plot_fn(data_fn())
         lines = [line for ax in fig.axes for line in ax.lines if line.get_gid()]
         assert lines
-        for line in lines:
-            assert np.array_equal(line.get_ydata(), csv[line.get_gid()], equal_nan=True)
+        for line in lines:  # CSV columns of unequal length are padded with NaN
+            y, column = np.asarray(line.get_ydata()), csv[line.get_gid()]
+            assert np.array_equal(y, column[: y.size], equal_nan=True) and np.isnan(column[y.size:]).all()
 
 
 def test_evidence_numbers_come_from_the_runs(written):
@@ -66,3 +71,13 @@ def test_evidence_numbers_come_from_the_runs(written):
     ly = ev["lyapunov"]
     assert 0.0 <= ly["fraction_vdot_positive"] <= 1.0
     assert ly["max_abs_measured_minus_theory"] < 0.05 * ly["max_abs_measured"]
+
+
+def test_jacobian_error_is_zero_for_the_oracle(written):
+    """Cross-check: the oracle's J_hat is the true Jacobian at the frame's pose, so without latency its
+    'estimate error' must vanish (with latency it is the lag of one frame)."""
+    _, cache, _ = written
+    data = findings.jacobian_error_data(cache, "sim", methods=("kp-oracle",))  # no latency in sim
+    err = data["kp-oracle_relative_error"]
+    # 1e-8, not 0: the recorded pose passes through xyz Euler angles, ill-conditioned at theta = 89 deg.
+    assert np.nanmax(err) < 1e-8 and np.isfinite(err[1:]).all()
