@@ -163,8 +163,9 @@ def markdown(ev: dict[str, Any]) -> str:
     lines += ["How far the KP estimates are from the true image Jacobian along their runs (relative "
               "Frobenius error, mm/deg units; findings_jacobian.png): the probed start is close, the online "
               "estimates then drift away from the truth, and the loops converge anyway where they converge. "
-              "(A synthetic check, not a proof of the cause: starting from the exact J, 150 nearly parallel "
-              "moves with 0.42 px noise per feature change drive the same Kalman filter to 45 % error.)", "",
+              "(A synthetic check, not a proof of the cause, `tests/test_controllers.py::"
+              "test_estimates_drift_without_excitation`: from the exact J, 150 nearly parallel moves with "
+              "0.42 px noise per feature change drive the same Kalman filter to 45 % error.)", "",
               "| run | status | error at start | at end | max |", "|---|---|---|---|---|"]
     for name, j in ev["jacobian_error"].items():
         lines.append(f"| `{name}` | {j['status']} | {j['start']:.3f} | {j['end']:.3f} | {j['max']:.3f} |")

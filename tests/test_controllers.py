@@ -99,3 +99,22 @@ def test_sensor_latency_rate_noise_and_rounding(paper_rig):
     assert np.mean(draws[:, 0]) == pytest.approx(truth[0], abs=0.05)
     rounded = Sensor(paper_rig, [0, 0, 0.08], SensingConfig(round_to_pixel=True)).measure(0.0, p, R).s
     assert np.allclose(rounded[[0, 1, 3, 4]], np.round(rounded[[0, 1, 3, 4]]))
+
+
+def test_estimates_drift_without_excitation():
+    """Finding (findings.md, section 4): started at the exact J, 150 nearly parallel moves with
+    0.42 px noise per feature change (two frames of 0.3 px) drive the Kalman estimate to 45 %
+    relative error; Broyden's to 20 %. The loops converge anyway; the estimates are not the truth."""
+    rng = np.random.default_rng(0)
+    J = rng.normal(size=(5, 5))
+    kalman = KalmanJacobian.start(J, 1.0, 1e-4, 0.1, min_step=0.5)
+    broyden = BroydenJacobian(J.copy(), 0.5, 0.5)
+    d = rng.normal(size=5)
+    d /= np.linalg.norm(d)
+    for _ in range(150):
+        dr = d * rng.uniform(0.5, 3.0) + rng.normal(size=5) * 0.05
+        ds = J @ dr + rng.normal(size=5) * 0.42
+        kalman, broyden = kalman.update(ds, dr), broyden.update(ds, dr)
+    rel = lambda A: np.linalg.norm(A - J) / np.linalg.norm(J)  # noqa: E731
+    assert rel(kalman.J) == pytest.approx(0.455, abs=0.01)
+    assert rel(broyden.J) == pytest.approx(0.197, abs=0.01)
