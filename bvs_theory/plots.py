@@ -56,7 +56,6 @@ METHOD_LABELS: dict[str, str] = {
 #: Colour of each method in comparison figures.
 METHOD_COLORS: dict[str, str] = {"dp": "tab:red", "kp-kalman": "tab:blue", "kp-broyden": "tab:green",
                                  "kp-oracle": "tab:gray"}
-_UNITS = {"px": "px", "deg": "deg", "mm": "mm", "s": "s"}
 
 
 def method_label(name: str, result: SimResult | None = None) -> str:
@@ -278,7 +277,7 @@ def plot_compare_errors(results: Mapping[str, SimResult], which: str, ax: Axes |
     _band(ax, 1.0, unit)
     cam = which[-1]
     kind = "angle" if which.startswith("th") else "point"
-    ax.set_ylabel(f"{which} - {which}* ({_UNITS[unit]})")
+    ax.set_ylabel(f"{which} - {which}* ({unit})")
     ax.set_xlabel("time (s)")
     ax.set_title(f"Fig. {figure} (experiment): {kind} error {which} in camera {cam}", fontsize="medium")
     ax.legend(loc="best", fontsize="small")
