@@ -44,6 +44,7 @@ __all__ = [
     "plot_pairing",
     "plot_vdot",
     "plot_jacobian_error",
+    "plot_feature_tracks",
 ]
 
 #: Legend label of each method (DP is the paper's method; KP-Kalman is the paper's "KP").
@@ -408,3 +409,29 @@ def plot_jacobian_error(data: Mapping[str, np.ndarray], ax: Axes | None = None) 
     ax.set_title("KP Jacobian estimates against the true image Jacobian")
     ax.legend(loc="best", fontsize="small")
     return ax.figure
+
+
+def plot_feature_tracks(tracks: Mapping[str, np.ndarray], moves: Sequence[str], *, figure: int = 7,
+                        axes: Sequence[Axes] | None = None) -> Figure:
+    """Paper Figs. 7-8: every feature vs the offset of one move at a time (one panel per move).
+
+    ``tracks`` is :func:`bvs_theory.experiments.fig07_08_feature_tracks.data`; the paired feature
+    of each move is drawn bold.
+    """
+    from .experiments.fig07_08_feature_tracks import PAIRED
+
+    fig, panels = _panels(axes, len(moves), (8.0, 2.8 * len(moves)))
+    for ax, move in zip(panels, moves, strict=True):
+        x = tracks[f"{move}_offset"]
+        names = ("u1", "v1", "u2", "v2") if move in ("X", "Y", "Z") else ("th1", "th2")
+        for name in names:
+            y = tracks[f"{move}_{name}"]
+            paired = PAIRED[move] == name
+            _line(ax, x, y - y[y.size // 2], f"{move}_{name}", lw=2.5 if paired else 1.0,
+                  label=f"{name}{' (paired)' if paired else ''}")
+        ax.set_ylabel("change (px)" if move in ("X", "Y", "Z") else "change (deg)")
+        ax.set_title(f"move {move}")
+        ax.legend(loc="best", fontsize="small")
+    panels[-1].set_xlabel("offset (mm)" if moves[0] in ("X", "Y", "Z") else "rotation about the world axis (deg)")
+    fig.suptitle(f"Fig. {figure}: feature changes for single-axis moves from the simulation's start")
+    return fig

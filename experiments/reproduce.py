@@ -7,6 +7,7 @@ every :class:`~bvs_theory.results.SimResult` under ``out_dir/runs/`` and writes,
 table as Markdown and CSV:
 
 ===================================  ===================================================
+``fig07/08_feature_tracks``          Figs. 7-8: features for single-axis moves (px, deg)
 ``fig11_feature_errors``             Fig. 11, simulation, DP: feature errors (px, deg)
 ``fig12_pose_errors``                Fig. 12, simulation, DP: pose errors (mm, deg)
 ``fig13_path_3d``                    Fig. 13, simulation, DP: 3-D path and cameras (mm)
@@ -39,6 +40,7 @@ from typing import Any
 from tqdm import tqdm
 
 from . import (
+    fig07_08_feature_tracks,
     fig11_feature_errors,
     fig12_pose_errors,
     fig13_path_3d,
@@ -55,6 +57,7 @@ __all__ = ["ReproduceReport", "FIGURE_MODULES", "expected_files", "reproduce", "
 
 #: Every writer, in order: module name -> its ``main(out_dir, *, cache, quick)``.
 FIGURE_MODULES: dict[str, Callable[..., list[Path]]] = {
+    "fig07_08_feature_tracks": fig07_08_feature_tracks.main,
     "fig11_feature_errors": fig11_feature_errors.main,
     "fig12_pose_errors": fig12_pose_errors.main,
     "fig13_path_3d": fig13_path_3d.main,
@@ -110,8 +113,9 @@ class ReproduceReport:
 def expected_files(out_dir: Path) -> list[Path]:
     """Every file :func:`reproduce` writes into ``out_dir`` (figures, table, runs)."""
     out_dir = Path(out_dir)
-    stems = [fig11_feature_errors.STEM, fig12_pose_errors.STEM, fig13_path_3d.STEM,
-             *fig15_18_compare_features.STEMS.values(), fig19_compare_pose.STEM, fig20_compare_paths.STEM]
+    stems = ["fig07_feature_tracks", "fig08_feature_tracks", fig11_feature_errors.STEM, fig12_pose_errors.STEM,
+             fig13_path_3d.STEM, *fig15_18_compare_features.STEMS.values(), fig19_compare_pose.STEM,
+             fig20_compare_paths.STEM]
     files = [out_dir / f"{s}.{ext}" for s in stems for ext in ("png", "csv")]
     files += [out_dir / f"{table_accuracy.STEM}.md", out_dir / f"{table_accuracy.STEM}.csv"]
     files += [out_dir / f"findings_{s}.{ext}" for s in ("pairing", "lyapunov", "jacobian") for ext in ("png", "csv")]
