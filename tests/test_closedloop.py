@@ -45,6 +45,20 @@ def test_dp_converges_from_poses_near_the_goal(exp_config, dx, dy, dz, dpsi, dth
     assert np.linalg.norm(res.position_error_mm()[-1]) < 1.0
 
 
+@pytest.mark.slow
+@settings(max_examples=3, deadline=None)
+@given(finite(-20, 20), finite(-20, 20), finite(-20, 20), finite(-5, 5))
+def test_dp_torque_level_converges_near_the_goal(exp_config, dx, dy, dz, dpsi):
+    """Paper eq. 28 on the full dynamics, started near the experiment's goal (well conditioned there)."""
+    cfg = near_goal(exp_config, [dx, dy, dz, dpsi, 0.0, 0.0]).with_controller(level="torque", rate_hz=1000.0)
+    import dataclasses
+
+    cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=15.0))
+    res = simulate(cfg)
+    assert res.status == "converged", res.message
+    assert np.linalg.norm(res.position_error_mm()[-1]) < 1.0
+
+
 def test_paper_simulation_accuracy_dp(sim_config):
     """THEORY §8 headline: final image error within 1 px / 1 deg, position under 1 mm, line under 1 deg."""
     res = simulate(sim_config, method="dp")
