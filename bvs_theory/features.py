@@ -188,14 +188,16 @@ def features(
     """
     p = np.atleast_2d(np.asarray(p_m, dtype=float))
     R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
-    markers = np.stack(marker_points(p, R, p2_offset_m), axis=1)  # (N, 2 points, 3)
+    markers = np.empty((p.shape[0], 2, 3))  # (N, 2 points, 3)
+    markers[:, 0], markers[:, 1] = marker_points(p, R, p2_offset_m)
     uv = np.empty((p.shape[0], 2, 2, 2))
     depth = np.empty((p.shape[0], 2, 2))
     in_image = np.empty((p.shape[0], 2), dtype=bool)
     for i, camera in enumerate(rig.cameras):
         uv[:, i], depth[:, i] = camera.project(markers)
-        in_image[:, i] = np.all(camera.in_image(uv[:, i], margin_px), axis=-1)
-    in_front = np.all(depth > 0, axis=-1)
+        inside = camera.in_image(uv[:, i], margin_px)  # (N, 2 points); "&" beats np.all on an axis of 2
+        in_image[:, i] = inside[:, 0] & inside[:, 1]
+    in_front = (depth[..., 0] > 0) & (depth[..., 1] > 0)
     s, degenerate = features_from_pixels(uv, in_front)
     return FeatureResult(s, uv, depth, in_front, in_image, degenerate)
 
