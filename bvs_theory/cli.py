@@ -129,6 +129,40 @@ def _print_summary(summary: dict[str, Any]) -> None:
         print(f"  saved                 : {summary['saved']}")
 
 
+# --- bvs config ------------------------------------------------------------------------------
+
+def _add_config(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--check", metavar="FILE", help="validate FILE and say what it holds (or name the bad key)")
+    p.add_argument("--json", action="store_true", help="print the schema as JSON")
+
+
+def _run_config(args: argparse.Namespace) -> int:
+    from .config import load_config, schema
+
+    if args.check:
+        cfg = load_config(args.check)
+        parts = ["camera1", "camera2", "markers", "robot", "controller", "sensing"]
+        parts += ["scenario"] if cfg.scenario is not None else []
+        print(f"{args.check}: valid ({', '.join(parts)})")
+        return 0
+    rows = schema()
+    if args.json:
+        print_json(rows)
+        return 0
+    section = None
+    for r in rows:
+        if r["section"] != section:
+            section = r["section"]
+            print(f"[{section}]")
+        kind = r["kind"] + (f" x {r['length']}" if r["length"] else "")
+        sign = {"positive": "> 0", "nonnegative": ">= 0"}.get(r["sign"] or "", "")
+        extra = ", ".join(x for x in (r["unit"], sign, " | ".join(r["choices"] or ())) if x)
+        default = "required" if r["required"] else f"default {r['default']!r}"
+        notes = "; ".join(x for x in (extra, r["doc"]) if x)
+        print(f"  {r['key']:<20} {kind:<10} {default:<38} {notes}")
+    return 0
+
+
 # --- bvs robot urdf --------------------------------------------------------------------------
 
 def _add_robot(p: argparse.ArgumentParser) -> None:
@@ -201,6 +235,7 @@ def _commands() -> list[Command]:
     return [
         ("features", "features s = (u1, v1, th1, u2, v2, th2) of one tool pose", _add_features, _run_features),
         ("simulate", "servo the simulated arm from the two cameras (DP or KP)", _add_simulate, _run_simulate),
+        ("config", "list every configuration key (units, defaults) or --check a file", _add_config, _run_config),
         ("prove", "SymPy proofs of Properties 1-4, the Lyapunov step and the pairing", _add_prove, _run_prove),
         ("robot", "robot models: export a URDF", _add_robot, _run_robot),
         ("reproduce", "run the paper's simulation and comparison; write figures, CSVs, table", _add_reproduce,

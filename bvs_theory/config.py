@@ -53,6 +53,7 @@ __all__ = [
     "Config",
     "parse_config",
     "load_config",
+    "schema",
 ]
 
 
@@ -354,3 +355,21 @@ def load_config(path: str | Path) -> Config:
     except tomllib.TOMLDecodeError as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
     return parse_config(table, source=str(path))
+
+
+def schema() -> list[dict[str, Any]]:
+    """Every configuration key: section, key, kind, length, unit, sign, choices, default, doc.
+
+    ``[camera]`` shares the keys of ``[camera1]`` / ``[camera2]`` (as defaults for both).
+    """
+    rows = []
+    for section, cls in (("camera1 / camera2 (defaults in [camera])", CameraConfig), *_SECTIONS.items()):
+        for f in dataclasses.fields(cls):
+            if "kind" not in f.metadata:
+                continue
+            m = f.metadata
+            default = None if f.default is dataclasses.MISSING else f.default
+            rows.append({"section": section, "key": f.name, "kind": m["kind"], "length": m["length"],
+                         "unit": m["unit"], "sign": m["sign"], "choices": m["choices"],
+                         "required": f.default is dataclasses.MISSING, "default": default, "doc": m["doc"]})
+    return rows

@@ -74,3 +74,28 @@ def test_bad_config_from_subprocess_has_no_traceback(tmp_path):
                           "1", "2", "3", "4", "5", "6"], capture_output=True, text=True)
     assert out.returncode == 2
     assert out.stderr.strip().count("\n") == 0 and "psi_deg" in out.stderr and "Traceback" not in out.stderr
+
+
+def test_config_schema_lists_every_key(capsys):
+    import dataclasses
+
+    from bvs_theory import config as C
+
+    code, out, _ = run(capsys, "config", "--json")
+    rows = json.loads(out)
+    assert code == 0
+    for cls in (C.CameraConfig, C.MarkersConfig, C.RobotConfig, C.ScenarioConfig, C.ControllerConfig,
+                C.SensingConfig):
+        names = {f.name for f in dataclasses.fields(cls) if "kind" in f.metadata}
+        assert names <= {r["key"] for r in rows}, cls
+    tol = next(r for r in rows if r["key"] == "tolerance")
+    assert tol["length"] == 5 and tol["unit"] == "px, px, px, deg, deg" and tol["default"] == [1.0] * 5
+
+
+def test_config_check(capsys, tmp_path):
+    code, out, _ = run(capsys, "config", "--check", str(PAPER_TOML))
+    assert code == 0 and "valid" in out
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PAPER_TOML.read_text().replace("psi_deg = -20.0", "psi_deg = -20.0\nzoom = 3"))
+    code, _, err = run(capsys, "config", "--check", str(bad))
+    assert code == 2 and "[camera1] unknown key 'zoom'" in err
