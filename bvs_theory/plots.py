@@ -99,6 +99,17 @@ def _line(ax: Axes, x: np.ndarray, y: np.ndarray, gid: str, **kw: Any) -> None:
     line.set_gid(gid)
 
 
+def _finish_error_panels(axes: Sequence[Axes], units: Sequence[str], ylabels: Sequence[str], title: str) -> None:
+    """The paper's +-1 bound, labels, legend and grid on stacked error-vs-time panels."""
+    for ax, unit, label in zip(axes, units, ylabels, strict=True):
+        _band(ax, 1.0, unit)
+        ax.set_ylabel(label)
+        ax.legend(loc="best", fontsize="small")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(title, fontsize="medium")
+
+
 def plot_feature_errors(result: SimResult, axes: Sequence[Axes] | None = None) -> Figure:
     """Paper Fig. 11: image-feature errors vs time, point errors (px) and angle errors (deg).
 
@@ -126,16 +137,9 @@ def plot_feature_errors(result: SimResult, axes: Sequence[Axes] | None = None) -
     for col in _fig11.ANGLE_COLUMNS:
         name = col.split("_")[0]
         _line(ax_a, d["t_s"], d[col], col, label=f"{name} - {name}* (wrapped)")
-    _band(ax_p, 1.0, "px")
-    _band(ax_a, 1.0, "deg")
-    ax_p.set_ylabel("point error (px)")
-    ax_a.set_ylabel("angle error (deg)")
-    ax_a.set_xlabel("time (s)")
-    for ax in (ax_p, ax_a):
-        ax.legend(loc="best", fontsize="small")
-        ax.grid(True, alpha=0.3)
-    ax_p.set_title(f"Fig. {_fig11.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
-                   f"image-feature errors\n{_status(result)}", fontsize="medium")
+    _finish_error_panels((ax_p, ax_a), ("px", "deg"), ("point error (px)", "angle error (deg)"),
+                         f"Fig. {_fig11.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
+                         f"image-feature errors\n{_status(result)}")
     return fig
 
 
@@ -162,16 +166,9 @@ def plot_pose_errors(result: SimResult, axes: Sequence[Axes] | None = None) -> F
           label="line direction p1p2 (servoed)")
     _line(ax_o, d["t_s"], d["rotation_err_deg"], "rotation_err_deg", ls="--",
           label="full rotation (incl. unobserved rotation about the line)")
-    _band(ax_p, 1.0, "mm")
-    _band(ax_o, 1.0, "deg")
-    ax_p.set_ylabel("position error (mm)")
-    ax_o.set_ylabel("orientation error (deg)")
-    ax_o.set_xlabel("time (s)")
-    for ax in (ax_p, ax_o):
-        ax.legend(loc="best", fontsize="small")
-        ax.grid(True, alpha=0.3)
-    ax_p.set_title(f"Fig. {_fig12.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
-                   f"pose errors (on rotation matrices)\n{_status(result)}", fontsize="medium")
+    _finish_error_panels((ax_p, ax_o), ("mm", "deg"), ("position error (mm)", "orientation error (deg)"),
+                         f"Fig. {_fig12.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
+                         f"pose errors (on rotation matrices)\n{_status(result)}")
     return fig
 
 
