@@ -215,7 +215,8 @@ def simulate(config: Config, *, method: str | None = None, level: str | None = N
     return _finish(config, robot, series, probe, star.s[0], status, message, meta)
 
 
-def _empty(robot: Robot, s_star, desired, status, message, meta) -> SimResult:
+def _empty(robot: Robot, s_star: NDArray, desired: tuple[float, ...], status: str, message: str,
+           meta: dict[str, Any]) -> SimResult:
     """A result with no samples (the run could not start)."""
     shapes = {"t_s": (), "q": (robot.nq,), "dq": (robot.nv,), "tau_Nm": (robot.nv,), "pose_mm_deg": (6,),
               "s_true": (6,), "s_measured": (6,), "e": (5,), "e_measured": (5,), "dx_cmd": (5,), "V": (),
@@ -226,7 +227,12 @@ def _empty(robot: Robot, s_star, desired, status, message, meta) -> SimResult:
                      time_to_converge_s=None, metadata=meta)
 
 
-def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeResult, s_star, progress):
+#: What a level's runner returns: the recorded series, the status and its message.
+_Run = tuple[dict[str, NDArray], str, str]
+
+
+def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0: NDArray, probe: ProbeResult,
+                   s_star: NDArray, progress: bool) -> _Run:
     c = config.controller
     T = 1.0 / c.rate_hz
     n = round(config.scenario.duration_s * c.rate_hz)
@@ -283,7 +289,8 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0, probe: Prob
     return series, status, message
 
 
-def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeResult, s_star, progress):
+def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0: NDArray, probe: ProbeResult,
+                s_star: NDArray, progress: bool) -> _Run:
     c = config.controller
     T = 1.0 / c.rate_hz
     kp, kd = np.asarray(c.torque_kp), np.asarray(c.torque_kd)
@@ -339,7 +346,8 @@ def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0, probe: ProbeRe
     return series, status, message
 
 
-def _finish(config: Config, robot: Robot, series, probe: ProbeResult, s_star, status, message, meta) -> SimResult:
+def _finish(config: Config, robot: Robot, series: dict[str, NDArray], probe: ProbeResult, s_star: NDArray,
+            status: str, message: str, meta: dict[str, Any]) -> SimResult:
     """Derived series, computed once after the run (off the hot path)."""
     c = config.controller
     rig, offset = config.rig(), config.markers.p2_offset_m
