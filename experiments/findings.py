@@ -20,6 +20,7 @@ Run alone: ``python -m bvs_theory.experiments.findings --out results/``.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from pathlib import Path
 from typing import Any
@@ -28,12 +29,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
+from ..closedloop import simulate
 from ..features import image_jacobian5
 from ..geometry import pose_mm_deg_to_position_rotation
 from ..results import SimResult
 from .runs import RunCache, figure_cli, write_figure
 
-__all__ = ["pairing_data", "lyapunov_data", "jacobian_error_data", "evidence", "markdown", "main"]
+__all__ = ["TORQUE_GAIN_SCAN", "pairing_data", "lyapunov_data", "jacobian_error_data", "torque_gain_scan",
+           "evidence", "markdown", "main"]
+
+#: Torque-level Kp (N/px x 3, N m/deg x 2) tried on the simulation beside the shipped one, with
+#: the simulated duration (s): weaker rotation gains against the wrist wind-up.
+TORQUE_GAIN_SCAN: tuple[tuple[tuple[float, ...], float], ...] = (
+    ((0.1, 0.1, 0.1, 0.2, 0.2), 20.0),
+    ((0.2, 0.2, 0.2, 0.05, 0.05), 30.0),
+)
 
 _PER_MM_DEG = np.array([1e-3, 1e-3, 1e-3, np.pi / 180, np.pi / 180])
 
@@ -71,6 +81,20 @@ def jacobian_error_data(cache: RunCache, scenario: str,
     return out
 
 
+def torque_gain_scan(cache: RunCache) -> list[dict[str, Any]]:
+    """The simulation's torque-level DP with the gains of :data:`TORQUE_GAIN_SCAN` (quick: 2 s runs)."""
+    base = cache.config("sim").with_controller(level="torque", rate_hz=1000.0)
+    rows = []
+    for kp, duration in TORQUE_GAIN_SCAN:
+        duration = min(duration, base.scenario.duration_s) if cache.quick else duration
+        cfg = dataclasses.replace(base, scenario=dataclasses.replace(base.scenario, duration_s=duration))
+        r = simulate(cfg.with_controller(torque_kp=kp))
+        q6 = np.degrees(r.q[:, 5])
+        rows.append({"torque_kp": kp, "duration_s": duration, "status": r.status, "message": r.message,
+                     "final_e": r.e[-1].tolist(), "q6_min_deg": float(q6.min()), "q6_max_deg": float(q6.max())})
+    return rows
+
+
 def _jacobian_row_error(cache: RunCache, name: str) -> dict[str, Any]:
     """The estimated vs true th1 row of J at the end of a KP run."""
     r = cache.get(name)
@@ -93,6 +117,7 @@ def evidence(cache: RunCache) -> dict[str, Any]:
     out["pairing"] = {"dth1_drotX": stats.paired[:, 3].tolist(), "dth2_drotZ": stats.paired[:, 4].tolist(),
                       "sigma_min": stats.sigma_min.tolist(),
                       "goal_line_angle_to_world_x_deg": float(np.degrees(np.arccos(abs(line[0]))))}
+    out["torque_gain_scan"] = torque_gain_scan(cache)
     torque = cache.get("sim_dp_torque")
     robot_q6 = np.degrees(torque.q[:, 5])
     out["sim_dp_torque"] = {"status": torque.status, "message": torque.message,
@@ -147,7 +172,16 @@ def markdown(ev: dict[str, Any]) -> str:
               f"to {t['q6_end_deg']:.1f} deg: near the goal the rot X moment of J5^T Kp S e acts about "
               "an axis nearly parallel to the marker line, which the cameras cannot see, so the th1 error "
               f"(still {t['final_th1_error_deg']:.1f} deg) keeps winding the wrist until the joint limit "
-              f"(full rotation error {t['final_rotation_error_deg']:.0f} deg).", ""]
+              f"(full rotation error {t['final_rotation_error_deg']:.0f} deg). Other gains (Kp in N/px x 3, "
+              "N m/deg x 2):", "", "| Kp | simulated (s) | status | final e (px, px, px, deg, deg) | q6 range (deg) |",
+              "|---|---|---|---|---|"]
+    for g in ev["torque_gain_scan"]:
+        e = ", ".join(f"{x:.2f}" for x in g["final_e"])
+        lines.append(f"| {g['torque_kp']} | {g['duration_s']:g} | {g['status']} | ({e}) | "
+                     f"{g['q6_min_deg']:.0f} to {g['q6_max_deg']:.0f} |")
+    lines += ["", "A rotation gain of 0.05 N m/deg keeps the wrist inside its limits within the time shown but "
+              "leaves the angle errors above the paper's 1 deg; with the shipped 0.2 N m/deg the wrist winds "
+              "into its limit whatever the translation gain above.", ""]
     fmt = lambda row: "(" + ", ".join(f"{x:.3f}" for x in row) + ")"  # noqa: E731
     lines += ["## 4. The estimated Jacobians at the end of the simulation", "",
               "The th1 row of the estimate each KP law used last, against the true row at the same pose "

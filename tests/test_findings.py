@@ -68,6 +68,7 @@ def test_evidence_numbers_come_from_the_runs(written):
     assert ev["sim_dp_torque"]["q6_end_deg"] == pytest.approx(np.degrees(torque.q[-1, 5]))
     assert ev["pairing"]["goal_line_angle_to_world_x_deg"] == pytest.approx(0.80, abs=0.01)
     assert [f.consistent for f in ev["paper_consistency"]] == [False, True, True, False]
+    assert [g["torque_kp"] for g in ev["torque_gain_scan"]] == [kp for kp, _ in findings.TORQUE_GAIN_SCAN]
     ly = ev["lyapunov"]
     assert 0.0 <= ly["fraction_vdot_positive"] <= 1.0
     assert ly["max_abs_measured_minus_theory"] < 0.05 * ly["max_abs_measured"]
