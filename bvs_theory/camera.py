@@ -249,6 +249,28 @@ class Rig:
         P = np.asarray(P_w, dtype=float)
         return _dehomogenise((P.reshape(-1, 3) @ self._P_lin + self._P_off).reshape(P.shape[:-1] + (2, 3)))
 
+    def pixel_rates(self, P_w: ArrayLike, dP_w: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Pixels and pixel velocities of world points moving with velocities ``dP_w``.
+
+        Parameters
+        ----------
+        P_w, dP_w : array_like, shape (..., 3)
+            World points, m, and their velocities, m/s.
+
+        Returns
+        -------
+        uv_px, duv_px_s : ndarray, shape (..., 2 cameras, 2)
+            Pixels and their time derivatives (px/s): with ``h = (x, y, Zc)`` the homogeneous
+            image point, ``d(x / Zc) = (dx - u dZc) / Zc``.
+        """
+        P, dP = np.asarray(P_w, dtype=float), np.asarray(dP_w, dtype=float)
+        shape = P.shape[:-1] + (2, 3)
+        h = (P.reshape(-1, 3) @ self._P_lin + self._P_off).reshape(shape)
+        dh = (dP.reshape(-1, 3) @ self._P_lin).reshape(shape)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            uv = h[..., :2] / h[..., 2:3]
+            return uv, (dh[..., :2] - uv * dh[..., 2:3]) / h[..., 2:3]
+
     def in_image(self, uv_px: NDArray[np.float64], margin_px: float = 0.0) -> NDArray[np.bool_]:
         """:meth:`Camera.in_image` of pixels (..., 2 cameras, 2) in each camera; shape (..., 2 cameras)."""
         return _inside(uv_px, self._size[:, 0], self._size[:, 1], margin_px)

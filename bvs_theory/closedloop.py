@@ -33,7 +33,7 @@ from . import __version__
 from .config import Config, ConfigError
 from .controllers import ProbeResult, dp_torque_from_wrench, dp_wrench, make_law, saturate
 from .estimators import jacobian_from_probes
-from .features import TWIST5, feature_error5, features, image_jacobian5
+from .features import TWIST5, feature_error5, feature_rates, features, select5
 from .geometry import (
     cross3,
     matrix_to_euler_xyz,
@@ -52,6 +52,7 @@ __all__ = ["CartesianStepError", "ProbeLostError", "cartesian_step", "converged_
            "robot_from_config", "simulate", "speed_limited_step"]
 
 _TWIST5 = np.array(TWIST5)
+_NO_ROT_Y = np.isin(np.arange(6), TWIST5).astype(float)  # (1, 1, 1, 1, 0, 1)
 #: Pinocchio joints of a floating base: such a model is not an arm bolted to the floor.
 _FLOATING_JOINTS = ("JointModelFreeFlyer", "JointModelPlanar", "JointModelSpherical", "JointModelSphericalZYX")
 #: Residual below which a Cartesian command counts as executed (m, rad).
@@ -479,12 +480,12 @@ def _finish(config: Config, robot: Robot, series: dict[str, NDArray], probe: Pro
     V = vdot_measured = vdot_paper = vdot_theory = nan
     if c.level == "torque" and t.size:
         kp, kd, S = np.asarray(c.torque_kp), c.kd_for(robot.nv, robot.name), probe.signs
-        Js = image_jacobian5(rig, p, R, offset)  # px/m, px/rad, deg/m, deg/rad
         V = kinetic_energy(robot, q, dq) + 0.5 * np.sum(kp * e * e, axis=1)
         vdot_measured = np.gradient(V, t) if t.size > 1 else nan
         vdot_paper = -np.sum(kd * dq * dq, axis=1)
         xdot = twist[:, _TWIST5]  # J5 dq
-        e_dot = np.einsum("kij,kj->ki", Js, xdot)
+        # e' = Js J5 dq: the selected features' rates under the twist without its rot-Y part.
+        e_dot = select5(feature_rates(rig, p, R, offset, twist * _NO_ROT_Y))
         # V' = -dq^T Kd dq + e^T S Kp (S Js - I) J5 dq (S Kp S = Kp), with the error the law used.
         vdot_theory = vdot_paper + np.sum(kp * e * e_dot, axis=1) - np.sum(kp * S * e_meas * xdot, axis=1)
     converge = converged_since(t, e, series["seen_s"], np.asarray(c.tolerance)) if status == "converged" else None

@@ -19,7 +19,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .camera import Camera, Rig, RigStack
-from .geometry import pose_mm_deg_to_position_rotation, wrap_deg
+from .geometry import cross3, pose_mm_deg_to_position_rotation, wrap_deg
 
 __all__ = [
     "FEATURE_NAMES",
@@ -35,6 +35,7 @@ __all__ = [
     "features_of_pose",
     "select5",
     "feature_error5",
+    "feature_rates",
     "image_jacobian",
     "image_jacobian5",
 ]
@@ -290,6 +291,49 @@ def image_jacobian(rig: Rig, p_m: ArrayLike, R: ArrayLike, p2_offset_m: ArrayLik
         J[:, row : row + 2] = duv1
         J[:, row + 2] = np.degrees(dtheta)
     return J
+
+
+def feature_rates(rig: Rig, p_m: ArrayLike, R: ArrayLike, p2_offset_m: ArrayLike,
+                  twist: ArrayLike) -> NDArray[np.float64]:
+    """Time derivatives ``ds/dt`` of the features of N poses moving with tool twists.
+
+    The directional derivative of :func:`image_jacobian` (``image_jacobian(...) @ twist``)
+    without forming the Jacobian: p1 moves with ``v``, p2 with ``v + w x (p2 - p1)``, each
+    pixel with :meth:`Rig.pixel_rates`, and each segment angle ``th = atan2(dv, du)`` with
+    ``(du d(dv) - dv d(du)) / (du^2 + dv^2)``.
+
+    Parameters
+    ----------
+    rig : Rig
+    p_m : array_like, shape (N, 3) or (3,)
+        Tool point, m.
+    R : array_like, shape (N, 3, 3) or (3, 3)
+        Tool orientation.
+    p2_offset_m : array_like, shape (3,)
+        p2 in the tool frame, m.
+    twist : array_like, shape (N, 6) or (6,)
+        ``(vx, vy, vz, wx, wy, wz)`` at p1 on world-aligned axes, m/s and rad/s.
+
+    Returns
+    -------
+    s_dot : ndarray, shape (N, 6)
+        ``(u1, v1, th1, u2, v2, th2)`` rates, px/s and deg/s; meaningless where :func:`features`
+        is undefined (as :func:`image_jacobian`).
+    """
+    p = np.atleast_2d(np.asarray(p_m, dtype=float))
+    R = np.asarray(R, dtype=float).reshape(-1, 3, 3)
+    tw = np.atleast_2d(np.asarray(twist, dtype=float))
+    p1, p2 = marker_points(p, R, p2_offset_m)
+    markers, velocities = np.stack([p1, p2], axis=1), np.empty((p.shape[0], 2, 3))  # (N, point, 3)
+    velocities[:, 0] = tw[:, :3]
+    velocities[:, 1] = tw[:, :3] + cross3(tw[:, 3:], p2 - p1)
+    uv, duv = rig.pixel_rates(markers, velocities)  # (N, point, camera, 2)
+    d, dd = uv[:, 1] - uv[:, 0], duv[:, 1] - duv[:, 0]  # (N, camera, 2): the segment p1 -> p2
+    s_dot = np.empty((p.shape[0], 2, 3))
+    s_dot[:, :, :2] = duv[:, 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s_dot[:, :, 2] = np.degrees((d[..., 0] * dd[..., 1] - d[..., 1] * dd[..., 0]) / np.sum(d * d, axis=-1))
+    return s_dot.reshape(-1, 6)
 
 
 def image_jacobian5(rig: Rig, p_m: ArrayLike, R: ArrayLike, p2_offset_m: ArrayLike) -> NDArray[np.float64]:

@@ -27,11 +27,15 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
+from .geometry import cross3, skew
 from .robot import Robot
 
 __all__ = ["BatchKinematics", "ToolKinematics", "kinetic_energy", "tool_kinematics"]
 
 Array = NDArray[np.float64]
+#: Configurations per block of :class:`BatchKinematics` (its temporaries stay in cache: 256 is
+#: ~1.3 us per configuration on the Puma560 here, 4096 in one block ~2.9 us).
+_BLOCK = 256
 #: Pinocchio joint short names -> (rotation axis index, unbounded (cos, sin) storage).
 _REVOLUTE_AXES = {"JointModelRX": (0, False), "JointModelRY": (1, False), "JointModelRZ": (2, False),
                   "JointModelRUBX": (0, True), "JointModelRUBY": (1, True), "JointModelRUBZ": (2, True)}
@@ -68,6 +72,11 @@ class ToolKinematics:
 class BatchKinematics:
     """Forward kinematics of a :class:`Robot`'s tool frame, vectorised over configurations.
 
+    Each joint's transform from its parent, ``jointPlacement * Rot_axis(q)``, is affine in
+    ``(cos q, sin q)``: ``L(q) = L0 + cos q L1 + sin q L2`` with constant 4 x 4 matrices, so
+    the transforms of all joints and configurations are built by three products, and the
+    chain ``oMi = oMparent L_i`` is one stacked 4 x 4 ``matmul`` per joint.
+
     Parameters
     ----------
     robot : Robot
@@ -82,62 +91,78 @@ class BatchKinematics:
 
     def __init__(self, robot: Robot) -> None:
         model = robot.model
-        self.nv = robot.nv
-        joints = []
+        self.nv, nj = robot.nv, model.njoints - 1
+        L = np.zeros((3, nj, 4, 4))  # L0, L1, L2 of each joint
+        axes, parents, iq, unbounded, iv = [], [], [], [], []
         for j in range(1, model.njoints):
             jm = model.joints[j]
             kind = _REVOLUTE_AXES.get(jm.shortname())
             if kind is None:
                 raise ValueError(f"{robot.name}: joint {model.names[j]!r} is a {jm.shortname()}; batched kinematics "
                                  f"supports revolute joints about a joint axis ({', '.join(_REVOLUTE_AXES)})")
+            axis, ub = kind
+            e = np.eye(3)[axis]
             M = model.jointPlacements[j]
-            joints.append((int(model.parents[j]), M.rotation.copy(), M.translation.copy(), *kind, jm.idx_q, jm.idx_v))
-        self._joints = tuple(joints)
+            # Rot_axis(q) = e e^T + cos q (I - e e^T) + sin q [e]x
+            for m, R_q in enumerate((np.outer(e, e), np.eye(3) - np.outer(e, e), skew(e))):
+                L[m, j - 1, :3, :3] = M.rotation @ R_q
+            L[0, j - 1, :3, 3], L[0, j - 1, 3, 3] = M.translation, 1.0
+            axes.append(axis)
+            parents.append(int(model.parents[j]))
+            iq.append(jm.idx_q)
+            unbounded.append(ub)
+            iv.append(jm.idx_v)
+        self._nj = nj
+        self._L0, self._L1, self._L2 = L[:, :, None]  # (nj, 1, 4, 4): broadcast over configurations
+        self._parents, self._axes = tuple(parents), np.array(axes)
+        # cos q and sin q of every joint: columns of Q (angles) or stored (cos, sin) pairs.
+        iq, ub = np.array(iq), np.array(unbounded, dtype=bool)
+        self._cos_angle, self._cos_stored, self._sin_stored = iq[~ub], iq[ub], iq[ub] + 1
+        self._bounded, self._unbounded = np.flatnonzero(~ub), np.flatnonzero(ub)
+        self._all_bounded = bool(np.array_equal(iq, np.arange(robot.nq)) and not ub.any())
+        self._iv = np.array(iv)
         tool = model.frames[robot.tool_frame_id]
         self._tool_joint = int(tool.parentJoint)
-        self._tool_R, self._tool_t = tool.placement.rotation.copy(), tool.placement.translation.copy()
+        self._tool = tool.placement.homogeneous.copy()
         chain, j = [], self._tool_joint
         while j > 0:
-            chain.append(j)
-            j = int(model.parents[j])
-        # DOF indices of the joints that move the tool (the others' Jacobian columns are zero)
-        dofs = sorted(self._joints[j - 1][6] for j in chain)
-        # A slice when the tool moves with every joint (the usual arm): views instead of copies.
-        self._chain_v = slice(0, self.nv) if dofs == list(range(self.nv)) else np.array(dofs, dtype=np.intp)
+            chain.append(j - 1)
+            j = parents[j - 1]
+        self._moving = np.array(sorted(chain), dtype=np.intp)  # the joints (0-based) that move the tool
+        self._every_joint_moves = bool(np.array_equal(self._iv[self._moving], np.arange(self.nv)))
 
     def __call__(self, q: Array) -> ToolKinematics:
         """Tool pose and Jacobian of configurations ``q`` (N, nq) (or (nq,): N = 1)."""
         Q = np.atleast_2d(np.asarray(q, dtype=float))
+        if Q.shape[0] <= _BLOCK:
+            return self._block(Q)
+        blocks = [self._block(Q[i:i + _BLOCK]) for i in range(0, Q.shape[0], _BLOCK)]
+        return ToolKinematics(*(np.concatenate([getattr(b, f) for b in blocks]) for f in ("p_m", "R", "jacobian")))
+
+    def _block(self, Q: Array) -> ToolKinematics:
         n = Q.shape[0]
-        # Rotations are multiplied by constant matrices as one (3N, 3) @ (3, 3) product (a single
-        # BLAS call; the stacked (N, 3, 3) @ (3, 3) matmul costs three times as much for N = 64).
-        R_w, p_w = {0: np.broadcast_to(np.eye(3), (n, 3, 3))}, {0: np.zeros((n, 3))}
-        axes, origins = np.zeros((n, self.nv, 3)), np.zeros((n, self.nv, 3))
-        for j, (parent, R_pl, t_pl, axis, unbounded, iq, iv) in enumerate(self._joints, start=1):
-            Rp = R_w[parent].reshape(-1, 3)
-            M = (Rp @ R_pl).reshape(n, 3, 3)  # joint frame before its own rotation
-            p_w[j] = p_w[parent] + (Rp @ t_pl).reshape(n, 3)
-            angle = Q[:, iq, None]
-            c, s = (angle, Q[:, iq + 1, None]) if unbounded else (np.cos(angle), np.sin(angle))
-            i, k = (axis + 1) % 3, (axis + 2) % 3  # M @ Rot_axis(q): the two other columns turn by q
-            Mi, Mk = M[:, :, i], M[:, :, k]
-            R = M.copy()
-            R[:, :, i] = c * Mi + s * Mk
-            R[:, :, k] = c * Mk - s * Mi
-            R_w[j] = R
-            axes[:, iv], origins[:, iv] = M[:, :, axis], p_w[j]
-        Rt = R_w[self._tool_joint]
-        p = p_w[self._tool_joint] + (Rt.reshape(-1, 3) @ self._tool_t).reshape(n, 3)
-        chain = self._chain_v
-        a, r = axes[:, chain], p[:, None, :] - origins[:, chain]  # (n, joints, 3)
-        J = np.zeros((n, 6, self.nv))
-        Jv, Jw = J[:, :3, chain], J[:, 3:, chain]  # views when the chain is every joint
-        for row, (i, k) in enumerate(((1, 2), (2, 0), (0, 1))):  # (a x r)_row = a_i r_k - a_k r_i
-            np.subtract(a[:, :, i] * r[:, :, k], a[:, :, k] * r[:, :, i], out=Jv[:, row])
-        Jw[...] = a.transpose(0, 2, 1)
-        if not isinstance(chain, slice):
-            J[:, :3, chain], J[:, 3:, chain] = Jv, Jw
-        return ToolKinematics(p, (Rt.reshape(-1, 3) @ self._tool_R).reshape(n, 3, 3), J)
+        if self._all_bounded:  # angles are the columns of Q
+            c, s = np.cos(Q.T), np.sin(Q.T)
+        else:
+            c, s = np.empty((self._nj, n)), np.empty((self._nj, n))
+            c[self._bounded], s[self._bounded] = np.cos(Q[:, self._cos_angle].T), np.sin(Q[:, self._cos_angle].T)
+            c[self._unbounded], s[self._unbounded] = Q[:, self._cos_stored].T, Q[:, self._sin_stored].T
+        L = self._L0 + c[:, :, None, None] * self._L1 + s[:, :, None, None] * self._L2  # (nj, n, 4, 4)
+        T = np.empty((self._nj + 1, n, 4, 4))  # T[j]: world transform of joint j (0: the universe)
+        T[0] = np.eye(4)
+        for j, parent in enumerate(self._parents, start=1):
+            np.matmul(T[parent], L[j - 1], out=T[j])
+        tool = T[self._tool_joint] @ self._tool
+        p, R = tool[:, :3, 3], tool[:, :3, :3]
+        moving = self._moving + 1  # the joints that move the tool, in T
+        a = T[moving, :, :3, self._axes[self._moving]]  # (joints, n, 3): world axes of the joints
+        columns = np.concatenate([cross3(a, p - T[moving, :, :3, 3]), a], axis=2)  # (joints, n, 6)
+        if self._every_joint_moves:
+            J = columns.transpose(1, 2, 0)  # (n, 6, nv), a view
+        else:
+            J = np.zeros((n, 6, self.nv))
+            J[:, :, self._iv[self._moving]] = columns.transpose(1, 2, 0)
+        return ToolKinematics(np.ascontiguousarray(p), np.ascontiguousarray(R), J)
 
 
 def tool_kinematics(robot: Robot, q: Array) -> ToolKinematics:

@@ -176,6 +176,30 @@ def test_features_on_a_stack_of_rigs_equal_each_rigs_own(rigs, seed):
                                        equal_nan=True, err_msg=field)
 
 
+def test_batched_kinematics_leave_joints_off_the_tool_chain_at_zero():
+    """A second branch (a joint on the base, after the arm's) moves nothing the tool carries: its
+    Jacobian column is zero, the others are Pinocchio's."""
+    import types
+
+    import pinocchio as pin
+
+    robot = load_robot("puma560")
+    model = robot.model.copy()
+    branch = model.addJoint(0, pin.JointModelRY(), pin.SE3(np.eye(3), np.array([0.3, 0.0, 0.1])), "branch")
+    model.appendBodyToJoint(branch, pin.Inertia.Random(), pin.SE3.Identity())
+    fid = model.getFrameId(model.frames[robot.tool_frame_id].name)
+    arm = types.SimpleNamespace(model=model, nq=model.nq, nv=model.nv, name="puma560+branch", tool_frame_id=fid)
+    data = model.createData()
+    rng = np.random.default_rng(5)
+    q = rng.uniform(-2, 2, (4, model.nq))
+    kin = BatchKinematics(arm)(q)
+    for k in range(4):
+        J = pin.computeFrameJacobian(model, data, q[k], fid, pin.LOCAL_WORLD_ALIGNED)
+        np.testing.assert_allclose(kin.jacobian[k], J, atol=1e-12)
+        np.testing.assert_allclose(kin.p_m[k], data.oMf[fid].translation, atol=1e-12)
+    assert not kin.jacobian[:, :, model.joints[branch].idx_v].any()
+
+
 def test_tool_kinematics_falls_back_to_pinocchio_for_other_joints(monkeypatch):
     """An arm whose joints the batched kinematics does not know gets Pinocchio's numbers."""
     import bvs_theory.kinematics as kinematics

@@ -11,6 +11,7 @@ from strategies import PAPER_INTRINSICS, finite, misaligned_rig, rotation_matrix
 from bvs_theory.camera import bi_axial_rig
 from bvs_theory.features import (
     feature_error5,
+    feature_rates,
     features,
     features_of_pose,
     image_jacobian,
@@ -159,6 +160,19 @@ def test_jacobian_matches_central_differences(rig, pose, R):
         fd = diff / (2 * h)
         scale = np.maximum(1.0, np.abs(J[:, k]))
         assert np.all(np.abs(fd - J[:, k]) / scale < 1e-4), (k, fd, J[:, k])
+
+
+@given(misaligned_rig(), workspace_pose_mm_deg(), rotation_matrix(),
+       st.lists(finite(-1.0, 1.0), min_size=6, max_size=6))
+def test_feature_rates_are_the_jacobian_times_the_twist(rig, pose, R, twist):
+    """Two computations of ds/dt: the projection-matrix derivative of feature_rates against the
+    point Jacobians (intrinsics and world2cam) that image_jacobian assembles."""
+    p, _ = pose_mm_deg_to_position_rotation(pose)
+    res = features(rig, p, R, OFFSET)
+    assume(res.in_front.all() and not res.degenerate.any())
+    J = image_jacobian(rig, p, R, OFFSET)[0]
+    rates = feature_rates(rig, p, R, OFFSET, twist)[0]
+    np.testing.assert_allclose(rates, J @ twist, rtol=1e-9, atol=1e-9 * np.abs(J).max())
 
 
 def test_jacobian5_is_the_selected_block(paper_rig):
