@@ -10,11 +10,15 @@ in the same process and interleaved (this machine's speed drifts by up to 50 %):
    camera at 50 Hz, control and RK4 at 1 kHz, convergence stop disabled so the full 10 s
    are simulated, start-up and post-processing included);
 3. **batch, per run**: ``simulate_batch`` of ``--batch`` such runs (different noise seeds
-   and start poses), wall time divided by the number of runs.
+   and start poses), time divided by the number of runs;
+4. **batch floor, per run**: the bare loop's work for ``--batch`` runs in lockstep with the
+   batch's own parts (:class:`~bvs_theory.integrate.BatchRK4`, one ``rneaInParallel`` for
+   gravity), nothing else: no camera, law, recording or post-processing. What is left of the
+   0.5x target after it is what everything else in a batch may cost.
 
-Each repetition runs bare, serial, bare, batch, bare and prints the three times and the ratios
-serial / bare (target <= 1.5) and batch per run / bare (target <= 0.5), each against the mean of
-the two bare loops around it; the last lines give the ranges over the repetitions. Times are CPU
+Each repetition runs bare, serial, bare, batch, floor, bare and prints the four times and the
+ratios serial / bare (target <= 1.5), batch per run / bare (target <= 0.5) and floor / bare, each
+against the mean of the two bare loops around it; the last lines give the ranges over the repetitions. Times are CPU
 times of this process (``time.process_time``): on a machine shared with other sessions the wall
 time of one run varies by 2x from one second to the next, its CPU time much less; the wall-time
 ratios are printed too.
@@ -33,6 +37,7 @@ from bvs_theory.batch import simulate_batch
 from bvs_theory.closedloop import simulate
 from bvs_theory.config import DEFAULT_TORQUE_KD, Config, load_config
 from bvs_theory.experiments import CONFIGS
+from bvs_theory.integrate import BatchRK4
 from bvs_theory.robot import load_robot
 
 DURATION_S, STEP_S = 10.0, 1e-3
@@ -61,6 +66,20 @@ def bare_loop(robot, q, v, kd, *, kp=None, q_des=None, n_steps: int = round(DURA
         q = q + h6 * (v + 2.0 * (v2 + v3) + v4)
         v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
     return q, v
+
+
+def batch_floor(robot, q, kd, n: int, *, n_steps: int = round(DURATION_S / STEP_S), h: float = STEP_S):
+    """The bare loop for ``n`` runs in lockstep with the batch's own parts: one
+    :meth:`BatchRK4.step <bvs_theory.integrate.BatchRK4.step>` (4 ``abaInParallel``) and one
+    ``rneaInParallel`` (gravity) per step, ``tau = g(q) - Kd dq``; returns q, dq (nv, n)."""
+    rk4 = BatchRK4(robot, 1, h)
+    Q = np.asfortranarray(np.repeat(np.asarray(q, dtype=float)[:, None], n, axis=1))
+    V, zeros, K = np.zeros_like(Q), np.zeros_like(Q), np.asarray(kd, dtype=float)[:, None]
+    for k in range(n_steps):
+        tau = pin.rneaInParallel(1, rk4.pool, Q, zeros, zeros) - K * V
+        Q, V, events = rk4.step(k * h, Q, V, tau)
+        assert not events, events
+    return Q, V
 
 
 def puma_experiment() -> Config:
@@ -99,7 +118,8 @@ def _timed(fn, *args):
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeat", type=int, default=5, help="repetitions (each: bare, serial, bare, batch, bare)")
+    parser.add_argument("--repeat", type=int, default=5,
+                        help="repetitions (each: bare, serial, bare, batch, floor, bare)")
     parser.add_argument("--batch", type=int, default=64, help="runs per batch")
     args = parser.parse_args()
 
@@ -113,31 +133,36 @@ def main() -> None:
     def bare():
         return _timed(bare_loop, robot, q0, np.zeros(6), kd)[:2]
 
+    n = len(configs)
+    header = ("bare s", "serial s", "batch/run s", "floor/run s", "serial/bare", "batch/bare", "floor/bare",
+              "wall: serial/bare", "batch/bare")
+    print(" ".join(f"{h:>12}" for h in header))
     rows = []
-    print(f"{'bare loop s':>12} {'serial s':>10} {'batch/run s':>12} {'serial/bare':>12} {'batch/bare':>11} "
-          f"{'(wall: serial/bare':>19} {'batch/bare)':>11}")
     before = bare()
     for _ in range(args.repeat):
         serial_cpu, serial_wall, res = _timed(simulate, cfg)
         middle = bare()
         batch_cpu, batch_wall, results = _timed(simulate_batch, configs)
+        floor_cpu = _timed(batch_floor, robot, q0, kd, n)[0]
         after = bare()
         assert res.status == "timeout" and res.t_s.size == round(DURATION_S / STEP_S) + 1, res.status
         assert all(r.t_s.size == res.t_s.size for r in results), [r.status for r in results]
-        n = len(configs)
         bare_1, bare_2 = np.mean([before, middle], axis=0), np.mean([middle, after], axis=0)  # (CPU, wall)
-        rows.append((bare_1[0], serial_cpu, batch_cpu / n, serial_cpu / bare_1[0], batch_cpu / n / bare_2[0],
-                     serial_wall / bare_1[1], batch_wall / n / bare_2[1]))
-        print(f"{bare_1[0]:12.3f} {serial_cpu:10.3f} {batch_cpu / n:12.4f} {rows[-1][3]:12.2f} {rows[-1][4]:11.3f} "
-              f"{rows[-1][5]:19.2f} {rows[-1][6]:11.3f}")
+        rows.append((bare_1[0], serial_cpu, batch_cpu / n, floor_cpu / n, serial_cpu / bare_1[0],
+                     batch_cpu / n / bare_2[0], floor_cpu / n / bare_2[0], serial_wall / bare_1[1],
+                     batch_wall / n / bare_2[1]))
+        print(" ".join(f"{x:12.3f}" for x in rows[-1]))
         before = after
     a = np.array(rows)
-    print(f"CPU time: bare loop {a[:, 0].min():.3f}-{a[:, 0].max():.3f} s ({DURATION_S / a[:, 0].max():.0f}-"
-          f"{DURATION_S / a[:, 0].min():.0f}x real time); serial run {a[:, 1].min():.3f}-{a[:, 1].max():.3f} s; "
-          f"batch of {len(configs)}: {a[:, 2].min() * 1e3:.0f}-{a[:, 2].max() * 1e3:.0f} ms per run")
-    print(f"serial / bare {a[:, 3].min():.2f}-{a[:, 3].max():.2f} (target <= 1.5; wall {a[:, 5].min():.2f}-"
-          f"{a[:, 5].max():.2f}); batch per run / bare {a[:, 4].min():.3f}-{a[:, 4].max():.3f} (target <= 0.5; "
-          f"wall {a[:, 6].min():.3f}-{a[:, 6].max():.3f})")
+
+    def span(col: int, digits: int = 2) -> str:
+        return f"{a[:, col].min():.{digits}f}-{a[:, col].max():.{digits}f}"
+
+    print(f"CPU time: bare loop {span(0, 3)} s ({DURATION_S / a[:, 0].max():.0f}-{DURATION_S / a[:, 0].min():.0f}x "
+          f"real time); serial run {span(1, 3)} s; batch of {n}: {a[:, 2].min() * 1e3:.0f}-{a[:, 2].max() * 1e3:.0f} "
+          f"ms per run; batch floor {a[:, 3].min() * 1e3:.0f}-{a[:, 3].max() * 1e3:.0f} ms per run")
+    print(f"serial / bare {span(4)} (target <= 1.5; wall {span(7)}); batch per run / bare {span(5, 3)} (target "
+          f"<= 0.5; wall {span(8, 3)}); batch floor / bare {span(6, 3)}")
 
 
 if __name__ == "__main__":
