@@ -8,7 +8,9 @@ all its runs together, so that each operation is one call for all of them:
   (:class:`~bvs_theory.integrate.BatchRK4`), gravity one ``rneaInParallel`` call;
 * the tool pose and Jacobian of every run come from :class:`~bvs_theory.kinematics.BatchKinematics`;
 * the features of every run due a frame are one :func:`~bvs_theory.features.features` call
-  on a :class:`~bvs_theory.camera.RigStack` (each run its own cameras and markers);
+  on a :class:`~bvs_theory.camera.RigStack` (each run its own cameras and markers), and their
+  measurement one :func:`~bvs_theory.sensing.measured_features` call (each run's noise drawn
+  from its own sensor's generator, as the serial :meth:`~bvs_theory.sensing.Sensor.measure`);
 * the law is the serial path's (:func:`~bvs_theory.controllers.dp_wrench`,
   :func:`~bvs_theory.controllers.dp_torque_from_wrench`) on arrays (runs, ...); each run keeps
   its own :class:`~bvs_theory.sensing.Sensor` (frame times, latency queue, seeded noise) and its
@@ -37,11 +39,12 @@ from .camera import RigStack
 from .closedloop import _checked, _finish, _start, _Started, _Tracker, robot_from_config
 from .config import Config, ConfigError, RobotConfig
 from .controllers import dp_torque_from_wrench, dp_wrench
-from .features import feature_error5, features
+from .features import FeatureResult, feature_error5, features
 from .integrate import BatchRK4
 from .kinematics import BatchKinematics, ToolKinematics
 from .results import SimResult
 from .robot import Robot
+from .sensing import measured_features
 
 __all__ = ["simulate_batch"]
 
@@ -145,9 +148,11 @@ class _Lockstep:
         self.kp = np.array([cfg.controller.torque_kp for cfg in configs], dtype=float)
         self.kd = np.stack([s.kd for s in starts])
         self.wake = np.array([s.wake_s for s in self.sensors])
-        # Per run, what the law holds between frames: the frame, its error, its wrench Kp S e.
+        # Per run, what the law holds between frames: the frame, its error, its wrench Kp S e; and
+        # the true error when that frame was taken (the convergence tracker's e_seen).
         self.frames: list = [None] * n
         self.e = np.full((n, 5), np.nan)
+        self.e_seen = np.full((n, 5), np.nan)
         self.wrench = np.zeros((n, 6))
         self.s_meas = np.full((n, 6), np.nan)
         self.stop: list[tuple[str, str] | None] = [None] * n  # (status, message) set by the camera
@@ -225,33 +230,45 @@ class _Lockstep:
         self.t_last[runs] = t
 
     def _sense(self, t: float, active: np.ndarray, woken: np.ndarray, kin: ToolKinematics) -> None:
-        """The serial ``sense``, for the runs (``active[woken]``) whose camera has something at ``t``."""
+        """The serial ``sense``, for the runs (``active[woken]``) whose camera has something at ``t``.
+
+        The runs due a frame are measured together (true features, each run's own noise from its
+        :class:`~bvs_theory.sensing.Sensor`, measured features: one call each for all of them);
+        each sensor then queues its frame as :meth:`~bvs_theory.sensing.Sensor.capture` does.
+        """
         runs = active[woken]
-        due = np.array([self.sensors[r].due(t) for r in runs])
-        taken = {}
+        sensors = self.sensors
+        due = np.array([sensors[r].due(t) for r in runs.tolist()])
+        taken = []  # (run, frame taken now, its true error)
         if due.any():
             cols, due_runs = woken[due], runs[due]
-            truth = features(self.rigs.take(due_runs), kin.p_m[cols], kin.R[cols], self.offsets[due_runs])
-            for j, (r, col) in enumerate(zip(due_runs, cols, strict=True)):
-                taken[r] = self.sensors[r].capture(t, kin.p_m[col], kin.R[col], truth=truth.take(j))
-            e_true = dict(zip(due_runs, feature_error5(truth.s, self.s_star[due_runs]), strict=True))
-        for r in runs[~due]:
-            self.sensors[r].deliver(t)
-        self.wake[runs] = [self.sensors[r].wake_s for r in runs]
-        new = [r for r in runs if self.sensors[r].latest is not self.frames[r]]
-        if new:  # the law's error and wrench Kp S e of the new frames
-            s = np.stack([self.sensors[r].latest.s for r in new])
-            self.e[new] = feature_error5(s, self.s_star[new])
+            rigs = self.rigs if due_runs.size == len(sensors) else self.rigs.take(due_runs)  # all runs: in order
+            p_m, R = kin.p_m[cols], kin.R[cols]
+            truth = features(rigs, p_m, R, self.offsets[due_runs])
+            due_sensors = [sensors[r] for r in due_runs.tolist()]
+            s, valid = measured_features(due_sensors, truth)
+            e_true = feature_error5(truth.s, self.s_star[due_runs])
+            rows = zip(due_runs.tolist(), due_sensors, p_m, R, _poses(truth), s, valid.tolist(), e_true, strict=True)
+            for r, sensor, p_j, R_j, truth_j, s_j, valid_j, e_j in rows:
+                taken.append((r, sensor.capture(t, p_j, R_j, truth=truth_j, measured=(s_j, valid_j)), e_j))
+        for r in runs[~due].tolist():
+            sensors[r].deliver(t)
+        self.wake[runs] = [sensors[r].wake_s for r in runs.tolist()]
+        new = [r for r in runs.tolist() if sensors[r].latest is not self.frames[r]]
+        if new:  # the law's error and wrench Kp S e of the new frames, and their true error
+            latest = [sensors[r].latest for r in new]
+            for r, frame in zip(new, latest, strict=True):
+                self.frames[r] = frame
+            new = np.array(new)
+            s_new, s_star = np.stack([frame.s for frame in latest]), self.s_star[new]
+            self.s_meas[new], self.e[new] = s_new, feature_error5(s_new, s_star)
             self.wrench[new] = dp_wrench(self.e[new], self.signs[new], self.kp[new])
-            self.s_meas[new] = s
-            for r in new:
-                self.frames[r] = self.sensors[r].latest
-        for r, frame in taken.items():
-            seen = self.frames[r]
-            e_seen = None if seen is None else feature_error5(seen.truth.s[0], self.s_star[r])
+            self.e_seen[new] = feature_error5(np.stack([frame.truth.s[0] for frame in latest]), s_star)
+        for r, frame, e in taken:
+            e_seen = None if self.frames[r] is None else self.e_seen[r]
             if self.stop[r] is None and not frame.valid:
                 self.stop[r] = ("feature_lost", f"t = {t:.3f} s: {frame.truth.events(0)}")
-            elif self.stop[r] is None and self.trackers[r].update(t, e_true[r], e_seen):
+            elif self.stop[r] is None and self.trackers[r].update(t, e, e_seen):
                 self.stop[r] = ("converged", f"all errors under tolerance for {self.configs[r].controller.hold_s} s")
             self.stopped[r] = self.stop[r] is not None
 
@@ -263,3 +280,10 @@ class _Lockstep:
         series["dx"], series["J"] = np.full((n, 5), np.nan), np.full((n, 5, 5), np.nan)
         series["seen_s"] = self.trackers[run].seen_s
         return series, status, message
+
+
+def _poses(result: FeatureResult) -> list[FeatureResult]:
+    """``[result.take(j) for j in range(N)]``: each pose alone (arrays with a leading dimension 1),
+    as views split in one pass."""
+    arrays = [getattr(result, f.name)[:, None] for f in dataclasses.fields(FeatureResult)]
+    return [FeatureResult(*pose) for pose in zip(*arrays, strict=True)]

@@ -271,8 +271,14 @@ class RigStack:
         return len(self.rigs)
 
     def take(self, index: ArrayLike) -> RigStack:
-        """The rigs of the runs ``index`` (integer array), in that order."""
-        return RigStack(tuple(self.rigs[i] for i in np.asarray(index, dtype=int)))
+        """The rigs of the runs ``index`` (integer array), in that order (rows of the stacked arrays,
+        no re-stacking: a batch takes those of its runs due a frame at every frame)."""
+        index = np.asarray(index, dtype=int)
+        out = object.__new__(RigStack)
+        object.__setattr__(out, "rigs", tuple(self.rigs[i] for i in index))
+        for name in ("_P_lin", "_P_off", "_size"):
+            object.__setattr__(out, name, getattr(self, name)[index])
+        return out
 
     def project(self, P_w: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         """Pixels (N, ..., 2 cameras, 2) and depths of points (N, ..., 3), row i seen by rig i."""

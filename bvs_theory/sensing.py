@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,7 +25,7 @@ from .camera import Rig
 from .config import SensingConfig
 from .features import FeatureResult, features, features_from_pixels
 
-__all__ = ["Frame", "Sensor"]
+__all__ = ["Frame", "Sensor", "measured_features"]
 
 #: Tolerance of the frame and delivery times, s (ticks are float multiples of the control period).
 _EPS_S = 1e-12
@@ -79,28 +80,29 @@ class Sensor:
         #: (or :meth:`deliver`) only from then on (it is a little early, never late).
         self.wake_s = -2 * _EPS_S
 
+    def pixel_noise(self, shape: tuple[int, ...]) -> NDArray[np.float64]:
+        """Gaussian noise of standard deviation ``pixel_noise_px`` (px), drawn from the sensor's generator."""
+        return self._rng.normal(0.0, self.config.pixel_noise_px, shape)
+
     def measure(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None, *,
-                truth: FeatureResult | None = None) -> Frame:
+                truth: FeatureResult | None = None,
+                measured: tuple[NDArray[np.float64], bool] | None = None) -> Frame:
         """Take one frame now (noise drawn from the sensor's generator), without queueing it.
 
         ``R_reported`` is the orientation the robot reports (its setpoint) if it differs from
         the true ``R`` by a rotation about the marker line (``execution = "line"``). ``truth``:
         the noise-free features of this pose (one row), if the caller computed them already
-        (a batch computes those of all its runs at once).
+        (a batch computes those of all its runs at once). ``measured``: this frame's measured
+        features ``s`` (6,) and its validity, as :func:`measured_features` gives them of
+        ``truth`` (a batch measures all its runs at once; the noise is then already drawn).
         """
         if truth is None:
             truth = features(self.rig, p_m, R, self.p2_offset_m)
-        s, degenerate = truth.s, truth.degenerate  # an ideal camera measures the truth
-        if self.config.pixel_noise_px > 0 or self.config.round_to_pixel:
-            uv = truth.uv_px.copy()
-            if self.config.pixel_noise_px > 0:
-                uv += self._rng.normal(0.0, self.config.pixel_noise_px, uv.shape)
-            if self.config.round_to_pixel:
-                uv = np.round(uv)
-            s, degenerate = features_from_pixels(uv, truth.in_front)
-        valid = bool(truth.valid[0] and not degenerate.any())
+        if measured is None:
+            s, valid = measured_features([self], truth)
+            measured = s[0], bool(valid[0])
         R_odo = R if R_reported is None else R_reported
-        return Frame(t_s, s[0], valid, np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth)
+        return Frame(t_s, measured[0], measured[1], np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth)
 
     def due(self, t_s: float) -> bool:
         """Whether a frame is to be taken at time ``t_s`` (s)."""
@@ -114,21 +116,22 @@ class Sensor:
         self.wake_s = min(self.next_frame_s, self.next_delivery_s) - 2 * _EPS_S
 
     def capture(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None, *,
-                truth: FeatureResult | None = None) -> Frame | None:
+                truth: FeatureResult | None = None,
+                measured: tuple[NDArray[np.float64], bool] | None = None) -> Frame | None:
         """Called at a control tick with the true tool pose; takes a frame when one is due.
 
         Returns the frame taken now (or None), so that the simulator can check visibility.
         Callers that need to save the pose computation can call :meth:`due` first and
         :meth:`deliver` alone on ticks without a frame (or nothing before :attr:`wake_s`).
-        ``truth``: as in :meth:`measure`.
+        ``truth``, ``measured``: as in :meth:`measure`.
         """
         taken = None
         if self.due(t_s):
-            taken = self.measure(t_s, p_m, R, R_reported, truth=truth)
+            taken = self.measure(t_s, p_m, R, R_reported, truth=truth, measured=measured)
             self._pending.append(taken)
             if len(self._pending) == 1:
                 self.next_delivery_s = taken.t_s + self._delay
-            self._next_frame = int(np.floor(t_s / self._period + 1e-9)) + 1
+            self._next_frame = math.floor(t_s / self._period + 1e-9) + 1
             self.next_frame_s = self._next_frame * self._period
         self.deliver(t_s)
         return taken
@@ -137,3 +140,40 @@ class Sensor:
     def latest(self) -> Frame | None:
         """The newest frame available to the controller (None before the first one arrives)."""
         return self._latest
+
+
+def measured_features(sensors: Sequence[Sensor], truth: FeatureResult) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
+    """What N sensors measure of their true features (a frame of each): ``s`` and validity.
+
+    Row i is sensor i's measurement of ``truth`` row i: the features of the true pixels plus
+    its :meth:`Sensor.pixel_noise` (if ``pixel_noise_px`` > 0; drawn with the shape of one
+    pose's pixels, (1, 2, 2, 2)), rounded to whole pixels if ``round_to_pixel``. A frame is
+    valid when the truth is (both markers visible in both images, no degenerate segment) and
+    the measured segments are not degenerate either. The serial :meth:`Sensor.measure` is this
+    function for one sensor; a batch calls it for all its runs due a frame (the noise of each
+    run from its own generator, one :func:`~bvs_theory.features.features_from_pixels` call).
+
+    Parameters
+    ----------
+    sensors : sequence of N Sensor
+    truth : FeatureResult
+        The noise-free features, one row per sensor.
+
+    Returns
+    -------
+    s : ndarray, shape (N, 6)
+        Measured ``(u1, v1, th1, u2, v2, th2)`` (px, deg); NaN where undefined.
+    valid : ndarray of bool, shape (N,)
+    """
+    noisy = [i for i, sensor in enumerate(sensors) if sensor.config.pixel_noise_px > 0]
+    rounded = [i for i, sensor in enumerate(sensors) if sensor.config.round_to_pixel]
+    if not (noisy or rounded):  # ideal cameras measure the truth
+        return truth.s, truth.valid
+    uv = truth.uv_px.copy()
+    if noisy:
+        one = (1, *uv.shape[1:])
+        uv[noisy] += np.concatenate([sensors[i].pixel_noise(one) for i in noisy])
+    if rounded:
+        uv[rounded] = np.round(uv[rounded])
+    s, degenerate = features_from_pixels(uv, truth.in_front)
+    return s, truth.valid & ~degenerate.any(axis=1)
