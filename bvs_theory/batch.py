@@ -36,7 +36,7 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from .camera import RigStack
-from .closedloop import _checked, _finish, _start, _Started, _Tracker, robot_from_config
+from .closedloop import _checked, _finish, _start, _Started, robot_from_config
 from .config import Config, ConfigError, RobotConfig
 from .controllers import dp_torque_from_wrench, dp_wrench
 from .features import FeatureResult, feature_error5, features
@@ -140,7 +140,8 @@ class _Lockstep:
         self.period = 1.0 / configs[0].controller.rate_hz
         self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.rate_hz) for cfg in configs])
         self.sensors = [s.sensor for s in starts]
-        self.trackers = [_Tracker(np.asarray(cfg.controller.tolerance), cfg.controller.hold_s) for cfg in configs]
+        self.trackers = _Trackers(np.array([cfg.controller.tolerance for cfg in configs], dtype=float),
+                                  np.array([cfg.controller.hold_s for cfg in configs]))
         self.rigs = RigStack(tuple(s.rig for s in self.sensors))
         self.offsets = np.stack([s.p2_offset_m for s in self.sensors])
         self.s_star = np.stack([s.s_star for s in starts])
@@ -149,7 +150,7 @@ class _Lockstep:
         self.kd = np.stack([s.kd for s in starts])
         self.wake = np.array([s.wake_s for s in self.sensors])
         # Per run, what the law holds between frames: the frame, its error, its wrench Kp S e; and
-        # the true error when that frame was taken (the convergence tracker's e_seen).
+        # the true error when that frame was taken (the tracker's e_seen; NaN: no frame yet).
         self.frames: list = [None] * n
         self.e = np.full((n, 5), np.nan)
         self.e_seen = np.full((n, 5), np.nan)
@@ -239,7 +240,6 @@ class _Lockstep:
         runs = active[woken]
         sensors = self.sensors
         due = np.array([sensors[r].due(t) for r in runs.tolist()])
-        taken = []  # (run, frame taken now, its true error)
         if due.any():
             cols, due_runs = woken[due], runs[due]
             rigs = self.rigs if due_runs.size == len(sensors) else self.rigs.take(due_runs)  # all runs: in order
@@ -247,10 +247,9 @@ class _Lockstep:
             truth = features(rigs, p_m, R, self.offsets[due_runs])
             due_sensors = [sensors[r] for r in due_runs.tolist()]
             s, valid = measured_features(due_sensors, truth)
-            e_true = feature_error5(truth.s, self.s_star[due_runs])
-            rows = zip(due_runs.tolist(), due_sensors, p_m, R, _poses(truth), s, valid.tolist(), e_true, strict=True)
-            for r, sensor, p_j, R_j, truth_j, s_j, valid_j, e_j in rows:
-                taken.append((r, sensor.capture(t, p_j, R_j, truth=truth_j, measured=(s_j, valid_j)), e_j))
+            rows = zip(due_sensors, p_m, R, _poses(truth), s, valid.tolist(), strict=True)
+            taken = [sensor.capture(t, p_j, R_j, truth=truth_j, measured=(s_j, valid_j))
+                     for sensor, p_j, R_j, truth_j, s_j, valid_j in rows]
         for r in runs[~due].tolist():
             sensors[r].deliver(t)
         self.wake[runs] = [sensors[r].wake_s for r in runs.tolist()]
@@ -260,17 +259,19 @@ class _Lockstep:
             for r, frame in zip(new, latest, strict=True):
                 self.frames[r] = frame
             new = np.array(new)
-            s_new, s_star = np.stack([frame.s for frame in latest]), self.s_star[new]
+            s_new, s_star = np.array([frame.s for frame in latest]), self.s_star[new]
             self.s_meas[new], self.e[new] = s_new, feature_error5(s_new, s_star)
             self.wrench[new] = dp_wrench(self.e[new], self.signs[new], self.kp[new])
-            self.e_seen[new] = feature_error5(np.stack([frame.truth.s[0] for frame in latest]), s_star)
-        for r, frame, e in taken:
-            e_seen = None if self.frames[r] is None else self.e_seen[r]
-            if self.stop[r] is None and not frame.valid:
-                self.stop[r] = ("feature_lost", f"t = {t:.3f} s: {frame.truth.events(0)}")
-            elif self.stop[r] is None and self.trackers[r].update(t, e, e_seen):
+            self.e_seen[new] = feature_error5(np.concatenate([frame.truth.s for frame in latest]), s_star)
+        if due.any():  # the stop reasons of the frames taken now (no active run has one yet: it ends with it)
+            for r, frame in zip(due_runs.tolist(), taken, strict=True):
+                if not frame.valid:
+                    self.stop[r] = ("feature_lost", f"t = {t:.3f} s: {frame.truth.events(0)}")
+            judged = due_runs[valid]
+            e_true = feature_error5(truth.s[valid], self.s_star[judged])
+            for r in judged[self.trackers.update(judged, t, e_true, self.e_seen[judged])].tolist():
                 self.stop[r] = ("converged", f"all errors under tolerance for {self.configs[r].controller.hold_s} s")
-            self.stopped[r] = self.stop[r] is not None
+            self.stopped[due_runs] = [self.stop[r] is not None for r in due_runs.tolist()]
 
     def _series(self, run: int, last: int, status: str, message: str) -> tuple[dict, str, str]:
         """The recorded series of a run whose last step was ``last``: samples 0 .. last + 1."""
@@ -278,8 +279,35 @@ class _Lockstep:
         series = {key: value[:n, run].copy() for key, value in self.rec.items()}
         series["t"] = np.append(np.arange(n - 1) * self.period, self.t_last[run])
         series["dx"], series["J"] = np.full((n, 5), np.nan), np.full((n, 5, 5), np.nan)
-        series["seen_s"] = self.trackers[run].seen_s
+        series["seen_s"] = float(self.trackers.seen_s[run])
         return series, status, message
+
+
+class _Trackers:
+    """The convergence rule of :class:`bvs_theory.closedloop._Tracker` for the runs of a batch at once
+    (its attributes as arrays over runs; ``since`` NaN where the serial tracker has None).
+
+    tests/test_batch.py holds the two against each other on random error sequences.
+    """
+
+    def __init__(self, tolerance: np.ndarray, hold_s: np.ndarray) -> None:
+        self.tolerance, self.hold_s = tolerance, hold_s  # (R, 5), (R,)
+        self.since = np.full(hold_s.shape, np.nan)
+        self.seen_s = np.full(hold_s.shape, np.nan)
+
+    def update(self, runs: np.ndarray, t: float, e: np.ndarray, e_seen: np.ndarray) -> np.ndarray:
+        """``_Tracker.update`` of the runs ``runs`` (integer array) at ``t``: ``e`` (len(runs), 5) true errors
+        at ``t``, ``e_seen`` the true errors when their controllers' latest frames were taken (rows of
+        NaN: no frame yet). Returns, per run, whether it has converged."""
+        tolerance = self.tolerance[runs]
+        seen_now = np.isnan(self.seen_s[runs]) & np.all(np.abs(e_seen) < tolerance, axis=1)
+        self.seen_s[runs[seen_now]] = t
+        since = np.where(seen_now, np.nan, self.since[runs])  # the hold starts now at the earliest
+        inside = np.all(np.abs(e) < tolerance, axis=1)
+        since[~inside] = np.nan
+        since[inside & np.isnan(since)] = t
+        self.since[runs] = since
+        return (t >= self.seen_s[runs]) & inside & (t - since >= self.hold_s[runs] - 1e-12)
 
 
 def _poses(result: FeatureResult) -> list[FeatureResult]:
