@@ -264,14 +264,15 @@ class _Lockstep:
             self.wrench[new] = dp_wrench(self.e[new], self.signs[new], self.kp[new])
             self.e_seen[new] = feature_error5(np.concatenate([frame.truth.s for frame in latest]), s_star)
         if due.any():  # the stop reasons of the frames taken now (no active run has one yet: it ends with it)
-            for r, frame in zip(due_runs.tolist(), taken, strict=True):
-                if not frame.valid:
-                    self.stop[r] = ("feature_lost", f"t = {t:.3f} s: {frame.truth.events(0)}")
-            judged = due_runs[valid]
+            for j in np.flatnonzero(~valid).tolist():
+                self.stop[due_runs[j]] = ("feature_lost", f"t = {t:.3f} s: {taken[j].truth.events(0)}")
+            judged = due_runs[valid]  # the tracker judges valid frames only
             e_true = feature_error5(truth.s[valid], self.s_star[judged])
-            for r in judged[self.trackers.update(judged, t, e_true, self.e_seen[judged])].tolist():
+            converged = judged[self.trackers.update(judged, t, e_true, self.e_seen[judged])]
+            for r in converged.tolist():
                 self.stop[r] = ("converged", f"all errors under tolerance for {self.configs[r].controller.hold_s} s")
-            self.stopped[due_runs] = [self.stop[r] is not None for r in due_runs.tolist()]
+            self.stopped[due_runs[~valid]] = True
+            self.stopped[converged] = True
 
     def _series(self, run: int, last: int, status: str, message: str) -> tuple[dict, str, str]:
         """The recorded series of a run whose last step was ``last``: samples 0 .. last + 1."""
