@@ -172,8 +172,15 @@ def measured_features(sensors: Sequence[Sensor], truth: FeatureResult) -> tuple[
     uv = truth.uv_px.copy()
     if noisy:
         one = (1, *uv.shape[1:])
-        uv[noisy] += np.concatenate([sensors[i].pixel_noise(one) for i in noisy])
+        uv[_rows(noisy, len(sensors))] += np.concatenate([sensors[i].pixel_noise(one) for i in noisy])
     if rounded:
-        uv[rounded] = np.round(uv[rounded])
+        rows = _rows(rounded, len(sensors))
+        uv[rows] = np.round(uv[rows])
     s, degenerate = features_from_pixels(uv, truth.in_front)
     return s, truth.valid & ~degenerate.any(axis=1)
+
+
+def _rows(index: list[int], n: int) -> list[int] | slice:
+    """The rows ``index`` of an array of ``n`` as an indexer: all of them as a slice (a view, no
+    gather and scatter; a serial sensor and a batch whose cameras all add noise take this path)."""
+    return slice(None) if len(index) == n else index
