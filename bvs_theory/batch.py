@@ -13,8 +13,9 @@ all its runs together, so that each operation is one call for all of them:
   from its own sensor's generator, as the serial :meth:`~bvs_theory.sensing.Sensor.measure`);
 * the law is the serial path's (:func:`~bvs_theory.controllers.dp_wrench`,
   :func:`~bvs_theory.controllers.dp_torque_from_wrench`) on arrays (runs, ...); each run keeps
-  its own :class:`~bvs_theory.sensing.Sensor` (frame times, latency queue, seeded noise) and its
-  own convergence tracker (``closedloop._Tracker``), the very objects the serial path uses.
+  its own :class:`~bvs_theory.sensing.Sensor` (frame times, latency queue, seeded noise), the
+  very object the serial path uses; the convergence rule (``closedloop._Tracker``) is judged for
+  all runs due a frame at once (:class:`_Trackers`).
 
 The runs share the arm (``[robot]``), the control rate and the RK4 step; everything else may
 differ (poses, cameras, markers, gains, tolerance, noise, latency, frame rate, seed, duration).
@@ -288,7 +289,7 @@ class _Trackers:
     """The convergence rule of :class:`bvs_theory.closedloop._Tracker` for the runs of a batch at once
     (its attributes as arrays over runs; ``since`` NaN where the serial tracker has None).
 
-    tests/test_batch.py holds the two against each other on random error sequences.
+    tests/test_batch_sensing.py holds the two against each other on random error sequences.
     """
 
     def __init__(self, tolerance: np.ndarray, hold_s: np.ndarray) -> None:
