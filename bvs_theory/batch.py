@@ -15,7 +15,7 @@ all its runs together, so that each operation is one call for all of them:
   :func:`~bvs_theory.controllers.dp_torque_from_wrench`) on arrays (runs, ...); each run keeps
   its own :class:`~bvs_theory.sensing.Sensor` (frame times, latency queue, seeded noise), the
   very object the serial path uses; the convergence rule (``closedloop._Tracker``) is judged for
-  all runs due a frame at once (:class:`_Trackers`).
+  all runs due a frame at once (``closedloop._Trackers``, beside it).
 
 The runs share the arm (``[robot]``), the control rate and the RK4 step; everything else may
 differ (poses, cameras, markers, gains, tolerance, noise, latency, frame rate, seed, duration).
@@ -37,7 +37,7 @@ import pinocchio as pin
 from tqdm import tqdm
 
 from .camera import RigStack
-from .closedloop import _checked, _finish, _start, _Started, robot_from_config
+from .closedloop import _checked, _finish, _start, _Started, _Trackers, robot_from_config
 from .config import Config, ConfigError, RobotConfig
 from .controllers import dp_torque_from_wrench, dp_wrench
 from .features import FeatureResult, feature_error5, features
@@ -283,33 +283,6 @@ class _Lockstep:
         series["dx"], series["J"] = np.full((n, 5), np.nan), np.full((n, 5, 5), np.nan)
         series["seen_s"] = float(self.trackers.seen_s[run])
         return series, status, message
-
-
-class _Trackers:
-    """The convergence rule of :class:`bvs_theory.closedloop._Tracker` for the runs of a batch at once
-    (its attributes as arrays over runs; ``since`` NaN where the serial tracker has None).
-
-    tests/test_batch_sensing.py holds the two against each other on random error sequences.
-    """
-
-    def __init__(self, tolerance: np.ndarray, hold_s: np.ndarray) -> None:
-        self.tolerance, self.hold_s = tolerance, hold_s  # (R, 5), (R,)
-        self.since = np.full(hold_s.shape, np.nan)
-        self.seen_s = np.full(hold_s.shape, np.nan)
-
-    def update(self, runs: np.ndarray, t: float, e: np.ndarray, e_seen: np.ndarray) -> np.ndarray:
-        """``_Tracker.update`` of the runs ``runs`` (integer array) at ``t``: ``e`` (len(runs), 5) true errors
-        at ``t``, ``e_seen`` the true errors when their controllers' latest frames were taken (rows of
-        NaN: no frame yet). Returns, per run, whether it has converged."""
-        tolerance = self.tolerance[runs]
-        seen_now = np.isnan(self.seen_s[runs]) & np.all(np.abs(e_seen) < tolerance, axis=1)
-        self.seen_s[runs[seen_now]] = t
-        since = np.where(seen_now, np.nan, self.since[runs])  # the hold starts now at the earliest
-        inside = np.all(np.abs(e) < tolerance, axis=1)
-        since[~inside] = np.nan
-        since[inside & np.isnan(since)] = t
-        self.since[runs] = since
-        return (t >= self.seen_s[runs]) & inside & (t - since >= self.hold_s[runs] - 1e-12)
 
 
 def _poses(result: FeatureResult) -> list[FeatureResult]:

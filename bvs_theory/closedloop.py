@@ -232,6 +232,33 @@ class _Tracker:
         return t >= self.seen_s and inside and t - self.since >= self.hold_s - 1e-12
 
 
+class _Trackers:
+    """The convergence rule of :class:`_Tracker` for the runs of a batch at once
+    (its attributes as arrays over runs; ``since`` NaN where the serial tracker has None).
+
+    tests/test_batch_sensing.py holds the two against each other on random error sequences.
+    """
+
+    def __init__(self, tolerance: np.ndarray, hold_s: np.ndarray) -> None:
+        self.tolerance, self.hold_s = tolerance, hold_s  # (R, 5), (R,)
+        self.since = np.full(hold_s.shape, np.nan)
+        self.seen_s = np.full(hold_s.shape, np.nan)
+
+    def update(self, runs: np.ndarray, t: float, e: np.ndarray, e_seen: np.ndarray) -> np.ndarray:
+        """``_Tracker.update`` of the runs ``runs`` (integer array) at ``t``: ``e`` (len(runs), 5) true errors
+        at ``t``, ``e_seen`` the true errors when their controllers' latest frames were taken (rows of
+        NaN: no frame yet). Returns, per run, whether it has converged."""
+        tolerance = self.tolerance[runs]
+        seen_now = np.isnan(self.seen_s[runs]) & np.all(np.abs(e_seen) < tolerance, axis=1)
+        self.seen_s[runs[seen_now]] = t
+        since = np.where(seen_now, np.nan, self.since[runs])  # the hold starts now at the earliest
+        inside = np.all(np.abs(e) < tolerance, axis=1)
+        since[~inside] = np.nan
+        since[inside & np.isnan(since)] = t
+        self.since[runs] = since
+        return (t >= self.seen_s[runs]) & inside & (t - since >= self.hold_s[runs] - 1e-12)
+
+
 def converged_since(t: NDArray, e: NDArray, seen_s: float, tolerance: NDArray) -> float | None:
     """First sample time at or after ``seen_s`` (:attr:`_Tracker.seen_s`; NaN: never) after which the
     true error ``e`` (K, 5) stays under ``tolerance``; None if that does not hold at the end.

@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from strategies import misaligned_rig
 from test_batch import TORQUE, _bench_speed, _scenario, _sensing, assert_same_run
 
-from bvs_theory.batch import _Trackers, simulate_batch
+from bvs_theory.batch import simulate_batch
 from bvs_theory.camera import RigStack
-from bvs_theory.closedloop import _Tracker, simulate
+from bvs_theory.closedloop import _Tracker, _Trackers, simulate
 from bvs_theory.config import SensingConfig
 from bvs_theory.features import FeatureResult, features, features_from_pixels
 from bvs_theory.sensing import Sensor, measured_features
