@@ -166,7 +166,9 @@ class _Lockstep:
                 raise ValueError(f"run {i}: q0 is outside the joint limits of {robot.name}")
         shapes = {"q": (nv,), "dq": (nv,), "tau": (nv,), "s_meas": (6,), "us": (), "p_m": (3,), "R": (3, 3),
                   "twist": (6,)}
-        self.rec = {key: np.full((int(self.n_ticks.max()) + 1, n, *shape), np.nan) for key, shape in shapes.items()}
+        # Run-major (runs, samples, ...): a run's series is one contiguous block. Not initialised: a run's
+        # samples 0 .. last + 1 are all written (by the loop and _record_last), and only those are read.
+        self.rec = {key: np.empty((n, int(self.n_ticks.max()) + 1, *shape)) for key, shape in shapes.items()}
         self.t_last = np.full(n, np.nan)  # time of each run's last sample (an event's time, or a tick)
 
     def run(self, progress: bool) -> list[tuple[dict, str, str]]:
@@ -184,17 +186,17 @@ class _Lockstep:
             t = k * self.period
             a = active.size
             runs = slice(None) if a == n else active  # a view while every run is active
-            rec["q"][k, runs], rec["dq"][k, runs] = self.q.T, self.dq.T
+            rec["q"][runs, k], rec["dq"][runs, k] = self.q.T, self.dq.T
             kin = self.kinematics(self.q.T)
-            rec["p_m"][k, runs], rec["R"][k, runs], rec["twist"][k, runs] = kin.p_m, kin.R, kin.twist(self.dq.T)
+            rec["p_m"][runs, k], rec["R"][runs, k], rec["twist"][runs, k] = kin.p_m, kin.R, kin.twist(self.dq.T)
             woken = np.flatnonzero(t >= self.wake[runs])
             if woken.size:
                 self._sense(t, active, woken, kin)
             t0 = perf()
             gravity = rnea(1, pool, self.q, zeros[:, :a], zeros[:, :a])
             tau = dp_torque_from_wrench(gravity.T, self.dq.T, kin.joint_torque(self.wrench[runs]), self.kd[runs])
-            rec["us"][k, runs] = (perf() - t0) * 1e6 / a
-            rec["tau"][k, runs], rec["s_meas"][k, runs] = tau, self.s_meas[runs]
+            rec["us"][runs, k] = (perf() - t0) * 1e6 / a
+            rec["tau"][runs, k], rec["s_meas"][runs, k] = tau, self.s_meas[runs]
             self.q, self.dq, events = self.rk4.step(t, self.q, self.dq, tau.T)
             ending = self.stopped[runs] | (self.n_ticks[runs] == k + 1)
             ending[list(events)] = True
@@ -226,9 +228,9 @@ class _Lockstep:
                 q[j], dq[j], t[j] = ev.q, ev.dq, ev.t
         kin = self.kinematics(q)
         rec = self.rec
-        rec["q"][k + 1, runs], rec["dq"][k + 1, runs], rec["tau"][k + 1, runs] = q, dq, tau[cols]
-        rec["s_meas"][k + 1, runs] = self.s_meas[runs]
-        rec["p_m"][k + 1, runs], rec["R"][k + 1, runs], rec["twist"][k + 1, runs] = kin.p_m, kin.R, kin.twist(dq)
+        rec["q"][runs, k + 1], rec["dq"][runs, k + 1], rec["tau"][runs, k + 1] = q, dq, tau[cols]
+        rec["s_meas"][runs, k + 1], rec["us"][runs, k + 1] = self.s_meas[runs], np.nan
+        rec["p_m"][runs, k + 1], rec["R"][runs, k + 1], rec["twist"][runs, k + 1] = kin.p_m, kin.R, kin.twist(dq)
         self.t_last[runs] = t
 
     def _sense(self, t: float, active: np.ndarray, woken: np.ndarray, kin: ToolKinematics) -> None:
@@ -278,7 +280,7 @@ class _Lockstep:
     def _series(self, run: int, last: int, status: str, message: str) -> tuple[dict, str, str]:
         """The recorded series of a run whose last step was ``last``: samples 0 .. last + 1."""
         n = last + 2
-        series = {key: value[:n, run].copy() for key, value in self.rec.items()}
+        series = {key: value[run, :n].copy() for key, value in self.rec.items()}
         series["t"] = np.append(np.arange(n - 1) * self.period, self.t_last[run])
         series["dx"], series["J"] = np.full((n, 5), np.nan), np.full((n, 5, 5), np.nan)
         series["seen_s"] = float(self.trackers.seen_s[run])

@@ -70,6 +70,8 @@ def mixed_batch(exp):
 def assert_same_run(a: SimResult, b: SimResult) -> None:
     assert (a.status, a.message, a.time_to_converge_s) == (b.status, b.message, b.time_to_converge_s)
     assert a.metadata["warnings"] == b.metadata["warnings"]
+    # controller_us is wall time: only where it is NaN (no controller call: the last sample) must agree.
+    np.testing.assert_array_equal(np.isnan(a.controller_us), np.isnan(b.controller_us))
     # A diverging run's last sample is the runaway state (|q| ~ 1e4 rad here): there the states agree
     # relatively, and its derived dV/dt series, which amplify round-off (1e-15 in the batched ABA) by
     # the run's 1e7 gains, only to a few digits.

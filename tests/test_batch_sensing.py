@@ -116,25 +116,29 @@ def test_batch_trackers_follow_the_serial_trackers_rule(n, seed):
     serial = [_Tracker(tolerance[i], float(hold_s[i])) for i in range(n)]
     batch = _Trackers(tolerance, hold_s)
     first_frame = rng.integers(0, 10, n)
-    verdicts = 0
-    for k in range(60):
+    converged = np.zeros(n, dtype=bool)
+    for k in range(70):
         t = k * 0.02
-        runs = np.flatnonzero(rng.random(n) < 0.7)
-        scale = rng.choice([0.3, 0.9, 1.5], (runs.size, 1))  # mostly inside, near, or outside the tolerance
+        settle = k >= 60  # the last 10 frames: every run judged, inside the tolerance, so each converges
+        runs = np.arange(n) if settle else np.flatnonzero(rng.random(n) < 0.7)
+        # mostly inside, near, or outside the tolerance
+        scale = np.full((n, 1), 0.3) if settle else rng.choice([0.3, 0.9, 1.5], (runs.size, 1))
         e = tolerance[runs] * scale * rng.uniform(-1.1, 1.1, (runs.size, 5))
-        e_seen = tolerance[runs] * rng.choice([0.3, 1.5], (runs.size, 1)) * rng.uniform(-1, 1, (runs.size, 5))
-        e[rng.random(e.shape) < 0.02] = np.nan
+        seen_scale = np.full((n, 1), 0.3) if settle else rng.choice([0.3, 1.5], (runs.size, 1))
+        e_seen = tolerance[runs] * seen_scale * rng.uniform(-1, 1, (runs.size, 5))
+        if not settle:
+            e[rng.random(e.shape) < 0.02] = np.nan
         e_seen[k < first_frame[runs]] = np.nan  # the controller has no frame yet
         got = batch.update(runs, t, e, e_seen)
         for j, r in enumerate(runs):
             seen = None if k < first_frame[r] else e_seen[j]
             assert got[j] == serial[r].update(t, e[j], seen), (k, r)
-            verdicts += bool(got[j])
+            converged[r] |= bool(got[j])
         for r in range(n):
             assert np.array_equal(batch.seen_s[r], serial[r].seen_s, equal_nan=True)
             assert np.array_equal(batch.since[r], np.nan if serial[r].since is None else serial[r].since,
                                   equal_nan=True)
-    assert verdicts  # the rule was exercised up to convergence
+    assert converged.all()  # the rule was exercised up to convergence in every run
 
 
 def test_a_noisy_batch_at_the_goal_converges_as_its_serial_runs():
