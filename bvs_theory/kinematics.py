@@ -147,7 +147,9 @@ class BatchKinematics:
             c, s = np.empty((self._nj, n)), np.empty((self._nj, n))
             c[self._bounded], s[self._bounded] = np.cos(Q[:, self._cos_angle].T), np.sin(Q[:, self._cos_angle].T)
             c[self._unbounded], s[self._unbounded] = Q[:, self._cos_stored].T, Q[:, self._sin_stored].T
-        L = self._L0 + c[:, :, None, None] * self._L1 + s[:, :, None, None] * self._L2  # (nj, n, 4, 4)
+        L = c[:, :, None, None] * self._L1  # (nj, n, 4, 4): L0 + cos q L1 + sin q L2, in place
+        L += self._L0
+        L += s[:, :, None, None] * self._L2
         T = np.empty((self._nj + 1, n, 4, 4))  # T[j]: world transform of joint j (0: the universe)
         T[0] = np.eye(4)
         for j, parent in enumerate(self._parents, start=1):
