@@ -219,8 +219,9 @@ def _dehomogenise(h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[
 def _inside(uv: NDArray[np.float64], width: ArrayLike, height: ArrayLike, margin_px: float) -> NDArray[np.bool_]:
     """``margin <= u <= width - margin`` and the same for v; ``width``, ``height`` broadcast against ``u``."""
     u, v = uv[..., 0], uv[..., 1]
-    return (u >= margin_px) & (u <= np.subtract(width, margin_px)) & (v >= margin_px) & \
-        (v <= np.subtract(height, margin_px))
+    if margin_px:  # (width - 0.0 is width)
+        width, height = np.subtract(width, margin_px), np.subtract(height, margin_px)
+    return (np.minimum(u, v) >= margin_px) & (u <= width) & (v <= height)  # NaN pixels: outside
 
 
 @dataclass(frozen=True, eq=False)

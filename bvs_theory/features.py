@@ -138,8 +138,8 @@ def marker_points(
     p1_m, p2_m : ndarray, shape (..., 3)
     """
     p = np.asarray(p_m, dtype=float)
-    R = np.asarray(R, dtype=float)
-    return p, p + np.einsum("...ij,...j->...i", R, np.asarray(p2_offset_m, dtype=float))
+    offset = np.asarray(p2_offset_m, dtype=float)[..., None]  # (..., 3, 1): R @ offset a stack of products
+    return p, p + np.matmul(np.asarray(R, dtype=float), offset)[..., 0]
 
 
 def features_from_pixels(
@@ -162,16 +162,18 @@ def features_from_pixels(
         The segment is shorter than ``DEGENERATE_PX`` in image ``i``.
     """
     uv = np.asarray(uv_px, dtype=float)
-    du = uv[:, :, 1, 0] - uv[:, :, 0, 0]  # (N, 2): p2 - p1 per camera
-    dv = uv[:, :, 1, 1] - uv[:, :, 0, 1]
-    degenerate = du * du + dv * dv < DEGENERATE_PX**2
+    # (N, camera, (du, dv)): p2 - p1. atan2 is in [-pi, pi], -pi only for dv = -0.0; adding +0.0
+    # turns -0.0 into +0.0, so the angle lies in (-180, 180] as THEORY §4 requires.
+    d = uv[:, :, 1] - uv[:, :, 0]
+    d += 0.0
+    d2 = d * d
+    degenerate = d2[..., 0] + d2[..., 1] < DEGENERATE_PX**2
     s = np.empty((uv.shape[0], 2, 3))
     s[:, :, :2] = uv[:, :, 0]
-    # atan2 is in [-pi, pi], -pi only for dv = -0.0; adding +0.0 turns -0.0 into +0.0, so the
-    # angle lies in (-180, 180] as THEORY §4 requires.
-    np.degrees(np.arctan2(dv + 0.0, du), out=s[:, :, 2])
-    s[:, :, 2][degenerate] = np.nan
-    s[~np.asarray(in_front, dtype=bool)] = np.nan
+    theta = s[:, :, 2]
+    np.degrees(np.arctan2(d[..., 1], d[..., 0], out=theta), out=theta)
+    theta[degenerate] = np.nan
+    np.copyto(s, np.nan, where=~np.asarray(in_front, dtype=bool)[..., None])
     return s.reshape(-1, 6), degenerate
 
 
@@ -205,7 +207,7 @@ def features(
     inside = rig.in_image(uv_pc, margin_px)
     uv, depth = uv_pc.transpose(0, 2, 1, 3), depth_pc.transpose(0, 2, 1)  # (N, camera, point, ...)
     in_image = inside[:, 0] & inside[:, 1]  # both points; "&" beats np.all on an axis of 2
-    in_front = (depth[..., 0] > 0) & (depth[..., 1] > 0)
+    in_front = np.minimum(depth_pc[:, 0], depth_pc[:, 1]) > 0  # both points (NaN depth: False)
     s, degenerate = features_from_pixels(uv, in_front)
     return FeatureResult(s, uv, depth, in_front, in_image, degenerate)
 
