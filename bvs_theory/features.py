@@ -89,7 +89,8 @@ class FeatureResult:
     @property
     def valid(self) -> NDArray[np.bool_]:
         """All six features are defined and both markers visible in both images; shape (N,)."""
-        return np.all(self.visible & ~self.degenerate, axis=1)
+        ok = self.visible & ~self.degenerate
+        return ok[:, 0] & ok[:, 1]  # "&" beats np.all on an axis of 2
 
     def take(self, index: int) -> FeatureResult:
         """The result of pose ``index`` alone (arrays with a leading dimension 1)."""
@@ -138,8 +139,8 @@ def marker_points(
     p1_m, p2_m : ndarray, shape (..., 3)
     """
     p = np.asarray(p_m, dtype=float)
-    offset = np.asarray(p2_offset_m, dtype=float)[..., None]  # (..., 3, 1): R @ offset a stack of products
-    return p, p + np.matmul(np.asarray(R, dtype=float), offset)[..., 0]
+    R = np.asarray(R, dtype=float)
+    return p, p + np.einsum("...ij,...j->...i", R, np.asarray(p2_offset_m, dtype=float))
 
 
 def features_from_pixels(
@@ -162,18 +163,20 @@ def features_from_pixels(
         The segment is shorter than ``DEGENERATE_PX`` in image ``i``.
     """
     uv = np.asarray(uv_px, dtype=float)
-    # (N, camera, (du, dv)): p2 - p1. atan2 is in [-pi, pi], -pi only for dv = -0.0; adding +0.0
-    # turns -0.0 into +0.0, so the angle lies in (-180, 180] as THEORY §4 requires.
-    d = uv[:, :, 1] - uv[:, :, 0]
+    in_front = np.asarray(in_front, dtype=bool)
+    # (N, camera, (du, dv)) of p2 - p1, in Fortran order: du and dv each one contiguous block for
+    # the atan2. atan2 is in [-pi, pi], -pi only for dv = -0.0; adding +0.0 turns -0.0 into +0.0,
+    # so the angle lies in (-180, 180] as THEORY §4 requires.
+    d = np.subtract(uv[:, :, 1], uv[:, :, 0], order="F")
     d += 0.0
     d2 = d * d
     degenerate = d2[..., 0] + d2[..., 1] < DEGENERATE_PX**2
     s = np.empty((uv.shape[0], 2, 3))
     s[:, :, :2] = uv[:, :, 0]
-    theta = s[:, :, 2]
-    np.degrees(np.arctan2(d[..., 1], d[..., 0], out=theta), out=theta)
-    theta[degenerate] = np.nan
-    np.copyto(s, np.nan, where=~np.asarray(in_front, dtype=bool)[..., None])
+    np.degrees(np.arctan2(d[..., 1], d[..., 0]), out=s[:, :, 2])
+    s[:, :, 2][degenerate] = np.nan
+    if not in_front.all():  # (every marker in front of both cameras: nothing to mask)
+        s[~in_front] = np.nan
     return s.reshape(-1, 6), degenerate
 
 
@@ -222,13 +225,13 @@ def features_of_pose(
 
 def select5(s: ArrayLike) -> NDArray[np.float64]:
     """The controller's features ``(u1, u2, v1, th1, th2)`` of ``s``, shape (..., 6) -> (..., 5)."""
-    return np.asarray(s, dtype=float)[..., _SELECT5]
+    return np.asarray(s, dtype=float).T[_SELECT5].T  # an index on the first axis: cheaper than [..., idx]
 
 
 def feature_error5(s: ArrayLike, s_star: ArrayLike) -> NDArray[np.float64]:
     """``e = select5(s) - select5(s*)`` (px, px, px, deg, deg), angles wrapped to (-180, 180]."""
     e = select5(s) - select5(s_star)
-    e[..., 3:] = wrap_deg(e[..., 3:])
+    wrap_deg(e[..., 3:], out=e[..., 3:])
     return e
 
 

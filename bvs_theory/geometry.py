@@ -202,10 +202,15 @@ def direction_error_rad(d_a: ArrayLike, d_b: ArrayLike) -> NDArray[np.float64]:
     return np.arctan2(np.linalg.norm(cross3(a, b), axis=-1), np.sum(a * b, axis=-1))
 
 
-def wrap_deg(angle_deg: ArrayLike) -> NDArray[np.float64]:
-    """Wrap angles (deg) to (-180, 180]."""
-    a = np.asarray(angle_deg, dtype=float)
-    return 180.0 - np.mod(180.0 - a, 360.0)
+def wrap_deg(angle_deg: ArrayLike, *, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
+    """Wrap angles (deg) to (-180, 180]: ``180 - mod(180 - a, 360)``.
+
+    ``out``: an array of the input's shape to write the result to (it may be ``angle_deg``
+    itself, e.g. the angle columns of an error vector): no temporaries.
+    """
+    a = np.subtract(180.0, angle_deg, out=out, dtype=float)
+    a = np.mod(a, 360.0, out=out)
+    return np.subtract(180.0, a, out=out)
 
 
 def wrap_rad(angle_rad: ArrayLike) -> NDArray[np.float64]:

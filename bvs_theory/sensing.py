@@ -172,12 +172,13 @@ def measured_features(sensors: Sequence[Sensor], truth: FeatureResult) -> tuple[
     uv = truth.uv_px.copy()
     if noisy:
         one = (1, *uv.shape[1:])
-        uv[_rows(noisy, len(sensors))] += np.concatenate([sensors[i].pixel_noise(one) for i in noisy])
+        noise = [sensors[i].pixel_noise(one) for i in noisy]
+        uv[_rows(noisy, len(sensors))] += noise[0] if len(noise) == 1 else np.concatenate(noise)
     if rounded:
         rows = _rows(rounded, len(sensors))
         uv[rows] = np.round(uv[rows])
     s, degenerate = features_from_pixels(uv, truth.in_front)
-    return s, truth.valid & ~degenerate.any(axis=1)
+    return s, truth.valid & ~(degenerate[:, 0] | degenerate[:, 1])
 
 
 def _rows(index: list[int], n: int) -> list[int] | slice:
