@@ -211,6 +211,7 @@ class Camera:
         return self.intrinsics.K @ np.hstack([Rt, -(Rt @ self.t_wc_m)[:, None]])
 
 
+@np.errstate(divide="ignore", invalid="ignore")  # Zc = 0: inf or NaN pixels (as a decorator: cheaper than `with`)
 def _dehomogenise(h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Pixels ``h[..., :2] / h[..., 2]`` and depths ``h[..., 2]`` of homogeneous image points (..., 3).
 
@@ -218,9 +219,7 @@ def _dehomogenise(h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[
     columns instead of pairs (6x faster for 10^4 poses), and so do the ``in_image`` tests and the
     features' differences of pixels that follow.
     """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        uv = np.divide(h[..., :2], h[..., 2:3], order="F")
-    return uv, h[..., 2]
+    return np.divide(h[..., :2], h[..., 2:3], order="F"), h[..., 2]
 
 
 def _inside(uv: NDArray[np.float64], width: ArrayLike, height: ArrayLike, margin_px: float) -> NDArray[np.bool_]:

@@ -167,14 +167,16 @@ def features_from_pixels(
     # (N, camera, (du, dv)) of p2 - p1, in Fortran order: du and dv each one contiguous block for
     # the atan2. atan2 is in [-pi, pi], -pi only for dv = -0.0; adding +0.0 turns -0.0 into +0.0,
     # so the angle lies in (-180, 180] as THEORY §4 requires.
-    d = np.subtract(uv[:, :, 1], uv[:, :, 0], order="F")
+    p1 = uv[:, :, 0]
+    d = np.subtract(uv[:, :, 1], p1, order="F")
     d += 0.0
     d2 = d * d
     degenerate = d2[..., 0] + d2[..., 1] < DEGENERATE_PX**2
     s = np.empty((uv.shape[0], 2, 3))
-    s[:, :, :2] = uv[:, :, 0]
-    np.degrees(np.arctan2(d[..., 1], d[..., 0]), out=s[:, :, 2])
-    s[:, :, 2][degenerate] = np.nan
+    s[:, :, :2] = p1
+    theta = s[:, :, 2]
+    np.degrees(np.arctan2(d[..., 1], d[..., 0]), out=theta)
+    theta[degenerate] = np.nan
     if not in_front.all():  # (every marker in front of both cameras: nothing to mask)
         s[~in_front] = np.nan
     return s.reshape(-1, 6), degenerate
