@@ -137,3 +137,21 @@ def test_margin_applies_on_every_side(P, uv):
     assert cam.project(P)[0] == pytest.approx(uv)
     assert cam.visible(P) and cam.visible(P, margin_px=20.0)
     assert not cam.visible(P, margin_px=30.0)
+
+
+def test_a_point_on_the_lens_plane_is_in_no_image():
+    """Zc = 0 gives inf or NaN pixels (0/0); neither is inside an image (margin 0 or not), in a
+    Camera and in a Rig, and the NaN of one coordinate is not lost in the test of both."""
+    cam = Camera(PAPER_INTRINSICS, camera1_rotation(0.0), (0, 0, 0))
+    on_plane = np.array([[0.0, 0.0, 0.0], [0.1, 0.0, 0.0]])  # Pc = (0, 0, 0) and (0.1, 0, 0): Zc = 0
+    uv, depth = cam.project(on_plane)
+    assert depth.tolist() == [0.0, 0.0]
+    assert np.isnan(uv[0]).all() and uv[1, 0] == np.inf and np.isnan(uv[1, 1])
+    for margin in (0.0, 10.0):
+        assert not cam.in_image(uv, margin).any()
+        # a NaN u with a valid v (and the reverse) is outside
+        assert cam.in_image([[np.nan, 300.0], [300.0, np.nan], [300.0, 300.0]], margin).tolist() == [False, False, True]
+    rig = bi_axial_rig(PAPER_INTRINSICS, (0.0, 0.0, 0.0), (-2.0, 0.0, 0.0), 0.0, 0.0)
+    uv_rig, depth_rig = rig.project(np.array([[0.1, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert depth_rig[:, 0].tolist() == [0.0, 0.0]  # camera 1's lens plane
+    assert not rig.in_image(uv_rig)[:, 0].any()

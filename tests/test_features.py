@@ -94,6 +94,19 @@ def test_feature_error_wraps_angles():
     assert select5(s_star).tolist() == [387.2, 527.1, 522.3, 177.4, -96.6]
 
 
+def test_feature_error_of_half_a_turn_is_plus_180_and_leaves_its_inputs_alone():
+    """THEORY §4: angle errors in (-180, 180]; an error of exactly -180 deg is +180. The wrap is
+    done in place on the error, never on the features it was computed from."""
+    s = np.array([[0.0, 0.0, -90.0, 0.0, 0.0, 180.0], [0.0, 0.0, 90.0, 0.0, 0.0, -90.0]])
+    s_star = np.array([0.0, 0.0, 90.0, 0.0, 0.0, 0.0])
+    s_before, star_before = s.copy(), s_star.copy()
+    e = feature_error5(s, s_star)
+    np.testing.assert_array_equal(e[:, 3:], [[180.0, 180.0], [0.0, -90.0]])
+    np.testing.assert_array_equal(s, s_before)
+    np.testing.assert_array_equal(s_star, star_before)
+    np.testing.assert_array_equal(feature_error5(s[0], s_star), e[0])  # one pose as a (6,) vector
+
+
 @given(finite(-720, 720), finite(-720, 720))
 def test_angle_error_is_the_short_way_round(a, b):
     e = feature_error5([0, 0, a, 0, 0, b], [0, 0, b, 0, 0, a])[3:]

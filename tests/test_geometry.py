@@ -101,6 +101,19 @@ def test_wrap_deg_across_the_cut():
     assert wrap_deg(-180.0) == 180.0
 
 
+def test_wrap_deg_in_place_keeps_the_half_open_interval():
+    """``out=``: the same numbers written into the given array (here the input itself), and the
+    interval (-180, 180] of THEORY §4 on both of its sides."""
+    a = np.array([180.0, -180.0, 540.0, -540.0, 0.0, -0.0, 359.0, -359.0, -121.8 - 177.4, np.nan])
+    expected = wrap_deg(a.copy())
+    out = wrap_deg(a, out=a)
+    assert out is a
+    np.testing.assert_array_equal(a, expected)
+    np.testing.assert_array_equal(a[:6], [180.0, 180.0, 180.0, 180.0, 0.0, 0.0])
+    assert a[6] == pytest.approx(-1.0) and a[7] == pytest.approx(1.0) and a[8] == pytest.approx(60.8)
+    assert np.isnan(a[9])
+
+
 @given(rotation_matrix())
 def test_rotation_vector_inverts_rodrigues(R):
     from bvs_theory.geometry import rotation_from_vector, rotation_vector
