@@ -216,8 +216,8 @@ def _dehomogenise(h: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[
     """Pixels ``h[..., :2] / h[..., 2]`` and depths ``h[..., 2]`` of homogeneous image points (..., 3).
 
     The pixels are laid out in Fortran order (u of all points, then v): the divide runs over whole
-    columns instead of pairs (6x faster for 10^4 poses), and so do the ``in_image`` tests and the
-    features' differences of pixels that follow.
+    columns instead of (u, v) pairs (several times faster for thousands of points), and so do the
+    ``in_image`` tests and the features' differences of pixels that follow. Same numbers.
     """
     return np.divide(h[..., :2], h[..., 2:3], order="F"), h[..., 2]
 
