@@ -276,9 +276,9 @@ class Rig:
         shape = P.shape[:-1] + (2, 3)
         h = (P.reshape(-1, 3) @ self._P_lin + self._P_off).reshape(shape)
         dh = (dP.reshape(-1, 3) @ self._P_lin).reshape(shape)
+        uv, _ = _dehomogenise(h)
         with np.errstate(divide="ignore", invalid="ignore"):
-            uv = h[..., :2] / h[..., 2:3]
-            return uv, (dh[..., :2] - uv * dh[..., 2:3]) / h[..., 2:3]
+            return uv, np.divide(dh[..., :2] - uv * dh[..., 2:3], h[..., 2:3], order="F")
 
     def in_image(self, uv_px: NDArray[np.float64], margin_px: float = 0.0) -> NDArray[np.bool_]:
         """:meth:`Camera.in_image` of pixels (..., 2 cameras, 2) in each camera; shape (..., 2 cameras)."""
