@@ -444,11 +444,13 @@ def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0: NDArray, probe
             sensor.deliver(t)
             return
         taken = sensor.capture(t, *robot.tool_pose(q))
-        frame = sensor.latest
-        e_seen = None if frame is None else feature_error5(frame.truth.s[0], s_star)
         if state["stop"] is None and not taken.valid:
             state["stop"], state["message"] = "feature_lost", f"t = {t:.3f} s: {taken.truth.events(0)}"
-        elif state["stop"] is None and tracker.update(t, feature_error5(taken.truth.s[0], s_star), e_seen):
+            return
+        frame = sensor.latest  # the true errors now and when the controller's latest frame was taken
+        e = feature_error5(taken.truth.s if frame is None else np.concatenate([taken.truth.s, frame.truth.s]),
+                           s_star)
+        if state["stop"] is None and tracker.update(t, e[0], None if frame is None else e[1]):
             state["stop"], state["message"] = "converged", f"all errors under tolerance for {c.hold_s} s"
 
     def controller(t: float, q: NDArray, dq: NDArray) -> NDArray:
