@@ -68,6 +68,13 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False) -> list
         one is not a torque-level RK4 config, or the arm has joints the batched kinematics
         does not support. :class:`~bvs_theory.config.ConfigError` (a ValueError): a config
         :func:`~bvs_theory.closedloop.simulate` would refuse. All raised before any work.
+
+    Notes
+    -----
+    The batch records (q, dq, tau, the measured features, the tool pose and twist, the controller
+    time) for every run up to the longest duration: 43 floats per run and control tick, 220 MB for
+    64 runs of 10 s at 1 kHz. Split longer or larger sets into several batches (the sweep engine
+    batches one chunk at a time).
     """
     configs = list(configs)
     if not configs:
