@@ -29,6 +29,7 @@ states equal to round-off: the batched ABA and kinematics differ from the serial
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Sequence
 
@@ -72,14 +73,16 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False) -> list
     Notes
     -----
     The batch records (q, dq, tau, the measured features, the tool pose and twist, the controller
-    time) for every run up to the longest duration: 43 floats per run and control tick, 220 MB for
-    64 runs of 10 s at 1 kHz. Split longer or larger sets into several batches (the sweep engine
-    batches one chunk at a time).
+    time) for every run up to the longest duration: 3 nv + 25 floats per run and control tick
+    (43 for a 6-joint arm), 220 MB for 64 runs of 10 s at 1 kHz. A batch whose records would
+    exceed half the machine's memory is refused (ValueError, before any work): split it (the
+    sweep engine batches one chunk at a time).
     """
     configs = list(configs)
     if not configs:
         return []
     robot = _validated(configs)
+    _check_memory(configs, robot.nv)
     c = configs[0].controller
     n_sub = round((1.0 / c.rate_hz) / c.rk4_step_s)
     kinematics, rk4 = BatchKinematics(robot), BatchRK4(robot, n_sub, c.rk4_step_s)
@@ -129,6 +132,22 @@ def _validated(configs: list[Config]) -> Robot:
         except ConfigError as exc:
             raise ConfigError(f"config {i} ({cfg.source}): {exc}") from None
     return robot
+
+
+def _memory_limit_bytes() -> int:
+    """Half of this machine's physical memory: the most a batch's records may take."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") // 2
+
+
+def _check_memory(configs: list[Config], nv: int) -> None:
+    """Refuse a batch whose records (:class:`_Lockstep`: 3 nv + 25 floats per run and tick) would not fit."""
+    c = configs[0].controller
+    samples = max(round(cfg.scenario.duration_s * c.rate_hz) for cfg in configs) + 1
+    need, limit = 8 * (3 * nv + 25) * samples * len(configs), _memory_limit_bytes()
+    if need > limit:
+        raise ValueError(f"a batch of {len(configs)} runs of {samples} samples records {need / 1e9:.1f} GB, more than "
+                         f"half this machine's memory ({limit / 1e9:.1f} GB): split it into batches of at most "
+                         f"{max(limit // (need // len(configs)), 1)} runs")
 
 
 class _Lockstep:

@@ -122,6 +122,21 @@ def test_a_batch_refuses_configs_that_do_not_share_arm_rate_or_step(exp_config, 
     assert simulate_batch([]) == []
 
 
+def test_a_batch_too_large_for_memory_is_refused_before_any_work(exp_config, monkeypatch):
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before the batch was checked")
+
+    cfg = _scenario(exp_config.with_controller(**TORQUE), duration_s=1.0)  # 1001 samples, 43 floats each
+    per_run = 8 * 43 * 1001
+    monkeypatch.setattr(batch_module, "_start", no_work)
+    monkeypatch.setattr(batch_module, "_memory_limit_bytes", lambda: 3 * per_run)
+    with pytest.raises(ValueError, match="at most 3 runs"):
+        simulate_batch([cfg] * 4)
+    monkeypatch.undo()
+    monkeypatch.setattr(batch_module, "_memory_limit_bytes", lambda: 3 * per_run)
+    assert len(simulate_batch([_scenario(cfg, duration_s=0.01)] * 4)) == 4  # within the limit: runs
+
+
 def _bench_speed():
     spec = importlib.util.spec_from_file_location("bench_speed", REPO / "benchmarks" / "bench_speed.py")
     module = importlib.util.module_from_spec(spec)
