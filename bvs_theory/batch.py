@@ -41,14 +41,14 @@ from .camera import RigStack
 from .closedloop import _checked, _finish, _start, _Started, _Trackers, robot_from_config
 from .config import Config, ConfigError, RobotConfig
 from .controllers import dp_torque_from_wrench, dp_wrench
-from .features import FeatureResult, feature_error5, features
+from .features import feature_error5, features
 from .integrate import BatchRK4
 from .kinematics import BatchKinematics, ToolKinematics
 from .results import SimResult
 from .robot import Robot
 from .sensing import measured_features
 
-__all__ = ["simulate_batch"]
+__all__ = ["batch_key", "simulate_batch"]
 
 
 def simulate_batch(configs: Sequence[Config], *, progress: bool = False) -> list[SimResult]:
@@ -102,6 +102,15 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False) -> list
     return results
 
 
+def batch_key(config: Config) -> tuple | None:
+    """What the configs of one batch share: the arm, the control rate and the RK4 step; None for a
+    config :func:`simulate_batch` does not run (not torque level, or not RK4)."""
+    c = config.controller
+    if c.level != "torque" or c.integrator != "rk4":
+        return None
+    return (dataclasses.astuple(config.robot), c.rate_hz, c.rk4_step_s)
+
+
 def _validated(configs: list[Config]) -> Robot:
     """Check every config before any work; the shared arm."""
     for i, cfg in enumerate(configs):
@@ -114,17 +123,8 @@ def _validated(configs: list[Config]) -> Robot:
                              f"[controller] integrator is {c.integrator!r}")
     first = configs[0]
     for i, cfg in enumerate(configs[1:], start=1):
-        for f in dataclasses.fields(RobotConfig):
-            a, b = getattr(first.robot, f.name), getattr(cfg.robot, f.name)
-            if a != b:
-                raise ValueError(f"the configs of a batch share the arm: [robot] {f.name} is {a!r} in config 0, "
-                                 f"{b!r} in config {i}")
-        for key, a, b in (("rate_hz", first.controller.rate_hz, cfg.controller.rate_hz),
-                          ("dt_s", first.controller.rk4_step_s, cfg.controller.rk4_step_s)):
-            if a != b:
-                what = "control rate" if key == "rate_hz" else "RK4 step (rk4_step_s)"
-                raise ValueError(f"the configs of a batch share the {what}: [controller] {key} gives {a!r} in "
-                                 f"config 0, {b!r} in config {i}")
+        if batch_key(cfg) != batch_key(first):
+            raise ValueError(_difference(first, cfg, i))
     robot = robot_from_config(first)
     for i, cfg in enumerate(configs):
         try:
@@ -132,6 +132,18 @@ def _validated(configs: list[Config]) -> Robot:
         except ConfigError as exc:
             raise ConfigError(f"config {i} ({cfg.source}): {exc}") from None
     return robot
+
+
+def _difference(first: Config, cfg: Config, i: int) -> str:
+    """The message of config ``i``, whose :func:`batch_key` is not config 0's: the key it changes."""
+    for f in dataclasses.fields(RobotConfig):
+        a, b = getattr(first.robot, f.name), getattr(cfg.robot, f.name)
+        if a != b:
+            return f"the configs of a batch share the arm: [robot] {f.name} is {a!r} in config 0, {b!r} in config {i}"
+    c0, c = first.controller, cfg.controller
+    key, what, a, b = (("rate_hz", "control rate", c0.rate_hz, c.rate_hz) if c0.rate_hz != c.rate_hz else
+                       ("dt_s", "RK4 step (rk4_step_s)", c0.rk4_step_s, c.rk4_step_s))
+    return f"the configs of a batch share the {what}: [controller] {key} gives {a!r} in config 0, {b!r} in config {i}"
 
 
 def _memory_limit_bytes() -> int:
@@ -176,10 +188,9 @@ class _Lockstep:
         self.kp = np.array([cfg.controller.torque_kp for cfg in configs], dtype=float)
         self.kd = np.stack([s.kd for s in starts])
         self.wake = np.array([s.wake_s for s in self.sensors])
-        # Per run, what the law holds between frames: the frame, its error, its wrench Kp S e; and
+        # Per run, what the law holds between frames: the frame and its wrench Kp S e; and
         # the true error when that frame was taken (the tracker's e_seen; NaN: no frame yet).
         self.frames: list = [None] * n
-        self.e = np.full((n, 5), np.nan)
         self.e_seen = np.full((n, 5), np.nan)
         self.wrench = np.zeros((n, 6))
         self.s_meas = np.full((n, 6), np.nan)
@@ -276,7 +287,7 @@ class _Lockstep:
             truth = features(rigs, p_m, R, self.offsets[due_runs])
             due_sensors = [sensors[r] for r in due_runs.tolist()]
             s, valid = measured_features(due_sensors, truth)
-            rows = zip(due_sensors, p_m, R, _poses(truth), s, valid.tolist(), strict=True)
+            rows = zip(due_sensors, p_m, R, truth.poses(), s, valid.tolist(), strict=True)
             taken = [sensor.capture(t, p_j, R_j, truth=truth_j, measured=(s_j, valid_j))
                      for sensor, p_j, R_j, truth_j, s_j, valid_j in rows]
         for r in runs[~due].tolist():
@@ -289,8 +300,8 @@ class _Lockstep:
                 self.frames[r] = frame
             new = np.array(new)
             s_new, s_star = np.array([frame.s for frame in latest]), self.s_star[new]
-            self.s_meas[new], self.e[new] = s_new, feature_error5(s_new, s_star)
-            self.wrench[new] = dp_wrench(self.e[new], self.signs[new], self.kp[new])
+            self.s_meas[new] = s_new
+            self.wrench[new] = dp_wrench(feature_error5(s_new, s_star), self.signs[new], self.kp[new])
             self.e_seen[new] = feature_error5(np.concatenate([frame.truth.s for frame in latest]), s_star)
         if due.any():  # the stop reasons of the frames taken now (no active run has one yet: it ends with it)
             for j in np.flatnonzero(~valid).tolist():
@@ -311,10 +322,3 @@ class _Lockstep:
         series["dx"], series["J"] = np.full((n, 5), np.nan), np.full((n, 5, 5), np.nan)
         series["seen_s"] = float(self.trackers.seen_s[run])
         return series, status, message
-
-
-def _poses(result: FeatureResult) -> list[FeatureResult]:
-    """``[result.take(j) for j in range(N)]``: each pose alone (arrays with a leading dimension 1),
-    as views split in one pass."""
-    arrays = [getattr(result, f.name)[:, None] for f in dataclasses.fields(FeatureResult)]
-    return [FeatureResult(*pose) for pose in zip(*arrays, strict=True)]

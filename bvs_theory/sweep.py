@@ -27,7 +27,6 @@ not the method, is at fault) or ``error`` (an unexpected exception; ``message`` 
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import time
@@ -99,14 +98,6 @@ def pairing_columns(config: Config) -> dict[str, float]:
             "pairing_sign_changes": changes}
 
 
-def _batch_key(config: Config) -> tuple | None:
-    """What the configs of one lockstep batch share (:func:`bvs_theory.batch.simulate_batch`); None: serial."""
-    c = config.controller
-    if c.level != "torque" or c.integrator != "rk4":
-        return None
-    return (dataclasses.astuple(config.robot), c.rate_hz, c.rk4_step_s)
-
-
 def _simulate_serial(config: Config) -> tuple[SimResult | BaseException, float]:
     from .closedloop import simulate
 
@@ -129,12 +120,12 @@ def simulate_configs(configs: Sequence[Config]) -> list[tuple[SimResult | BaseEx
     time of each is the batch's per run); the others, and every run of a batch that raises, run
     one by one.
     """
-    from .batch import simulate_batch
+    from .batch import batch_key, simulate_batch
 
     out: list[tuple[SimResult | BaseException, float] | None] = [None] * len(configs)
     groups: dict[tuple, list[int]] = {}
     for i, config in enumerate(configs):
-        key = _batch_key(config)
+        key = batch_key(config)
         if key is None:
             out[i] = _simulate_serial(config)
         else:
