@@ -57,7 +57,7 @@ def workers_count(text: str) -> int:
     return value
 
 
-def output_dir(path: str, option: str = "--out") -> Path:
+def output_dir(path: str) -> Path:
     """Create ``path`` as a directory and check that it can be written, before any work.
 
     Raises
@@ -67,13 +67,13 @@ def output_dir(path: str, option: str = "--out") -> Path:
     """
     out = Path(path)
     if out.exists() and not out.is_dir():
-        raise UserError(f"{option} {path}: exists and is not a directory")
+        raise UserError(f"--out {path}: exists and is not a directory")
     try:
         out.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryFile(dir=out):
             pass
     except OSError as exc:
-        raise UserError(f"{option} {path}: cannot write there: {exc.strerror or exc}") from None
+        raise UserError(f"--out {path}: cannot write there: {exc.strerror or exc}") from None
     return out
 
 
@@ -96,12 +96,14 @@ def _add_features(p: argparse.ArgumentParser) -> None:
 
 
 def _run_features(args: argparse.Namespace) -> int:
-    from .config import MAX_POSITION_MM, load_config
+    from .config import check_position, load_config
     from .features import FEATURE_NAMES, FEATURE_UNITS, features_of_pose
 
     pose = np.asarray(args.pose)
-    if np.max(np.abs(pose[:3])) > MAX_POSITION_MM:
-        raise UserError(f"--pose position {pose[:3].tolist()} mm is farther than {MAX_POSITION_MM:g} mm from the base")
+    try:
+        check_position(pose[:3], "--pose")
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
     if args.margin < 0:
         raise UserError(f"--margin must be >= 0, got {args.margin:g}")
     cfg = load_config(args.config)
@@ -325,8 +327,6 @@ def _add_claims(p: argparse.ArgumentParser) -> None:
 
 
 def _run_claims(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from .claims import format_table, to_json
     from .experiments.claims import ledger, load_evidence, write
 
@@ -370,8 +370,6 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from .sweep import SweepError, SweepStore, load_results, run_sweep
     from .sweep_maps import write_maps
     from .sweep_spec import load_spec, run_key, run_table, shipped_sweeps, to_toml

@@ -31,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,6 +55,7 @@ __all__ = [
     "LEVELS",
     "DEFAULT_TORQUE_KD",
     "MAX_POSITION_MM",
+    "check_position",
     "Config",
     "parse_config",
     "load_config",
@@ -234,10 +235,7 @@ class ScenarioConfig:
 
     def __post_init__(self) -> None:
         for name in ("initial_pose", "desired_pose"):
-            position = getattr(self, name)[:3]
-            if max(abs(x) for x in position) > MAX_POSITION_MM:
-                raise ValueError(f"{name} position {list(position)} mm is farther than {MAX_POSITION_MM:g} mm "
-                                 "from the base")
+            check_position(getattr(self, name)[:3], name)
 
 
 METHODS = ("dp", "kp-kalman", "kp-broyden", "kp-oracle", "kp-nominal")
@@ -247,6 +245,13 @@ DEFAULT_TORQUE_KD = (20.0, 20.0, 10.0, 2.0, 2.0, 2.0)
 #: float64 projections overflow long before the numbers mean anything).
 MAX_POSITION_MM = 1e6
 LEVELS = ("cartesian", "torque")
+
+
+def check_position(position_mm: Sequence[float], what: str) -> None:
+    """Raise ValueError if a tool position (mm) lies farther than :data:`MAX_POSITION_MM` from the base."""
+    position = [float(x) for x in position_mm]
+    if max(abs(x) for x in position) > MAX_POSITION_MM:
+        raise ValueError(f"{what} position {position} mm is farther than {MAX_POSITION_MM:g} mm from the base")
 
 
 @dataclass(frozen=True)

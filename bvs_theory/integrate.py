@@ -111,12 +111,10 @@ def _check(t: float, q: Array, dq: Array, lo: list[float], hi: list[float], vmax
         return  # the common case, in as few calls as possible
     if not (float(dq @ dq) <= vmax2 and math.isfinite(sum(ql))):
         raise _Event("diverged", f"non-finite or runaway state at t = {t:.6g} s", t, q, dq)
-    if limits:
-        for x, low, high in zip(ql, lo, hi, strict=True):
-            if not low <= x <= high:
-                bad = [i for i, (y, a, b) in enumerate(zip(ql, lo, hi, strict=True)) if not a <= y <= b]
-                raise _Event("joint_limit", f"q[{bad}] = {[round(ql[i], 4) for i in bad]} outside the "
-                             f"limits at t = {t:.6g} s", t, q, dq)
+    # Finite and not runaway, so (the fast path failed) limits are checked and one is violated.
+    bad = [i for i, (y, a, b) in enumerate(zip(ql, lo, hi, strict=True)) if not a <= y <= b]
+    raise _Event("joint_limit", f"q[{bad}] = {[round(ql[i], 4) for i in bad]} outside the "
+                 f"limits at t = {t:.6g} s", t, q, dq)
 
 
 def simulate_dynamics(robot: Robot, q0: ArrayLike, dq0: ArrayLike, controller: Controller, *,

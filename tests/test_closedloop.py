@@ -217,7 +217,8 @@ def test_torque_level_vdot_matches_the_exact_expression_not_the_paper(exp_config
             for a, b in zip(q, dq, strict=True)]
     M, Mdot, C, J5 = (np.array([m[i] for m in mats]) for i in range(4))
     c = cfg.controller
-    paper_sym, dropped, total = lyapunov_vdot_terms(M, Mdot, C, np.diag(c.kd_for(6, "puma560")), np.diag(c.torque_kp),
+    kd = np.diag(c.kd_for(robot.nv, robot.name))
+    paper_sym, dropped, total = lyapunov_vdot_terms(M, Mdot, C, kd, np.diag(c.torque_kp),
                                                     np.diag(res.signs), Js, J5, dq, e)
     assert np.allclose(paper_sym, res.vdot_paper[list(ks)])
     assert np.allclose(total, res.vdot_theory[list(ks)], rtol=1e-6, atol=1e-6 * scale)
@@ -238,7 +239,7 @@ def test_torque_level_applies_paper_eq28(exp_config):
     c = cfg.controller
     for k in range(40, len(res.t_s) - 1, 37):  # after the first frame arrived (latency 1 frame)
         expected = dp_torque(robot.gravity(res.q[k]), res.dq[k], robot.task_jacobian5(res.q[k]), res.e_measured[k],
-                             res.signs, c.torque_kp, c.kd_for(6, "puma560"))
+                             res.signs, c.torque_kp, c.kd_for(robot.nv, robot.name))
         assert np.allclose(res.tau_Nm[k], expected, rtol=1e-12, atol=1e-9)
 
 

@@ -89,5 +89,5 @@ def dp_torque(
     tau : ndarray, shape (nv,)
         Joint torques, N m.
     """
-    wrench5 = dp_wrench(e, signs, kp)[..., _TWIST5]  # (N, N, N, N m, N m)
-    return dp_torque_from_wrench(np.asarray(gravity_Nm), np.asarray(dq), np.asarray(J5).T @ wrench5, np.asarray(kd))
+    wrench = np.asarray(kp) * np.asarray(signs) * np.asarray(e)  # (N, N, N, N m, N m)
+    return np.asarray(gravity_Nm) - np.asarray(kd) * np.asarray(dq) - np.asarray(J5).T @ wrench
