@@ -311,10 +311,6 @@ class SweepReport:
     wall_time_s: float
     table: pd.DataFrame
 
-    @property
-    def runs_per_s(self) -> float:
-        return self.ran / self.wall_time_s if self.wall_time_s > 0 else float("nan")
-
 
 def chunk_ids(ids: Sequence[int], chunk_size: int) -> list[list[int]]:
     """Consecutive runs in chunks of ``chunk_size`` (a draw's methods and levels stay together)."""

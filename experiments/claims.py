@@ -49,7 +49,7 @@ from ..claims import (
 )
 from .fig07_08_feature_tracks import PAIRED, dominance
 from .runs import read_csv
-from .table_accuracy import verdict_of_summary
+from .table_accuracy import saved_number, verdict_of_summary
 
 __all__ = ["STEM", "SWEEP_NAMES", "Evidence", "load_evidence", "ledger", "write", "main"]
 
@@ -111,23 +111,19 @@ def load_evidence(results_dir: Path) -> Evidence:
 
 # --- evidence in words --------------------------------------------------------------------------
 
-def _num(x: Any) -> float:
-    return float("nan") if x is None else float(x)
-
-
 def _run_text(name: str, run: Mapping[str, Any]) -> str:
     """``sim_dp converged 6.8 s; e max 0.41 px / 0.16 deg, position 0.45 mm, line 0.16 deg``."""
     s = run["summary"]
     ttc = s.get("time_to_converge_s")
     status = s["status"] + (f" {ttc:.1f} s" if ttc is not None and s["status"] == "converged" else
-                            f" at {_num(s.get('duration_simulated_s')):.1f} s")
+                            f" at {saved_number(s.get('duration_simulated_s')):.1f} s")
     e = s.get("final_feature_error")
     if e is None:
         return f"{name} {status}"
-    e = np.abs(np.array([_num(x) for x in e]))
-    pos = np.max(np.abs([_num(x) for x in s["final_position_error_mm"]]))
+    e = np.abs(np.array([saved_number(x) for x in e]))
+    pos = np.max(np.abs([saved_number(x) for x in s["final_position_error_mm"]]))
     return (f"{name} {status}; e max {e[:3].max():.2f} px / {e[3:].max():.2f} deg, position {pos:.2f} mm, "
-            f"line {_num(s['final_line_direction_error_deg']):.2f} deg")
+            f"line {saved_number(s['final_line_direction_error_deg']):.2f} deg")
 
 
 def _robot(ev: Evidence, name: str) -> str:
@@ -301,7 +297,7 @@ def _no_jacobian(ev: Evidence) -> Claim:
     names = ["sim_dp", "exp_dp", "exp_kp-kalman", "exp_kp-broyden", "exp_kp-oracle"]
     if (pending := _need_runs(ev, spec, names)) is not None:
         return pending
-    cost = {n: _num(ev.runs[n]["summary"].get("controller_us_per_step")) for n in names}
+    cost = {n: saved_number(ev.runs[n]["summary"].get("controller_us_per_step")) for n in names}
     converged = [n for n in ("sim_dp", "exp_dp") if ev.runs[n]["summary"]["status"] == "converged"]
     ratios = {n: cost[n] / cost["exp_dp"] for n in names[2:]}
     cheaper = all(r > 1 for r in ratios.values())

@@ -37,8 +37,8 @@ from .fig11_feature_errors import feature_error_columns
 from .fig12_pose_errors import final_errors
 from .runs import RUNS, RunCache, figure_cli
 
-__all__ = ["STEM", "BOUNDS", "PAPER", "PAPER_NOTES", "Verdict", "verdict", "verdict_of_summary", "data", "markdown",
-           "write_csv_table", "main"]
+__all__ = ["STEM", "BOUNDS", "PAPER", "PAPER_NOTES", "Verdict", "verdict", "verdict_of_summary", "saved_number", "data",
+           "markdown", "write_csv_table", "main"]
 
 #: File stem of the Markdown table and its CSV.
 STEM = "table_accuracy"
@@ -127,22 +127,22 @@ def verdict_of_summary(summary: Mapping[str, Any]) -> Verdict:
     misses = []
     for name, value in zip(SELECT5_NAMES, summary["final_feature_error"], strict=True):
         unit = "deg" if name.startswith("th") else "px"
-        if not abs(_num(value)) <= BOUNDS[f"image_{unit}"]:
-            misses.append(f"{name} {_num(value):.3g} {unit}")
+        if not abs(saved_number(value)) <= BOUNDS[f"image_{unit}"]:
+            misses.append(f"{name} {saved_number(value):.3g} {unit}")
     image_ok = not misses
     position_ok = True
     for axis, value in zip("XYZ", summary["final_position_error_mm"], strict=True):
-        if not abs(_num(value)) < BOUNDS["position_mm"]:
+        if not abs(saved_number(value)) < BOUNDS["position_mm"]:
             position_ok = False
-            misses.append(f"{axis} {_num(value):.3g} mm")
-    line = _num(summary["final_line_direction_error_deg"])
+            misses.append(f"{axis} {saved_number(value):.3g} mm")
+    line = saved_number(summary["final_line_direction_error_deg"])
     line_ok = bool(abs(line) < BOUNDS["line_direction_deg"])
     if not line_ok:
         misses.append(f"line direction {line:.3g} deg")
     return Verdict(converged, status, image_ok, position_ok, line_ok, tuple(misses))
 
 
-def _num(value: Any) -> float:
+def saved_number(value: Any) -> float:
     """A saved number (None stands for NaN in the JSON files)."""
     return float("nan") if value is None else float(value)
 

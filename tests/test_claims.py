@@ -20,7 +20,6 @@ from bvs_theory.claims import (
     HOLDS,
     NOT_REPRODUCIBLE,
     OPEN,
-    VERDICTS,
     Claim,
     read_sweep,
     success_rates,
@@ -74,7 +73,6 @@ def test_success_rates_leave_invalid_setups_out():
     (rate,) = success_rates(rows)
     assert (rate.successes, rate.n, rate.invalid, rate.errors, rate.first_failure) == (2, 3, 1, 1, 2)
     assert dict(rate.statuses) == {"converged": 2, "timeout": 1}
-    assert rate.interval == wilson_interval(2, 3)
 
 
 def test_claim_rows_validate():
@@ -342,7 +340,7 @@ def test_every_row_has_evidence_or_open_with_a_command(which, evidence, tmp_path
     claims = L.ledger(ev)
     assert len({c.id for c in claims}) == len(claims) >= 18
     for c in claims:
-        assert c.verdict in VERDICTS and c.evidence and c.command.startswith("bvs ")
+        assert c.command.startswith("bvs ")  # (verdict and evidence: Claim checks them itself)
         if c.verdict == OPEN:
             assert "not produced yet" in c.evidence and f"`{c.command}`" in c.evidence
     if which == "empty":

@@ -179,7 +179,7 @@ def test_maps_count_paired_outcomes_and_exclude_invalid_runs(tmp_path):
     by_x = success_vs(table, "x")
     assert by_x["n"].sum() == 10  # the invalid row is not rated
     files = write_maps(tmp_path, table, ["x"], name="toy")
-    assert (tmp_path / "summary.md").read_text().count("invalid_setup") >= 1
+    assert "exclude `invalid_setup` (1 runs: impossible draws)" in (tmp_path / "summary.md").read_text()
     assert {p.suffix for p in files} == {".csv", ".png", ".md"}
 
 
