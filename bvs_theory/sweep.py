@@ -287,10 +287,11 @@ class SweepStore:
 
 
 def load_results(directory: str | Path) -> pd.DataFrame:
-    """The rows of a sweep directory (``results.parquet``, else merged from the chunks)."""
+    """The rows of a sweep directory: ``results.parquet`` when no chunk is newer than it (the merge of
+    the last :func:`run_sweep`), else merged again from the chunks (and the merge written)."""
     store = SweepStore(directory)
     path = store.dir / "results.parquet"
-    if path.is_file() and not store.chunk_files():
+    if path.is_file() and all(c.stat().st_mtime <= path.stat().st_mtime for c in store.chunk_files()):
         return pd.read_parquet(path)
     if not store.meta_path.is_file():
         raise SweepError(f"{store.dir} is not a sweep directory (no sweep.json)")

@@ -183,6 +183,16 @@ def test_maps_count_paired_outcomes_and_exclude_invalid_runs(tmp_path):
     assert {p.suffix for p in files} == {".csv", ".png", ".md"}
 
 
+def test_loading_reads_the_merge_unless_a_chunk_is_newer(serial):
+    out = serial.out_dir
+    merged = out / "results.parquet"
+    before = merged.stat().st_mtime_ns
+    assert len(load_results(out)) == 12 and merged.stat().st_mtime_ns == before  # read, not written again
+    chunk = sorted((out / "chunks").glob("rows-*.parquet"))[0]
+    os.utime(chunk, ns=(before + 10**9, before + 10**9))  # a chunk stored after the merge
+    assert len(load_results(out)) == 12 and merged.stat().st_mtime_ns > before  # merged again
+
+
 def test_plot_redraws_the_maps_from_stored_rows(serial, capsys):
     assert main(["sweep", "plot", str(serial.out_dir)]) == 0
     out = serial.out_dir
