@@ -99,13 +99,16 @@ def search_base(model: str, poses_mm_deg: Sequence[Sequence[float]], grid_mm: It
 
 def data(cache: RunCache) -> list[dict[str, Any]]:
     """One row per arm run (:data:`ARM_SCENARIOS`): arm, placement, margins, status, final errors."""
-    rows = []
+    rows, placed = [], {}  # per scenario (arm and poses): the robot and its placement margins
     for name, spec in RUNS.items():
         if spec.scenario not in ARM_SCENARIOS:
             continue
         cfg = cache.config(spec.scenario)
-        robot = robot_from_config(cfg)
-        margin, sigma = joint_limit_margin_deg(robot, [cfg.scenario.initial_pose, cfg.scenario.desired_pose])
+        if spec.scenario not in placed:
+            robot = robot_from_config(cfg)
+            placed[spec.scenario] = robot, *joint_limit_margin_deg(robot, [cfg.scenario.initial_pose,
+                                                                             cfg.scenario.desired_pose])
+        robot, margin, sigma = placed[spec.scenario]
         r = cache.get(name)
         v, fin = verdict(r), final_errors(r)
         e = np.abs(r.e[-1]) if r.e.size else np.full(5, np.nan)
