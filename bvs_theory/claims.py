@@ -200,7 +200,7 @@ def _bool(value: Any) -> bool:
 
 
 def read_sweep(sweep_dir: Path) -> list[dict[str, Any]] | None:
-    """The rows of a sweep directory: ``results.parquet`` (with pandas), else ``results.csv``; None if neither.
+    """The rows of a sweep directory: ``results.parquet``, else ``results.csv``; None if neither.
 
     Raises
     ------
@@ -210,11 +210,9 @@ def read_sweep(sweep_dir: Path) -> list[dict[str, Any]] | None:
     sweep_dir = Path(sweep_dir)
     parquet, table = sweep_dir / "results.parquet", sweep_dir / "results.csv"
     rows: list[dict[str, Any]] | None = None
-    try:
+    if parquet.is_file():
         import pandas as pd
-    except ImportError:  # pandas is a dependency; without it, the CSV beside the Parquet file still reads
-        pd = None
-    if parquet.is_file() and pd is not None:
+
         rows = pd.read_parquet(parquet).to_dict("records")
         source = parquet
     elif table.is_file():
