@@ -19,7 +19,6 @@ from bvs_theory.experiments import CONFIGS
 from bvs_theory.experiments.table_accuracy import verdict
 from bvs_theory.geometry import Rx, Rz, rotation_error_rad, rotation_from_vector
 from bvs_theory.robot import load_robot
-from bvs_theory.urdf import robot_to_urdf
 
 DENSO = load_robot("denso_vs6556")
 H = np.pi / 2
@@ -105,22 +104,6 @@ def test_every_arm_has_finite_joint_speed_limits():
         v = robot.max_joint_speed
         assert v.shape == (robot.nv,) and np.all(np.isfinite(v)) and np.all(v > 0)
     assert load_robot("panda").nv == 7  # fingers locked
-
-
-def test_denso_urdf_round_trip():
-    robot = load_robot("denso_vs6556", base_placement=[0.1, -0.2, 0.3], tool_offset_m=[0.0, 0.01, 0.05])
-    model = pin.buildModelFromXML(robot_to_urdf(robot))
-    data = model.createData()
-    np.testing.assert_allclose(model.velocityLimit, robot.max_joint_speed)
-    np.testing.assert_allclose(model.upperPositionLimit, robot.upper)
-    model.armature = robot.model.armature.copy()
-    rng = np.random.default_rng(3)
-    for _ in range(5):
-        q, dq, ddq = robot.random_configuration(rng), rng.normal(size=6), rng.normal(size=6)
-        np.testing.assert_allclose(pin.rnea(model, data, q, dq, ddq), robot.inverse_dynamics(q, dq, ddq), atol=1e-10)
-        pin.forwardKinematics(model, data, q)
-        np.testing.assert_allclose(pin.updateFramePlacement(model, data, model.getFrameId("tool")).homogeneous,
-                                   robot.frame_placement(q).homogeneous, atol=1e-12)
 
 
 # --- the Cartesian execution within the joints' max speeds ----------------------------------

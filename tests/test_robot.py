@@ -225,6 +225,8 @@ def test_urdf_round_trip(name):
         np.testing.assert_allclose(pin.updateFramePlacement(model, data, fid).homogeneous,
                                    robot.frame_placement(q).homogeneous, atol=1e-12)
     np.testing.assert_allclose(model.lowerPositionLimit, robot.model.lowerPositionLimit)
+    np.testing.assert_allclose(model.upperPositionLimit, robot.model.upperPositionLimit)
+    np.testing.assert_allclose(model.velocityLimit, robot.max_joint_speed)  # the joints' max speeds
 
 
 def test_urdf_text_of_puma560():
