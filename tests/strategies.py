@@ -70,6 +70,10 @@ _CAMERA_CENTRES_MM = ((480.0, -2000.0, 1020.0), (-620.0, -310.0, 2230.0))
 _GOALS_MM_DEG = ((680.3, -114.1, 269.5, 46.9, 89.2, 52.2), (333.4, -275.7, 408.6, -91.8, 35.5, 175.0))
 
 
+#: Joints of the arms config_table draws (Kd has one gain per joint).
+_ARM_DOF = {"puma560": 6, "denso_vs6556": 6, "ur5": 6, "panda": 7}
+
+
 @st.composite
 def config_table(draw, methods: tuple[str, ...], levels: tuple[str, ...] = ("cartesian", "torque"),
                  arms: tuple[str, ...] = ("puma560", "denso_vs6556", "ur5", "panda")) -> dict:
@@ -102,11 +106,14 @@ def config_table(draw, methods: tuple[str, ...], levels: tuple[str, ...] = ("car
     controller = {"method": method, "level": level, "rate_hz": rate, "gain_per_s": gains,
                   "hold_s": draw(finite(0.0, 0.5)), "kp_lambda_per_s": draw(finite(0.05, 10.0)),
                   "torque_kp": [draw(finite(0.0, 2.0)) for _ in range(5)]}
+    arm = draw(st.sampled_from(arms))
+    if level == "torque" and (_ARM_DOF[arm] != 6 or draw(st.booleans())):  # the default Kd is a 6-joint one
+        controller["torque_kd"] = [draw(finite(0.5, 20.0)) for _ in range(_ARM_DOF[arm])]
     return {
         "camera": {"resolution_px": [1024, 768], "sensor_mm": [4.8, 3.6], "focal_mm": 12.0},
         **cameras,
         "markers": {"p2_offset_mm": (direction / np.linalg.norm(direction) * draw(finite(10, 200))).tolist()},
-        "robot": {"model": draw(st.sampled_from(arms))},
+        "robot": {"model": arm},
         "scenario": {"initial_pose": start.tolist(), "desired_pose": goal.tolist(), "duration_s": periods / rate},
         "controller": controller,
         "sensing": {"frame_rate_hz": draw(st.sampled_from((10.0, 25.0, 30.0, 50.0))),
