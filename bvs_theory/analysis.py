@@ -8,22 +8,29 @@
 * :func:`pairing_along_path`: the true image Jacobian along a run, reduced to the numbers
   that decide whether "one feature per axis" (paper Figs. 7-8) holds: the paired
   sensitivities, the diagonal dominance of each row and the smallest singular value.
+* :func:`estimator_diagnostics`: what an estimating KP law was fed (its frame pairs, their
+  capture times, the innovation against the noise of a frame difference), checked against
+  the noise-free truth the frames carry: how much of each feature change is noise, and
+  whether that noise is correlated with the odometry change it is paired with.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import least_squares
 
 from .camera import Camera, Intrinsics, camera1_rotation, camera2_rotation
-from .features import PER_MM_DEG, image_jacobian5
+from .features import PER_MM_DEG, feature_error5, image_jacobian5
 from .geometry import pose_mm_deg_to_position_rotation
 
 __all__ = ["PAPER_SCENARIOS", "PAPER_PRINTED", "ExtrinsicsFit", "fit_paper_extrinsics", "printed_error_checks",
-           "PairingStats", "pairing_along_path"]
+           "PairingStats", "pairing_along_path", "estimator_diagnostics"]
 
 #: THEORY §8: poses (mm, deg) and the features the paper prints for them (its own cameras).
 PAPER_SCENARIOS = {
@@ -180,3 +187,71 @@ def pairing_along_path(rig, pose_mm_deg: ArrayLike, p2_offset_m: ArrayLike) -> P
     with np.errstate(divide="ignore"):
         dominance = np.abs(paired) / off.max(axis=2)
     return PairingStats(paired, dominance, np.linalg.svd(J, compute_uv=False)[:, -1])
+
+
+def estimator_diagnostics(pairs: Sequence[Any], noise_var: ArrayLike | None = None, rig: Any = None,
+                          p2_offset_m: ArrayLike | None = None) -> dict[str, Any]:
+    """Summary of the frame pairs an estimating KP law looked at (``law.pairs``).
+
+    Parameters
+    ----------
+    pairs : sequence of :class:`~bvs_theory.controllers.kp.PairRecord`
+    noise_var : array_like, shape (5,), optional
+        The noise variance of a frame difference the law assumed (px^2, deg^2).
+    rig, p2_offset_m : Rig and array_like (3,), optional
+        The true cameras and marker offset (m): with them, ``pairing_residual`` checks that each
+        odometry change ``dr`` is the motion between its two frames' capture times: the median over
+        pairs of ``|ds_true - J_avg dr| / |ds_true|``, J_avg the mean of the true Jacobians at the two
+        frames' odometry poses (second order in the step for a right pairing, order one for a pair
+        off by a tick). NaN without them.
+
+    Returns
+    -------
+    dict
+        ``pairs``, ``updates``; ``span_s`` (min, max of the capture-time spans); ``pairing_residual``
+        (above); ``innovation_rms``
+        (per feature, px / deg); ``noise_rms`` (per feature: the rms of the measured minus the
+        true feature change, i.e. the noise the pairs carried); ``assumed_noise_rms`` (sqrt of
+        ``noise_var``); ``noise_odometry_correlation``: the mean cosine between a pair's noise and its
+        true feature change ``ds_true`` (``J dr`` to first order, J the true Jacobian), over all pairs
+        and over the used ones (``..._used``); 0 for noise
+        that is independent of the motion. Lists of plain floats (NaN where there are no pairs).
+    """
+    n = len(pairs)
+    nan5 = [math.nan] * 5
+    if n == 0:
+        return {"pairs": 0, "updates": 0, "span_s": [math.nan, math.nan], "pairing_residual": math.nan,
+                "innovation_rms": nan5,
+                "noise_rms": nan5, "assumed_noise_rms": nan5 if noise_var is None else np.sqrt(noise_var).tolist(),
+                "noise_odometry_correlation": math.nan, "noise_odometry_correlation_used": math.nan}
+    used = np.array([p.used for p in pairs])
+    span = np.array([p.frame.t_s - p.ref.t_s for p in pairs])
+    innovation = np.array([p.innovation for p in pairs])
+    ds = np.array([p.ds for p in pairs])
+    ds_true = feature_error5(np.array([p.frame.truth.s[0] for p in pairs]), np.array([p.ref.truth.s[0] for p in pairs]))
+    noise = ds - ds_true
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cosine = np.sum(noise * ds_true, axis=1) / (np.linalg.norm(noise, axis=1) * np.linalg.norm(ds_true, axis=1))
+    finite = np.isfinite(cosine)
+
+    def mean(mask: NDArray[np.bool_]) -> float:
+        return float(np.mean(cosine[mask & finite])) if np.any(mask & finite) else math.nan
+
+    def rms(a: NDArray[np.float64]) -> list[float]:
+        return np.sqrt(np.nanmean(a * a, axis=0)).tolist()
+
+    residual = math.nan
+    if rig is not None and p2_offset_m is not None:
+        ends = [np.array([getattr(p, end).pose_p_m for p in pairs]) for end in ("ref", "frame")]
+        turns = [np.array([getattr(p, end).pose_R for p in pairs]) for end in ("ref", "frame")]
+        J_avg = 0.5 * sum(image_jacobian5(rig, e, R, p2_offset_m) for e, R in zip(ends, turns, strict=True))
+        miss = ds_true - np.einsum("nij,nj->ni", J_avg * PER_MM_DEG, np.array([p.dr for p in pairs]))
+        with np.errstate(invalid="ignore", divide="ignore"):
+            ratio = np.linalg.norm(miss, axis=1) / np.linalg.norm(ds_true, axis=1)
+        moved = np.isfinite(ratio)
+        residual = float(np.median(ratio[moved])) if moved.any() else math.nan
+    return {"pairs": n, "updates": int(used.sum()), "span_s": [float(span.min()), float(span.max())],
+            "pairing_residual": residual,
+            "innovation_rms": rms(innovation), "noise_rms": rms(noise),
+            "assumed_noise_rms": nan5 if noise_var is None else np.sqrt(np.asarray(noise_var, float)).tolist(),
+            "noise_odometry_correlation": mean(np.ones(n, bool)), "noise_odometry_correlation_used": mean(used)}

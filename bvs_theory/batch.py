@@ -286,7 +286,7 @@ class _Lockstep:
             p_m, R = kin.p_m[cols], kin.R[cols]
             truth = features(rigs, p_m, R, self.offsets[due_runs])
             due_sensors = [sensors[r] for r in due_runs.tolist()]
-            s, valid = measured_features(due_sensors, truth)
+            s, valid, _ = measured_features(due_sensors, truth)
             rows = zip(due_sensors, p_m, R, truth.poses(), s, valid.tolist(), strict=True)
             taken = [sensor.capture(t, p_j, R_j, truth=truth_j, measured=(s_j, valid_j))
                      for sensor, p_j, R_j, truth_j, s_j, valid_j in rows]

@@ -30,6 +30,7 @@ from numpy.typing import NDArray
 from tqdm import tqdm
 
 from . import __version__
+from .analysis import estimator_diagnostics
 from .config import Config, ConfigError
 from .controllers import ProbeResult, dp_torque_from_wrench, dp_wrench, make_law, saturate
 from .estimators import jacobian_from_probes
@@ -198,7 +199,8 @@ def probe_axes(robot: Robot, q0: NDArray, sensor: Sensor, steps: NDArray,
         warnings.append(f"probe of axis {axis}: paired feature changed by {ds[axis, axis]:.3g}, not above "
                         f"the noise ({noise:.3g}); its sign is unreliable")
     signs[signs == 0] = 1.0
-    return ProbeResult(signs, jacobian_from_probes(ds, steps), np.asarray(steps, float)), warnings
+    segment = np.linalg.norm(base.uv_px[:, 1] - base.uv_px[:, 0], axis=-1)  # measured, per camera
+    return ProbeResult(signs, jacobian_from_probes(ds, steps), np.asarray(steps, float), segment), warnings
 
 
 @dataclass
@@ -290,6 +292,8 @@ def simulate(config: Config, *, method: str | None = None, level: str | None = N
         series, status, message = _run_cartesian(*args, progress)
     else:
         series, status, message = _run_torque(*args, start.kd, progress)
+    if "estimator" in series:
+        start.meta["estimator"] = series.pop("estimator")
     start.meta["wall_time_s"] = time.perf_counter() - start.wall
     return _finish(config, start.robot, series, start.probe, start.s_star, status, message, start.meta)
 
@@ -371,7 +375,7 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0: NDArray, pr
     T = 1.0 / c.rate_hz
     n = round(config.scenario.duration_s * c.rate_hz)
     law = make_law(c.method, probe, c, rig=sensor.rig, p2_offset_m=sensor.p2_offset_m,
-                   believed_rig=config.believed_rig())
+                   believed_rig=config.believed_rig(), noise_px=config.law_noise_px)
     tracker = _Tracker(np.asarray(c.tolerance), c.hold_s)
     line = _execution_line(config)
     rec: dict[str, list] = {k: [] for k in ("t", "q", "dq", "s_meas", "dx", "us", "J")}
@@ -418,10 +422,16 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0: NDArray, pr
         dq = pin.difference(robot.model, q, q_next) / T
         q = q_next
         R_reported = R_next if line is not None else robot.tool_pose(q)[1]
+    if hasattr(law, "pairs"):  # an estimating law: what it was fed, against the truth (metadata)
+        gate = getattr(law, "gate", None)
+        diagnostics = estimator_diagnostics(law.pairs, None if gate is None else gate.var, sensor.rig,
+                                            sensor.p2_offset_m)
     series = {"t": np.array(rec["t"]), "q": np.array(rec["q"]), "dq": np.array(rec["dq"]),
               "tau": np.full((len(rec["t"]), robot.nv), np.nan), "s_meas": np.array(rec["s_meas"]),
               "dx": np.array(rec["dx"]), "us": np.array(rec["us"]), "J": np.array(rec["J"]).reshape(-1, 5, 5),
               "seen_s": tracker.seen_s}
+    if hasattr(law, "pairs"):
+        series["estimator"] = diagnostics
     return series, status, message
 
 

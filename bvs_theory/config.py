@@ -53,6 +53,7 @@ __all__ = [
     "SensingConfig",
     "METHODS",
     "LEVELS",
+    "KP_TUNINGS",
     "DEFAULT_TORQUE_KD",
     "MAX_POSITION_MM",
     "check_position",
@@ -245,6 +246,8 @@ DEFAULT_TORQUE_KD = (20.0, 20.0, 10.0, 2.0, 2.0, 2.0)
 #: float64 projections overflow long before the numbers mean anything).
 MAX_POSITION_MM = 1e6
 LEVELS = ("cartesian", "torque")
+#: How the estimating KP laws are tuned (``[controller] kp_tuning``).
+KP_TUNINGS = ("noise-aware", "fixed")
 
 
 def check_position(position_mm: Sequence[float], what: str) -> None:
@@ -287,6 +290,18 @@ class ControllerConfig:
     broyden_alpha: float = spec("float", sign="positive", doc="Broyden step in (0, 1]", default=0.5)
     estimator_min_step: float = spec("float", sign="nonnegative", unit="mm or deg (norm)",
                                      doc="KP estimators skip moves smaller than this", default=0.5)
+    kp_tuning: str = spec("str", choices=KP_TUNINGS,
+                          doc="KP estimators: 'noise-aware' (r = kalman_r + the variance of a frame difference "
+                              "under assumed_noise_px; a pair spans frames until its predicted feature change is "
+                              "estimator_snr noise deviations) or 'fixed' (kalman_r as given, every consecutive "
+                              "frame pair: the tuning before issue 19)", default="noise-aware")
+    assumed_noise_px: float | None = spec("float", sign="nonnegative", unit="px",
+                                          doc="pixel noise (sigma per coordinate) the noise-aware KP laws assume "
+                                              "(default: [sensing] pixel_noise_px, with 1/sqrt(12) px added in "
+                                              "quadrature when round_to_pixel)", default=None)
+    estimator_snr: float = spec("float", sign="positive",
+                                doc="noise-aware KP: least predicted feature change of a pair, in standard "
+                                    "deviations of a frame difference's noise", default=3.0)
     torque_kp: tuple[float, ...] = spec("float", length=5, sign="nonnegative", unit="N/px, N m/deg",
                                         doc="DP torque-level Kp", default=(0.5, 0.5, 0.5, 0.2, 0.2))
     torque_kd: tuple[float, ...] | None = spec(
@@ -372,6 +387,16 @@ class Config:
     def rig(self) -> Rig:
         """The two cameras of the bi-axial configuration."""
         return _rig(self.camera1, self.camera2)
+
+    @property
+    def law_noise_px(self) -> float:
+        """The pixel noise (sigma per coordinate, px) the noise-aware KP laws assume: ``[controller]
+        assumed_noise_px``, by default the sensor's ``pixel_noise_px`` with rounding's 1/sqrt(12) px
+        added in quadrature when ``round_to_pixel`` (the variance of a uniform error on a pixel)."""
+        if self.controller.assumed_noise_px is not None:
+            return self.controller.assumed_noise_px
+        rounding = 1.0 / 12.0 if self.sensing.round_to_pixel else 0.0
+        return math.sqrt(self.sensing.pixel_noise_px**2 + rounding)
 
     def believed_rig(self) -> Rig:
         """The rig of ``[calibration]`` (what kp-nominal believes); the true rig when absent."""

@@ -7,7 +7,8 @@ for the paper's cameras), so the damped pseudo-inverse needs no further scaling.
 
 * :class:`KalmanJacobian`: Kalman filter on ``x = vec(J)`` (column-major),
   ``x_{k+1} = x_k + w`` with ``cov(w) = q I``, measurement ``ds = (dr^T kron I) x + v``,
-  ``cov(v) = r I`` (Qian & Su 2002; Liu et al., the paper's ref. 9).
+  ``cov(v) = diag(r)`` (Qian & Su 2002; Liu et al., the paper's ref. 9); ``r`` one value for
+  every feature or one per feature (px^2, deg^2).
 * :class:`BroydenJacobian`: ``J += alpha (ds - J dr) dr^T / (dr^T dr)``, skipped when the
   move is too small to carry information (Jägersand 1997; Piepmeier et al. 2004).
 
@@ -58,14 +59,21 @@ class KalmanJacobian:
     J: NDArray[np.float64]
     P: NDArray[np.float64]
     q: float = 1e-4
-    r: float = 0.1
+    r: float | NDArray[np.float64] = 0.1
     min_step: float = 0.0
 
     @classmethod
-    def start(cls, J0: ArrayLike, p0: float, q: float, r: float, min_step: float = 0.0) -> KalmanJacobian:
-        """Filter with ``J = J0`` and covariance ``p0 I``; moves with ``|dr| < min_step`` are skipped."""
+    def start(cls, J0: ArrayLike, p0: float, q: float, r: float | ArrayLike,
+              min_step: float = 0.0) -> KalmanJacobian:
+        """Filter with ``J = J0`` and covariance ``p0 I``; moves with ``|dr| < min_step`` are skipped.
+
+        ``r``: the measurement noise variance of ``ds``, one value or one per feature (px^2, deg^2).
+        """
         J0 = np.array(J0, dtype=float)
-        return cls(J0, p0 * np.eye(J0.size), q, r, min_step)
+        r_arr = np.broadcast_to(np.asarray(r, dtype=float), (J0.shape[0],))
+        if not np.all(np.isfinite(r_arr) & (r_arr > 0)):
+            raise ValueError(f"Kalman measurement noise r must be finite and > 0, got {np.asarray(r).tolist()}")
+        return cls(J0, p0 * np.eye(J0.size), q, r if np.ndim(r) == 0 else r_arr.copy(), min_step)
 
     def update(self, ds: ArrayLike, dr: ArrayLike) -> KalmanJacobian:
         """One predict/correct step with a measured ``ds`` (5,) after a move ``dr`` (5,)."""
@@ -76,7 +84,7 @@ class KalmanJacobian:
         H = np.kron(dr[None, :], np.eye(n))  # (n, n*m): ds = H vec(J), vec column-major
         x = self.J.reshape(-1, order="F")
         P = self.P + self.q * np.eye(x.size)
-        S = H @ P @ H.T + self.r * np.eye(n)
+        S = H @ P @ H.T + np.diag(np.broadcast_to(self.r, (n,)))
         K = np.linalg.solve(S, H @ P).T
         x = x + K @ (ds - H @ x)
         P = P - K @ H @ P

@@ -49,6 +49,9 @@ class Frame:
         The robot's own (reported) tool orientation at capture.
     truth : FeatureResult
         The noise-free features at capture (for analysis only; controllers must not use it).
+    uv_px : ndarray, shape (2, 2, 2), or None
+        The measured pixels ``[camera, point (p1, p2), (u, v)]`` the features were computed from
+        (what a tracker reports); None when the frame was measured by a batch, which keeps only ``s``.
     """
 
     t_s: float
@@ -57,6 +60,7 @@ class Frame:
     pose_p_m: NDArray[np.float64]
     pose_R: NDArray[np.float64]
     truth: FeatureResult
+    uv_px: NDArray[np.float64] | None = None
 
 
 class Sensor:
@@ -98,11 +102,13 @@ class Sensor:
         """
         if truth is None:
             truth = features(self.rig, p_m, R, self.p2_offset_m)
+        uv = None
         if measured is None:
-            s, valid = measured_features([self], truth)
-            measured = s[0], bool(valid[0])
+            s, valid, uv_all = measured_features([self], truth)
+            measured, uv = (s[0], bool(valid[0])), uv_all[0]
         R_odo = R if R_reported is None else R_reported
-        return Frame(t_s, measured[0], measured[1], np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth)
+        return Frame(t_s, measured[0], measured[1], np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth,
+                     uv)
 
     def due(self, t_s: float) -> bool:
         """Whether a frame is to be taken at time ``t_s`` (s)."""
@@ -142,8 +148,9 @@ class Sensor:
         return self._latest
 
 
-def measured_features(sensors: Sequence[Sensor], truth: FeatureResult) -> tuple[NDArray[np.float64], NDArray[np.bool_]]:
-    """What N sensors measure of their true features (a frame of each): ``s`` and validity.
+def measured_features(sensors: Sequence[Sensor], truth: FeatureResult
+                      ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.float64]]:
+    """What N sensors measure of their true features (a frame of each): ``s``, validity and pixels.
 
     Row i is sensor i's measurement of ``truth`` row i: the features of the true pixels plus
     its :meth:`Sensor.pixel_noise` (if ``pixel_noise_px`` > 0; drawn with the shape of one
@@ -164,11 +171,13 @@ def measured_features(sensors: Sequence[Sensor], truth: FeatureResult) -> tuple[
     s : ndarray, shape (N, 6)
         Measured ``(u1, v1, th1, u2, v2, th2)`` (px, deg); NaN where undefined.
     valid : ndarray of bool, shape (N,)
+    uv_px : ndarray, shape (N, 2, 2, 2)
+        The measured pixels (``truth.uv_px`` itself for ideal cameras: do not write to it).
     """
     noisy = [i for i, sensor in enumerate(sensors) if sensor.config.pixel_noise_px > 0]
     rounded = [i for i, sensor in enumerate(sensors) if sensor.config.round_to_pixel]
     if not (noisy or rounded):  # ideal cameras measure the truth
-        return truth.s, truth.valid
+        return truth.s, truth.valid, truth.uv_px
     uv = truth.uv_px.copy()
     if noisy:
         one = (1, *uv.shape[1:])
@@ -178,7 +187,7 @@ def measured_features(sensors: Sequence[Sensor], truth: FeatureResult) -> tuple[
         rows = _rows(rounded, len(sensors))
         uv[rows] = np.round(uv[rows])
     s, degenerate = features_from_pixels(uv, truth.in_front)
-    return s, truth.valid & ~(degenerate[:, 0] | degenerate[:, 1])
+    return s, truth.valid & ~(degenerate[:, 0] | degenerate[:, 1]), uv
 
 
 def _rows(index: list[int], n: int) -> list[int] | slice:

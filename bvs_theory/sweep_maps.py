@@ -18,7 +18,8 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Z95", "EXCLUDED", "wilson_interval", "rated", "success_vs", "success_heatmap", "paired_outcomes",
+__all__ = ["Z95", "EXCLUDED", "TUNING_KEY", "TUNED_METHODS", "split_tunings", "wilson_interval", "rated",
+           "success_vs", "success_heatmap", "paired_outcomes",
            "method_summary", "write_maps"]
 
 #: Two-sided 95 % normal quantile (Phi^-1(0.975)).
@@ -45,6 +46,36 @@ def wilson_interval(successes: ArrayLike, n: ArrayLike, z: float = Z95) -> tuple
     hi = np.where(k == n, 1.0, centre + half)
     empty = n == 0
     return np.where(empty, np.nan, np.clip(lo, 0, 1)), np.where(empty, np.nan, np.clip(hi, 0, 1))
+
+
+#: The grid key of the estimating KP laws' tuning, and the methods that read it.
+TUNING_KEY = "controller.kp_tuning"
+TUNED_METHODS = ("kp-kalman", "kp-broyden")
+
+
+def split_tunings(table: pd.DataFrame) -> pd.DataFrame:
+    """The rows of a sweep that varies ``[controller] kp_tuning``, one method per law and tuning.
+
+    An estimating KP law's rows of the ``fixed`` tuning become the method ``"<method> (fixed)"``,
+    with the draw id of the same draw in the ``noise-aware`` cell (every drawn column but the
+    tuning equal), so paired outcomes pair them with DP on that draw. The other methods do not
+    read the tuning: their rows of the ``fixed`` cells repeat the same runs and are dropped, so that
+    no run counts twice. A table without the column is returned as it is.
+    """
+    if TUNING_KEY not in table.columns or table[TUNING_KEY].nunique() < 2:
+        return table
+    fixed = table[TUNING_KEY] == "fixed"
+    tuned = table["method"].isin(TUNED_METHODS)
+    out = table[~fixed | tuned].copy()
+    moved = (out[TUNING_KEY] == "fixed") & out["method"].isin(TUNED_METHODS)
+    drawn = [c for c in table.columns if "." in c and c != TUNING_KEY]
+    if drawn:
+        partner = (table.loc[~fixed, [*drawn, "draw"]].drop_duplicates(drawn)
+                   .set_index(drawn)["draw"])
+        keys = pd.MultiIndex.from_frame(out.loc[moved, drawn]) if len(drawn) > 1 else out.loc[moved, drawn[0]]
+        out.loc[moved, "draw"] = partner.reindex(keys).to_numpy()
+    out.loc[moved, "method"] = out.loc[moved, "method"] + " (fixed)"
+    return out
 
 
 def rated(table: pd.DataFrame) -> pd.DataFrame:
@@ -158,7 +189,8 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
 
     out = Path(directory)
     paths: list[Path] = []
-    varied = [c for c in varied if c in table.columns and table[c].nunique() > 1]
+    table = split_tunings(table)  # the tunings of the KP laws as methods of their own
+    varied = [c for c in varied if c in table.columns and table[c].nunique() > 1 and c != TUNING_KEY]
     summary = method_summary(table)
     paired = paired_outcomes(table)
     summary.to_csv(out / "summary_methods.csv", index=False)

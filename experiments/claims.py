@@ -47,6 +47,7 @@ from ..claims import (
     to_json,
     verdict_of_proof,
 )
+from ..sweep_maps import TUNING_KEY, split_tunings, success_vs
 from .fig07_08_feature_tracks import PAIRED, dominance
 from .runs import read_csv
 from .table_accuracy import saved_number, verdict_of_summary
@@ -105,8 +106,18 @@ def load_evidence(results_dir: Path) -> Evidence:
     track_files = [d / "fig07_feature_tracks.csv", d / "fig08_feature_tracks.csv"]
     tracks = ({k: v for f in track_files for k, v in read_csv(f).items()}
               if all(f.is_file() for f in track_files) else None)
-    sweeps = {name: rows for name in SWEEP_NAMES if (rows := read_sweep(d / "sweeps" / name)) is not None}
+    sweeps = {name: _split_tunings(rows) for name in SWEEP_NAMES
+              if (rows := read_sweep(d / "sweeps" / name)) is not None}
     return Evidence(results_dir=d, proofs=proofs, runs=runs, findings=findings, tracks=tracks, sweeps=sweeps)
+
+
+def _split_tunings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Rows with the KP laws' fixed tuning as methods of their own (:func:`~bvs_theory.sweep_maps.split_tunings`)."""
+    if not rows or TUNING_KEY not in rows[0]:
+        return rows
+    import pandas as pd
+
+    return split_tunings(pd.DataFrame(rows)).to_dict("records")
 
 
 # --- evidence in words --------------------------------------------------------------------------
@@ -285,10 +296,25 @@ def _dp_vs_kp(ev: Evidence) -> Claim:
             worse.append(kp)
     evidence = "; ".join(parts) + f". Final errors: {_run_text('exp_dp', ev.runs['exp_dp'])}; " \
                                   f"{_run_text('exp_kp-kalman', ev.runs['exp_kp-kalman'])} (table_accuracy.md)"
+    if "sensing" in ev.sweeps:
+        evidence += ". Under noise and latency (the sensing sweep): " + _by_noise(ev.sweeps["sensing"])
     verdict = FAILS if "exp_kp-kalman" in worse else CONDITIONAL if worse else HOLDS
     condition = f"not against {', '.join(worse)}" if verdict == CONDITIONAL else None
     return Claim(id=spec.id, claim=spec.claim, where=spec.where, verdict=verdict, condition=condition,
                  evidence=evidence, command=f"bvs reproduce --out {ev.results_dir}")
+
+
+def _by_noise(rows: Sequence[Mapping[str, Any]]) -> str:
+    """Per pixel noise of a sensing sweep: each method's success (95 % Wilson interval), the best first."""
+    import pandas as pd
+
+    table = pd.DataFrame(rows)
+    parts = []
+    for noise, g in success_vs(table, "sensing.pixel_noise_px").groupby("bin", sort=True):
+        ranked = g.sort_values(["rate", "wilson_lo"], ascending=False)
+        parts.append(f"{noise:g} px: " + ", ".join(f"{r.method} {r.successes}/{r.n} ({100 * r.wilson_lo:.0f}-"
+                                                    f"{100 * r.wilson_hi:.0f} %)" for r in ranked.itertuples()))
+    return "; ".join(parts) + " (KP laws noise-aware unless marked fixed; sweeps/sensing/summary.md has latency)"
 
 
 def _no_jacobian(ev: Evidence) -> Claim:

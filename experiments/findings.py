@@ -14,7 +14,8 @@ Written by ``bvs reproduce`` beside the paper's figures:
 * ``findings.json``: every number of ``findings.md`` as data (:func:`evidence`; read by the claims ledger).
 * ``findings.md``: the numbers: the paper's printed features against THEORY's cameras
   (:func:`bvs_theory.analysis.fit_paper_extrinsics`), the pairing at the start and the goal,
-  why ``sim_dp_torque`` and ``sim_kp-broyden`` fail, and how far V-dot is from the paper's.
+  why ``sim_dp_torque`` and ``sim_kp-broyden`` fail, how far V-dot is from the paper's, and
+  why the fixed-tuned KP-Kalman did better with latency than without (:mod:`.kp_noise`).
 
 Run alone: ``python -m bvs_theory.experiments.findings --out results/``.
 """
@@ -32,9 +33,11 @@ from numpy.typing import NDArray
 
 from ..analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
 from ..closedloop import simulate
+from ..config import ControllerConfig
 from ..features import PER_MM_DEG, image_jacobian5
 from ..geometry import pose_mm_deg_to_position_rotation
 from ..results import SimResult, to_jsonable
+from . import kp_noise
 from .runs import RunCache, figure_cli, write_figure
 
 __all__ = ["TORQUE_GAIN_SCAN", "pairing_data", "lyapunov_data", "jacobian_error_data", "torque_gain_scan",
@@ -136,6 +139,7 @@ def evidence(cache: RunCache) -> dict[str, Any]:
             out["jacobian_error"][f"{sc}_{method}"] = {"status": cache.get(f"{sc}_{method}").status,
                                                        "start": float(finite[0]), "end": float(finite[-1]),
                                                        "max": float(finite.max())}
+    out["kp_noise"] = kp_noise.evidence(draws=1 if cache.quick else 3)
     lyap = cache.get("exp_dp_torque")
     inner = slice(5, -5)  # central differences need neighbours; before the first frame e is undefined
     series = np.stack([lyap.vdot_measured[inner], lyap.vdot_theory[inner], lyap.vdot_paper[inner]])
@@ -149,8 +153,8 @@ def evidence(cache: RunCache) -> dict[str, Any]:
     return out
 
 
-def markdown(ev: dict[str, Any]) -> str:
-    """``findings.md`` from :func:`evidence`."""
+def markdown(ev: dict[str, Any], kalman_r: float = ControllerConfig.kalman_r) -> str:
+    """``findings.md`` from :func:`evidence` (``kalman_r``: the fixed KP-Kalman's r, for section 6)."""
     lines = ["# Findings: where the paper's argument holds and where it breaks", ""]
     lines += ["## 1. The paper's printed features against THEORY's cameras", "",
               "Least-squares fit of each camera's optical centre to the printed (u, v) at the two poses of "
@@ -216,6 +220,8 @@ def markdown(ev: dict[str, Any]) -> str:
               f"{ly['max_abs_measured']:.3g}); see findings_lyapunov.png. The run is on the "
               f"{ly['arm']} model; the Denso VS-6556's dynamics are estimated (the identity checked here holds "
               "for any rigid-body model, the numbers are not the real arm's).", ""]
+    if "kp_noise" in ev:
+        lines += kp_noise.markdown_lines(ev["kp_noise"], kalman_r)
     return "\n".join(lines)
 
 

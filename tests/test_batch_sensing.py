@@ -74,7 +74,7 @@ def test_batched_measurement_gives_each_sensor_its_serial_frames(paper_rig):
         R = np.broadcast_to(np.eye(3), (n, 3, 3))
         due = [i for i in range(n) if batch[i].due(t)]
         truth = [features(paper_rig, p[i], R[i], offsets[i]) for i in due]
-        s, valid = measured_features([batch[i] for i in due], stacked(truth)) if due else (None, None)
+        s, valid, _ = measured_features([batch[i] for i in due], stacked(truth)) if due else (None, None, None)
         for j, i in enumerate(due):
             taken = batch[i].capture(t, p[i], R[i], truth=truth[j], measured=(s[j], bool(valid[j])))
             assert_same_frame(taken, serial[i].capture(t, p[i], R[i]))

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -29,11 +29,15 @@ class ProbeResult:
         Finite-difference Jacobian from the same moves (px or deg per mm or deg).
     steps : ndarray, shape (5,)
         The probe step per axis (mm, deg).
+    segment_px : ndarray, shape (2,)
+        Length of the measured segment p1p2 in camera 1 and 2 at the start (px; NaN: not measured).
+        The noise-aware KP laws turn pixel noise into angle noise with it.
     """
 
     signs: NDArray[np.float64]
     J0: NDArray[np.float64]
     steps: NDArray[np.float64]
+    segment_px: NDArray[np.float64] = field(default_factory=lambda: np.full(2, np.nan))
 
 
 class CartesianLaw(Protocol):

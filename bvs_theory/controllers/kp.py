@@ -2,62 +2,178 @@
 
 ``J_k`` is estimated online (Kalman filter or Broyden update, initialised from the
 probing moves) or, for the calibrated reference, computed from the true cameras.
+
+The estimating laws come in two tunings (``[controller] kp_tuning``):
+
+* ``fixed`` (the tuning before issue 19): every pair of consecutive frames updates the
+  estimate (moves below ``estimator_min_step`` skipped), the Kalman filter with the constant
+  ``kalman_r``, whatever the noise.
+* ``noise-aware`` (the default): the law assumes a pixel noise sigma (``assumed_noise_px``) and
+  derives from it, with :func:`frame_difference_variance`, the noise variance ``v`` of the
+  feature change between two frames. The Kalman filter's measurement noise is
+  ``r = kalman_r + v`` per feature (``kalman_r``: the noise-free model error of one step, so
+  that no noise gives the fixed filter's ``r``); ``kalman_q`` stays the random walk of J per
+  update (J drifts with the motion, not with the noise). A pair spans as many frames as it
+  takes for the feature change the probing Jacobian ``J0`` predicts for the odometry to reach
+  ``estimator_snr`` standard deviations of ``v`` (:class:`PairGate`): below that a pair carries
+  more noise than information. With no noise assumed the noise-aware law is the fixed one.
+  At latency 0 the pairs of consecutive frames are also biased (the noise of the older frame is
+  in the feature change and, through the command it drove, in the odometry change); longer
+  pairs dilute that bias.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..camera import Rig
 from ..estimators import BroydenJacobian, KalmanJacobian, damped_pinv
-from ..features import image_jacobian5
+from ..features import PER_MM_DEG, image_jacobian5
 from ..sensing import Frame
 from .base import frame_increment
 
-__all__ = ["KalmanLaw", "BroydenLaw", "OracleLaw"]
+__all__ = ["KalmanLaw", "BroydenLaw", "OracleLaw", "PairGate", "PairRecord", "frame_difference_variance"]
 
-#: Converts image_jacobian5's columns (per m, per rad) to per mm and per deg.
-_PER_MM_DEG = np.array([1e-3, 1e-3, 1e-3, np.pi / 180, np.pi / 180])
+def frame_difference_variance(noise_px: float, segment_px: ArrayLike) -> NDArray[np.float64]:
+    """Noise variance of the feature change between two frames, per feature.
+
+    Each frame's pixels carry independent noise of standard deviation ``noise_px`` per
+    coordinate. A pixel feature's change then has variance ``2 sigma^2``. The angle of the
+    segment d = p2 - p1 of length l moves with the noise normal to it, ``(n2 - n1) x d / l^2``:
+    variance ``2 sigma^2 / l^2`` rad^2 in one frame (small noise against l), twice that for the
+    difference of two frames.
+
+    Parameters
+    ----------
+    noise_px : float
+        sigma per pixel coordinate, px.
+    segment_px : array_like, shape (2,)
+        Length of the segment p1p2 in camera 1 and camera 2, px (as measured).
+
+    Returns
+    -------
+    var : ndarray, shape (5,)
+        (u1, u2, v1 [px^2], th1, th2 [deg^2]).
+    """
+    sigma2 = float(noise_px) ** 2
+    length = np.asarray(segment_px, dtype=float)
+    if sigma2 == 0.0:
+        return np.zeros(5)
+    if length.shape != (2,) or not np.all(np.isfinite(length) & (length > 0)):
+        raise ValueError(f"the noise-aware KP laws need the measured segment length in both images, got "
+                         f"{length.tolist()} px")
+    var_theta = np.degrees(1.0) ** 2 * 4.0 * sigma2 / length**2
+    return np.array([2.0 * sigma2, 2.0 * sigma2, 2.0 * sigma2, var_theta[0], var_theta[1]])
+
+
+@dataclass(frozen=True, eq=False)
+class PairGate:
+    """Whether a pair of frames carries information: the feature change that the probing Jacobian
+    ``J0`` predicts for the odometry change ``dr``, weighed by the noise variance ``var`` of a frame
+    difference, reaches ``snr`` standard deviations: ``sum_i (J0 dr)_i^2 / var_i >= snr^2``.
+    Features with no noise (``var_i = 0``) pass any pair."""
+
+    J0: NDArray[np.float64]
+    var: NDArray[np.float64]
+    snr: float
+
+    def informative(self, dr: NDArray[np.float64]) -> bool:
+        noisy = self.var > 0
+        if not noisy.any():
+            return True
+        predicted = (self.J0 @ dr)[noisy]
+        with np.errstate(over="ignore"):  # a tiny variance: any change is informative (inf >= snr^2)
+            return float(np.sum(predicted * predicted / self.var[noisy])) >= self.snr**2
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class PairRecord:
+    """One pair of frames an estimating law looked at (kept in the law's ``pairs``, for analysis).
+
+    Attributes
+    ----------
+    ref, frame : Frame
+        The pair's older and newer frame (their ``t_s`` are the capture times).
+    ds : ndarray, shape (5,)
+        Measured feature change (px, deg; angles wrapped).
+    dr : ndarray, shape (5,)
+        Odometry change between the two captures (mm, deg).
+    innovation : ndarray, shape (5,)
+        ``ds - J dr`` with the estimate before the pair (px, deg).
+    used : bool
+        Whether the pair updated the estimate.
+    """
+
+    ref: Frame
+    frame: Frame
+    ds: NDArray[np.float64]
+    dr: NDArray[np.float64]
+    innovation: NDArray[np.float64]
+    used: bool
 
 
 class _EstimatedLaw:
-    """Shared loop of the estimating laws: update J from the last two frames, then invert."""
+    """Shared loop of the estimating laws: update J from a pair of frames, then invert.
 
-    def __init__(self, estimator, lambda_per_s: float, damping: float) -> None:
+    With no ``gate`` (the fixed tuning) a pair is two consecutive frames. With a gate, the pair
+    starts at the frame of the last update and ends at the newest frame once the gate finds it
+    informative (and the estimator accepts it). Every pair looked at is kept in ``pairs``
+    (:class:`PairRecord`; a few hundred per run).
+    """
+
+    def __init__(self, estimator, lambda_per_s: float, damping: float, gate: PairGate | None = None) -> None:
         self.estimator = estimator
         self.lambda_per_s = lambda_per_s
         self.damping = damping
-        self._prev: Frame | None = None
+        self.gate = gate
+        self._ref: Frame | None = None  # the frame the next pair starts from
+        self._last: Frame | None = None  # the newest frame seen
         self.updates = 0
+        self.pairs: list[PairRecord] = []
 
     @property
     def J(self) -> NDArray[np.float64]:
         return self.estimator.J
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        if self._prev is not None and frame is not self._prev:
-            ds, dr = frame_increment(self._prev, frame)
-            new = self.estimator.update(ds, dr)
-            self.updates += new is not self.estimator
-            self.estimator = new
-        self._prev = frame
+        if self._ref is None:
+            self._ref = frame
+        elif frame is not self._last:
+            ds, dr = frame_increment(self._ref, frame)
+            innovation = ds - self.estimator.J @ dr
+            used = False
+            if self.gate is None or self.gate.informative(dr):
+                new = self.estimator.update(ds, dr)
+                used = new is not self.estimator
+                self.updates += used
+                self.estimator = new
+            self.pairs.append(PairRecord(ref=self._ref, frame=frame, ds=ds, dr=dr, innovation=innovation, used=used))
+            if used or self.gate is None:
+                self._ref = frame
+        self._last = frame
         return -period_s * self.lambda_per_s * (damped_pinv(self.estimator.J, self.damping) @ e)
 
 
 class KalmanLaw(_EstimatedLaw):
-    """KP with the Kalman-filter estimate of vec(J) (Qian & Su 2002)."""
+    """KP with the Kalman-filter estimate of vec(J) (Qian & Su 2002).
 
-    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, p0: float, q: float, r: float,
-                 min_step: float = 0.0):
-        super().__init__(KalmanJacobian.start(J0, p0, q, r, min_step), lambda_per_s, damping)
+    ``r``: one variance or one per feature (px^2, deg^2); ``gate``: see :class:`_EstimatedLaw`.
+    """
+
+    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, p0: float, q: float,
+                 r: float | ArrayLike, min_step: float = 0.0, gate: PairGate | None = None):
+        super().__init__(KalmanJacobian.start(J0, p0, q, r, min_step), lambda_per_s, damping, gate)
 
 
 class BroydenLaw(_EstimatedLaw):
-    """KP with Broyden's rank-one update (Jägersand 1997)."""
+    """KP with Broyden's rank-one update (Jägersand 1997); ``gate``: see :class:`_EstimatedLaw`."""
 
-    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, alpha: float, min_step: float = 0.0):
-        super().__init__(BroydenJacobian(np.array(J0, dtype=float), alpha, min_step), lambda_per_s, damping)
+    def __init__(self, J0: ArrayLike, lambda_per_s: float, damping: float, *, alpha: float, min_step: float = 0.0,
+                 gate: PairGate | None = None):
+        super().__init__(BroydenJacobian(np.array(J0, dtype=float), alpha, min_step), lambda_per_s, damping, gate)
 
 
 class OracleLaw:
@@ -69,5 +185,5 @@ class OracleLaw:
         self.J = np.full((5, 5), np.nan)
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        self.J = image_jacobian5(self.rig, frame.pose_p_m, frame.pose_R, self.p2_offset_m)[0] * _PER_MM_DEG
+        self.J = image_jacobian5(self.rig, frame.pose_p_m, frame.pose_R, self.p2_offset_m)[0] * PER_MM_DEG
         return -period_s * self.lambda_per_s * (damped_pinv(self.J, self.damping) @ e)
