@@ -314,13 +314,15 @@ class _Samples:
 
 
 def _unit_directions(samples: int, rng: np.random.Generator) -> NDArray:
-    """``samples`` points on the unit ∞-sphere of R^5: first the 10 axis points, then uniform ones."""
-    axes = np.concatenate([np.eye(5), -np.eye(5)])
-    n_random = max(0, samples - len(axes))
+    """``samples`` points on the unit ∞-sphere of R^5: the 10 axis points and the 32 corners (the
+    extreme points of the cube Omega_c is close to near the goal) first, then seeded uniform ones."""
+    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 5, indexing="ij")).reshape(5, -1).T
+    fixed = np.concatenate([np.eye(5), -np.eye(5), corners])
+    n_random = max(0, samples - len(fixed))
     u = rng.uniform(-1.0, 1.0, (n_random, 5))
-    face = rng.integers(0, 5, n_random)
-    u[np.arange(n_random), face] = np.sign(u[np.arange(n_random), face]) + (u[np.arange(n_random), face] == 0)
-    return np.concatenate([axes, u])[:samples]
+    rows, face = np.arange(n_random), rng.integers(0, 5, n_random)
+    u[rows, face] = np.where(u[rows, face] < 0, -1.0, 1.0)
+    return np.concatenate([fixed, u])[:samples]
 
 
 def _march(rig: Rig, goal: GoalState, off: NDArray, steps: NDArray, K_S: NDArray, T: float) -> _Samples:
@@ -524,12 +526,17 @@ def _radii(rig: Rig, goal: GoalState, off: NDArray, d: NDArray, c: float, Js0: N
     phi = np.arange(24) * (2 * np.pi / 24) + rng.uniform(0, 2 * np.pi / 24)
     axes = np.concatenate([np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 0, 1.0], [0, 0, -1.0]]),
                            np.cos(phi)[:, None] * a + np.sin(phi)[:, None] * b])
-    grid = np.linspace(0.0, _RADIUS_CAP_DEG, 4 * _RADIUS_POINTS + 1)
-    w = np.radians(grid)[None, :, None] * axes[:, None, :]
+    # Grid to 2.5x the linearised radius of each axis (slope of D e from a 1e-3 deg rotation).
+    w = np.radians(1e-3) * axes
+    res = features(rig, np.broadcast_to(goal.p_m, (len(axes), 3)), rotation_from_vector(w) @ goal.R, off)
+    slope = np.max(np.abs(feature_error5(res.s, goal.s)) * d, axis=-1) / 1e-3  # per deg
+    r_max = np.minimum(2.5 * c / np.maximum(slope, 1e-12), _RADIUS_CAP_DEG)
+    grid = np.linspace(0.0, 1.0, _RADIUS_POINTS + 1)[None, :] * r_max[:, None]  # (P, K) deg
+    w = np.radians(grid)[..., None] * axes[:, None, :]
     R = rotation_from_vector(w) @ goal.R
     p = np.broadcast_to(goal.p_m, R.shape[:2] + (3,))
     n_in = _radius(rig, goal, off, (p, R), d, c)
-    r = np.where(n_in > 0, grid[np.maximum(n_in - 1, 0)], 0.0)
+    r = np.where(n_in > 0, grid[np.arange(len(axes)), np.maximum(n_in - 1, 0)], 0.0)
     radius_deg = {"overall": float(r[4:].min()), "rot X": float(min(r[0], r[1])), "rot Z": float(min(r[2], r[3]))}
     return radius_mm, radius_deg
 
@@ -585,7 +592,8 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     frame_rate_hz``, ``latency_frames``; the config's own method and level are ignored (the law is
     ``"dp, cartesian"``). Same config, seed and samples: same certificate.
 
-    Sampled mode: ``samples`` rays from the goal (the 10 axis directions, then seeded uniform ones)
+    Sampled mode: ``samples`` rays from the goal (the 10 axis directions and the 32 corners of the
+    cube, then seeded uniform ones)
     in linearised z-space, ``y = y* ⊕ t (D0 Js(y*))⁻¹ u`` with ``||u||∞ = 1``, marched on a
     geometric grid of t and then a linear one up to 1.5 x the first level found; a sample's level is
     the running maximum of ``||D e||∞`` along its ray (the ray's points up to it are in the same
@@ -626,7 +634,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     if method == "verified":
         from .intervals import verified_level
 
-        ver = verified_level(prob, d, scan.c)
+        ver = verified_level(prob, d, scan, sam)
         return _certificate(prob, d, ver, None, "verified", samples, rng)
     return _certificate(prob, d, scan, sam, "sampled", samples, rng)
 
