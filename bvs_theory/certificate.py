@@ -37,9 +37,23 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .camera import Rig
+from .certificate_sampling import (
+    MARGIN_PX,
+    GoalState,
+    Level,
+    Samples,
+    apply_step,
+    join_marches,
+    level_scan,
+    march,
+    norm_forms,
+    radii,
+    suprema,
+    unit_directions,
+)
 from .config import Config, ConfigError
 from .features import PER_MM_DEG, SELECT5_NAMES, feature_error5, features, image_jacobian5
-from .geometry import cross3, matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
+from .geometry import cross3, pose_mm_deg_to_position_rotation, rotation_from_vector
 
 __all__ = ["DEFAULT_SAMPLES", "MARGIN_PX", "METHODS", "Certificate", "Assessment", "GoalState", "certify",
            "assess", "start_ratio", "ticks_bound", "latency_ticks", "certificate_key", "M_of", "perron_weights",
@@ -47,16 +61,12 @@ __all__ = ["DEFAULT_SAMPLES", "MARGIN_PX", "METHODS", "Certificate", "Assessment
 
 #: Rays from the goal a sampled certificate marches by default.
 DEFAULT_SAMPLES = 64
-#: Omega_c must keep both markers this far inside both images (px).
-MARGIN_PX = 5.0
 METHODS = ("sampled", "verified")
-_AXIS_NAMES = ("X", "Y", "Z")
 _LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of the first pass
 _LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
 _PERRON_EPS = (1e-2, 0.1, np.inf)  # Perron weights of P + eps rho E (inf: 1/tol)
 _FIXED_POINT_ITERATIONS = 1
 _POINT_SCALES = (1.0, 0.3, 0.1)
-_PROFILE_POINTS = 12  # levels c' <= c* at which q is kept (the tick bound of a start uses its own level)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -164,16 +174,6 @@ class Assessment:
                 "ticks_bound": self.ticks_bound, "start_reason": self.reason}
 
 
-@dataclass(frozen=True, eq=False)
-class GoalState:
-    """The goal of a config: ``p_m`` (3,), ``R`` (3, 3), ``d`` (3,) the unit line direction, ``s`` (6,)."""
-
-    p_m: NDArray[np.float64]
-    R: NDArray[np.float64]
-    d: NDArray[np.float64]
-    s: NDArray[np.float64]
-
-
 def latency_ticks(rate_hz: float, frame_rate_hz: float, latency_frames: int) -> int:
     """L = m latency_frames + m - 1, m = rate_hz / frame_rate_hz control ticks per frame (THEORY §11).
 
@@ -270,15 +270,6 @@ def _scaled(Js: NDArray, period_s: float, gain_per_s: ArrayLike, signs: ArrayLik
     return period_s * (w[:, None] * Js) * (ks / w)[None, :]
 
 
-def apply_step(goal: GoalState, delta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Tool poses ``goal ⊕ delta`` for steps (N, 5) ``(X, Y, Z [mm], rot X, rot Z [deg])``: p1 translated,
-    the tool rotated about world x / z at p1 (the law's own step). Returns ``p_m`` (N, 3), ``R`` (N, 3, 3)."""
-    delta = np.atleast_2d(np.asarray(delta, dtype=float))
-    w = np.zeros((delta.shape[0], 3))
-    w[:, 0], w[:, 2] = np.radians(delta[:, 3]), np.radians(delta[:, 4])
-    return goal.p_m + delta[:, :3] * 1e-3, rotation_from_vector(w) @ goal.R
-
-
 def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDArray[np.float64]:
     """Weights D (5,) that make ``||D P D⁻¹||∞`` the Perron root of ``P + eps rho E`` (THEORY §11).
 
@@ -298,247 +289,6 @@ def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDA
     v = np.abs(vectors[:, int(np.argmax(values.real))].real)
     d = 1.0 / (np.maximum(v, 1e-300) * tol)
     return d / np.min(d * tol)
-
-
-# --- sampling ---------------------------------------------------------------------------------
-
-@dataclass(frozen=True, eq=False)
-class _Samples:
-    """States on rays from the goal: ``e`` (R, K, 5), ``X`` (R, K, 5, 5) = T Js K S (unweighted; NaN
-    where not needed), ``ok`` (R, K) visible with margin and non-degenerate, ``pose`` (R, K, 6)."""
-
-    e: NDArray
-    X: NDArray
-    ok: NDArray
-    pose: NDArray
-
-
-def _unit_directions(samples: int, rng: np.random.Generator) -> NDArray:
-    """``samples`` points on the unit ∞-sphere of R^5: the 10 axis points and the 32 corners (the
-    extreme points of the cube Omega_c is close to near the goal) first, then seeded uniform ones."""
-    corners = np.array(np.meshgrid(*[[-1.0, 1.0]] * 5, indexing="ij")).reshape(5, -1).T
-    fixed = np.concatenate([np.eye(5), -np.eye(5), corners])
-    n_random = max(0, samples - len(fixed))
-    u = rng.uniform(-1.0, 1.0, (n_random, 5))
-    rows, face = np.arange(n_random), rng.integers(0, 5, n_random)
-    u[rows, face] = np.where(u[rows, face] < 0, -1.0, 1.0)
-    return np.concatenate([fixed, u])[:samples]
-
-
-def _march(rig: Rig, goal: GoalState, off: NDArray, steps: NDArray, K_S: NDArray, T: float) -> _Samples:
-    """Evaluate e and X at ``goal ⊕ steps`` (R, K, 5); Js only where needed (before a ray's first bad point)."""
-    R_, K_ = steps.shape[:2]
-    p, Rm = apply_step(goal, steps.reshape(-1, 5))
-    res = features(rig, p, Rm, off, margin_px=MARGIN_PX)
-    ok = np.logical_and.accumulate(res.valid.reshape(R_, K_), axis=1)
-    e = np.where(ok[..., None], feature_error5(res.s, goal.s).reshape(R_, K_, 5), np.nan)
-    X = np.full((R_ * K_, 5, 5), np.nan)
-    flat = ok.ravel()
-    if flat.any():
-        X[flat] = T * (image_jacobian5(rig, p[flat], Rm[flat], off) * PER_MM_DEG) * K_S[None, None, :]
-    pose = np.concatenate([p * 1e3, np.degrees(matrix_to_euler_xyz(Rm))], axis=1).reshape(R_, K_, 6)
-    return _Samples(e, X.reshape(R_, K_, 5, 5), ok, pose)
-
-
-def _join(a: _Samples, b: _Samples) -> _Samples:
-    """Two marches of the same rays, merged along each ray in order of the ray parameter."""
-    return _Samples(*(np.concatenate([x, y], axis=1) for x, y in
-                      ((a.e, b.e), (a.X, b.X), (a.ok, b.ok), (a.pose, b.pose))))
-
-
-def _alphas(c: NDArray, d: NDArray, gain: NDArray, speed: float, rate: float) -> tuple[NDArray, NDArray]:
-    """Saturation scales of the largest step inside Omega_c (``|e_i| <= c / d_i``): translation and
-    rotation, each (n,); ``speed`` (mm/s) and ``rate`` (deg/s) against the step's ``K e`` (per second)."""
-    c = np.asarray(c, dtype=float)
-    with np.errstate(divide="ignore"):
-        a_t = np.minimum(1.0, speed / (c * np.linalg.norm(gain[:3] / d[:3])))
-        a_r = np.minimum(1.0, rate / (c * np.linalg.norm(gain[3:] / d[3:])))
-    return a_t, a_r
-
-
-def _suprema(Xmax: NDArray, Xmin: NDArray, Xabs: NDArray, a_t: NDArray, a_r: NDArray, d: NDArray,
-             L: int) -> tuple[NDArray, NDArray, NDArray]:
-    """A, B (n, 5, 5) in z coordinates and q = ||A + L B B||∞ (n,) from the unweighted extremes.
-
-    The diagonal of ``|I - X diag(alpha)|`` is convex in X_ii and in alpha_i: its supremum is at the
-    extremes of X_ii and at the corners alpha in {alpha_min, 1}; off the diagonal ``|X_ij| alpha_j <=
-    |X_ij|``, and ``|X diag(alpha)| <= |X|``.
-    """
-    scale = d[:, None] / d[None, :]
-    B = Xabs * scale
-    alpha = np.stack([a_t, a_t, a_t, a_r, a_r], axis=-1)  # (n, 5)
-    dmax, dmin = np.diagonal(Xmax, axis1=-2, axis2=-1), np.diagonal(Xmin, axis1=-2, axis2=-1)
-    diag = np.max(np.abs(np.stack([1 - dmax, 1 - dmin, 1 - alpha * dmax, 1 - alpha * dmin])), axis=0)
-    A = B.copy()
-    idx = np.arange(5)
-    A[:, idx, idx] = diag
-    q = np.max(np.sum(A + L * (B @ B), axis=-1), axis=-1)
-    return A, B, q
-
-
-@dataclass(frozen=True, eq=False)
-class _Level:
-    c: float
-    A: NDArray
-    B: NDArray
-    q: float
-    alpha_t: float
-    alpha_r: float
-    inside: NDArray  # (R, K) samples in Omega_c
-    limit: str
-    profile: tuple[tuple[float, float, float], ...] = ()  # (c', q, alpha_min) for levels c' <= c
-
-
-def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, gain: NDArray, L: int,
-               max_speed_mm_s: float, max_rate_deg_s: float) -> _Level:
-    """The sampled level for weights ``d``: the largest sampled level c such that every sample of
-    Omega_c (level = running max of ``||D e||∞`` along its ray) meets ``q < 1``, no ray leaves the view
-    (with the margin) below c, and ``c < 180 d_th`` (wrapped angle errors continuous).
-
-    ``e`` (R, K, 5), ``X`` (R, K, 5, 5), ``ok`` (R, K), ``pose`` (R, K, 6) along rays in order;
-    ``max_speed_mm_s``, ``max_rate_deg_s``: the saturation limits.
-    """
-    z = np.where(ok, np.max(np.abs(e) * d, axis=-1), np.inf)
-    lev = np.maximum.accumulate(z, axis=1)
-    lev[:, 0] = np.where(ok[:, 0], lev[:, 0], 0.0)
-    limits = [(180.0 * min(d[3], d[4]), "the wrapped angle errors reach 180 deg")]
-    lost = ~ok.all(axis=1)
-    if lost.any():  # a ray's first lost sample: Omega_c touches the edge of view below its predecessor's level
-        first = np.argmin(ok, axis=1)
-        prev = np.where(first > 0, lev[np.arange(len(first)), np.maximum(first - 1, 0)], 0.0)
-        r = int(np.argmin(np.where(lost, prev, np.inf)))
-        limits.append((float(prev[r]), f"a marker leaves an image (margin {MARGIN_PX:g} px) near pose "
-                                       f"{_fmt(pose[r, first[r]])}"))
-    valid = np.isfinite(lev) & ok
-    c_cap = min(limits, key=lambda x: x[0])[0]
-    keep = valid & (lev < c_cap)  # the samples strictly below the other limits
-    flat = np.flatnonzero(keep)
-    order = np.argsort(lev.ravel()[flat], kind="stable")
-    idx = flat[order]
-    levs = lev.ravel()[idx]
-    Xs = X.reshape(-1, 25)[idx]
-    n = len(levs)
-    cum_max, cum_min = np.maximum.accumulate(Xs, axis=0), np.minimum.accumulate(Xs, axis=0)
-    cum_abs = np.maximum(cum_max, -cum_min)
-    scale = (d[:, None] / d[None, :]).ravel()
-    gt, gr = float(np.linalg.norm(gain[:3] / d[:3])), float(np.linalg.norm(gain[3:] / d[3:]))
-
-    def at(j: int) -> tuple[NDArray, NDArray, float, float, float]:
-        """A, B, q, alpha_t, alpha_r of the first j + 1 samples (monotone in j: sups grow, alphas fall).
-
-        The diagonal of ``|I - X diag(alpha)|`` is convex in X_ii and in alpha_i: its supremum is at the
-        extremes of X_ii and at the corners alpha in {alpha_min, 1}; off the diagonal ``|X_ij| alpha_j <=
-        |X_ij|``, and ``|X diag(alpha)| <= |X|``.
-        """
-        c = float(levs[j])
-        a_t = min(1.0, max_speed_mm_s / (c * gt)) if c > 0 else 1.0
-        a_r = min(1.0, max_rate_deg_s / (c * gr)) if c > 0 else 1.0
-        B = (cum_abs[j] * scale).reshape(5, 5)
-        hi_, lo_ = cum_max[j, ::6], cum_min[j, ::6]
-        alpha = np.array([a_t, a_t, a_t, a_r, a_r])
-        A = B.copy()
-        A.flat[::6] = np.maximum(np.maximum(np.abs(1 - hi_), np.abs(1 - lo_)),
-                                 np.maximum(np.abs(1 - alpha * hi_), np.abs(1 - alpha * lo_)))
-        q = float(np.max((A + L * (B @ B)).sum(axis=1)))
-        return A, B, q, a_t, a_r
-
-    lo, hi = -1, n  # q < 1 through prefix lo; q >= 1 from prefix hi on (bisection on the monotone q)
-    if n and at(n - 1)[2] >= 1.0:
-        hi = n - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            lo, hi = (mid, hi) if at(mid)[2] < 1.0 else (lo, mid)
-        A, B, q, _, _ = at(hi)
-        row = int(np.argmax(np.sum(A + L * (B @ B), axis=-1)))
-        col = int(np.argmax(A[row] + L * (B @ B)[row]))
-        limits.append((float(levs[hi]), f"q = {q:.4f} >= 1 (row {SELECT5_NAMES[row]}, largest entry "
-                                        f"{SELECT5_NAMES[col]}) at pose {_fmt(pose.reshape(-1, 6)[idx[hi]])}"))
-    else:
-        lo = n - 1
-    why = min(limits, key=lambda x: x[0])[1]
-    if lo < 0:
-        A, B, q, a_t, a_r = at(0) if n else (np.full((5, 5), np.nan),) * 2 + (math.nan, 1.0, 1.0)
-        return _Level(0.0, A, B, q, 1.0, 1.0, np.zeros_like(ok), why)
-    A, B, q, a_t, a_r = at(lo)
-    c = float(levs[lo])
-    profile = []
-    for target in np.geomspace(max(float(levs[0]), 1e-3 * c, 1e-12), c, _PROFILE_POINTS):
-        j = min(int(np.searchsorted(levs, target, side="right")) - 1, lo)
-        if j >= 0 and (not profile or levs[j] > profile[-1][0]):
-            _, _, qj, atj, arj = at(j)
-            profile.append((float(levs[j]), qj, min(atj, arj)))
-    return _Level(c, A, B, q, a_t, a_r, valid & (lev <= c), why, tuple(profile))
-
-
-def _fmt(pose: NDArray) -> str:
-    return "(" + ", ".join(f"{x:.1f}" for x in pose) + ") mm, deg"
-
-
-def _norm_forms(X: NDArray, d: NDArray, a_t: float, a_r: float) -> tuple[float, float]:
-    """rho = sup ||I - M diag(alpha)||∞ over the samples X (n, 5, 5) and the 4 corners; mu = sup ||M||∞."""
-    if X.shape[0] == 0:
-        return math.nan, math.nan
-    M = X * (d[:, None] / d[None, :])
-    mu = float(np.max(np.sum(np.abs(M), axis=-1)))
-    rho = 0.0
-    for at in (a_t, 1.0):
-        for ar in (a_r, 1.0):
-            Ma = M * np.array([at, at, at, ar, ar])
-            rho = max(rho, float(np.max(np.sum(np.abs(np.eye(5) - Ma), axis=-1))))
-    return rho, mu
-
-
-# --- radii ------------------------------------------------------------------------------------
-
-_RADIUS_CAP_MM, _RADIUS_CAP_DEG, _RADIUS_POINTS = 1000.0, 90.0, 40
-
-
-def _radius(rig: Rig, goal: GoalState, off: NDArray, poses: NDArray, d: NDArray, c: float) -> NDArray:
-    """Largest sampled r per path (P,) such that every point up to r is in Omega_c: ``poses`` is (P, K)
-    tuples (p (P, K, 3), R (P, K, 3, 3)) at r = the grid; returns the index of the last inside point."""
-    p, R = poses
-    P_, K_ = p.shape[:2]
-    res = features(rig, p.reshape(-1, 3), R.reshape(-1, 3, 3), off, margin_px=MARGIN_PX)
-    z = np.max(np.abs(feature_error5(res.s, goal.s)) * d, axis=-1)
-    inside = np.logical_and.accumulate((res.valid & (z <= c)).reshape(P_, K_), axis=1)
-    return np.sum(inside, axis=1)  # points inside, from the first one on
-
-
-def _radii(rig: Rig, goal: GoalState, off: NDArray, d: NDArray, c: float, Js0: NDArray,
-           rng: np.random.Generator) -> tuple[dict[str, float], dict[str, float]]:
-    if c <= 0:
-        return {"overall": 0.0, "X": 0.0, "Y": 0.0, "Z": 0.0}, {"overall": 0.0, "rot X": 0.0, "rot Z": 0.0}
-    # Translations: +-X, +-Y, +-Z and 26 seeded directions; grid to 2.5x the linearised radius.
-    dirs = rng.normal(size=(26, 3))
-    dirs = np.concatenate([np.eye(3), -np.eye(3), dirs / np.linalg.norm(dirs, axis=1, keepdims=True)])
-    lin = c / np.max(np.abs((d[:, None] * Js0[:, :3]) @ dirs.T), axis=0)
-    r_max = np.minimum(2.5 * lin, _RADIUS_CAP_MM)
-    grid = np.linspace(0.0, 1.0, _RADIUS_POINTS + 1)[None, :] * r_max[:, None]  # (P, K)
-    p = goal.p_m + grid[..., None] * dirs[:, None, :] * 1e-3
-    R = np.broadcast_to(goal.R, p.shape[:2] + (3, 3))
-    n_in = _radius(rig, goal, off, (p, R), d, c)
-    r = np.where(n_in > 0, grid[np.arange(len(dirs)), np.maximum(n_in - 1, 0)], 0.0)
-    radius_mm = {"overall": float(r.min()), **{name: float(min(r[i], r[i + 3])) for i, name in enumerate(_AXIS_NAMES)}}
-    # Rotations of the line: about world x and z (+-) and 24 axes normal to d.
-    a = np.cross(goal.d, [1.0, 0.0, 0.0] if abs(goal.d[0]) < 0.9 else [0.0, 1.0, 0.0])
-    a /= np.linalg.norm(a)
-    b = np.cross(goal.d, a)
-    phi = np.arange(24) * (2 * np.pi / 24) + rng.uniform(0, 2 * np.pi / 24)
-    axes = np.concatenate([np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 0, 1.0], [0, 0, -1.0]]),
-                           np.cos(phi)[:, None] * a + np.sin(phi)[:, None] * b])
-    # Grid to 2.5x the linearised radius of each axis (slope of D e from a 1e-3 deg rotation).
-    w = np.radians(1e-3) * axes
-    res = features(rig, np.broadcast_to(goal.p_m, (len(axes), 3)), rotation_from_vector(w) @ goal.R, off)
-    slope = np.max(np.abs(feature_error5(res.s, goal.s)) * d, axis=-1) / 1e-3  # per deg
-    r_max = np.minimum(2.5 * c / np.maximum(slope, 1e-12), _RADIUS_CAP_DEG)
-    grid = np.linspace(0.0, 1.0, _RADIUS_POINTS + 1)[None, :] * r_max[:, None]  # (P, K) deg
-    w = np.radians(grid)[..., None] * axes[:, None, :]
-    R = rotation_from_vector(w) @ goal.R
-    p = np.broadcast_to(goal.p_m, R.shape[:2] + (3,))
-    n_in = _radius(rig, goal, off, (p, R), d, c)
-    r = np.where(n_in > 0, grid[np.arange(len(axes)), np.maximum(n_in - 1, 0)], 0.0)
-    radius_deg = {"overall": float(r[4:].min()), "rot X": float(min(r[0], r[1])), "rot Z": float(min(r[2], r[3]))}
-    return radius_mm, radius_deg
 
 
 # --- certify ----------------------------------------------------------------------------------
@@ -619,7 +369,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     absX = np.abs(X0)
     P0 = np.abs(np.eye(5) - X0) + prob.L * absX @ absX
     d = perron_weights(P0, prob.tol)
-    u = _unit_directions(samples, rng)
+    u = unit_directions(samples, rng)
     sam, scan = _sample(prob, d, u)
     best = (_volume(scan, d, prob.tol), d, sam, scan)
     for _ in range(_FIXED_POINT_ITERATIONS):
@@ -630,7 +380,8 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
         sam, scan = _sample(prob, d, u)  # Omega_c of the new weights, sampled on its own rays
         if _volume(scan, d, prob.tol) > best[0]:
             best = (_volume(scan, d, prob.tol), d, sam, scan)
-    _, d, sam, scan = best
+    _, d, sam, _ = best
+    scan = _scan(sam, d, prob, profile=True)
     if method == "verified":
         from .intervals import verified_level
 
@@ -639,30 +390,30 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     return _certificate(prob, d, scan, sam, "sampled", samples, rng)
 
 
-def _scan(sam: _Samples, d: NDArray, prob: _Problem) -> _Level:
-    return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate)
+def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False) -> Level:
+    return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile)
 
 
-def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[_Samples, _Level]:
+def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
     """March the rays ``u`` (R, 5) for weights ``d``: geometric in t, then linear up to 1.5 x the level."""
     K_S = prob.gain * prob.signs
     directions = np.linalg.solve(d[:, None] * prob.Js0, u.T).T  # (R, 5): mm, deg per unit of t
-    sam = _march(prob.rig, prob.goal, prob.off, directions[:, None, :] * _LEVELS_COARSE[None, :, None], K_S, prob.T)
+    sam = march(prob.rig, prob.goal, prob.off, directions[:, None, :] * _LEVELS_COARSE[None, :, None], K_S, prob.T)
     scan = _scan(sam, d, prob)
     t_fine = np.linspace(0.0, 1.5 * max(scan.c, _LEVELS_COARSE[0]), _LEVELS_FINE + 1)[1:]
-    fine = _march(prob.rig, prob.goal, prob.off, directions[:, None, :] * t_fine[None, :, None], K_S, prob.T)
+    fine = march(prob.rig, prob.goal, prob.off, directions[:, None, :] * t_fine[None, :, None], K_S, prob.T)
     order = np.argsort(np.concatenate([_LEVELS_COARSE, t_fine]), kind="stable")
-    sam = _join(sam, fine)
-    sam = _Samples(sam.e[:, order], sam.X[:, order], sam.ok[:, order], sam.pose[:, order])
+    sam = join_marches(sam, fine)
+    sam = Samples(sam.e[:, order], sam.X[:, order], sam.ok[:, order], sam.pose[:, order])
     return sam, _scan(sam, d, prob)
 
 
-def _volume(lev: _Level, w: NDArray, tol: NDArray) -> float:
+def _volume(lev: Level, w: NDArray, tol: NDArray) -> float:
     """log of the region's size in e-space, ``prod_i c / d_i`` in tolerances (-inf without a level)."""
     return -math.inf if lev.c <= 0 else 5 * math.log(lev.c) - float(np.sum(np.log(w * tol)))
 
 
-def _best_weights(sam: _Samples, d: NDArray, scan: _Level, prob: _Problem) -> NDArray | None:
+def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDArray | None:
     """One step of the fixed point D -> Omega_c -> A0, B0 -> D (THEORY §11) on the samples of D.
 
     A0, B0: the suprema on the sampled Omega_c (at the goal alone without a level), unweighted.
@@ -689,24 +440,24 @@ def _best_weights(sam: _Samples, d: NDArray, scan: _Level, prob: _Problem) -> ND
     return best
 
 
-def _certificate(prob: _Problem, d: NDArray, lev: Any, sam: _Samples | None, method: str, samples: int,
+def _certificate(prob: _Problem, d: NDArray, lev: Any, sam: Samples | None, method: str, samples: int,
                  rng: np.random.Generator) -> Certificate:
     if lev.c > 0:
         X_in = sam.X[lev.inside] if sam is not None else None
-        rho, mu = (lev.rho, lev.mu) if X_in is None else _norm_forms(X_in, d, lev.alpha_t, lev.alpha_r)
+        rho, mu = (lev.rho, lev.mu) if X_in is None else norm_forms(X_in, d, lev.alpha_t, lev.alpha_r)
         q_norm = rho + prob.L * mu**2
         condition, q = ("norm", q_norm) if q_norm < lev.q else ("elementwise", lev.q)
         reason = None
     else:  # report the goal's own numbers
         X0 = (prob.T * prob.Js0 * (prob.gain * prob.signs)[None, :])[None]
-        A, B, qg = _suprema(X0, X0, np.abs(X0), np.ones(1), np.ones(1), d, prob.L)
-        rho, mu = _norm_forms(X0, d, 1.0, 1.0)
+        A, B, qg = suprema(X0, X0, np.abs(X0), np.ones(1), np.ones(1), d, prob.L)
+        rho, mu = norm_forms(X0, d, 1.0, 1.0)
         condition, q = ("norm", rho + prob.L * mu**2) if rho + prob.L * mu**2 < qg[0] else ("elementwise", float(qg[0]))
         reason = f"no certified level: {lev.limit}" if q < 1 else (
             f"q = {q:.4f} >= 1 at the goal itself (row "
             f"{SELECT5_NAMES[int(np.argmax(np.sum(A[0] + prob.L * B[0] @ B[0], axis=-1)))]})")
-        lev = _Level(0.0, A[0], B[0], float(qg[0]), 1.0, 1.0, np.zeros((1, 1), bool), lev.limit)
-    radius_mm, radius_deg = _radii(prob.rig, prob.goal, prob.off, d, lev.c, prob.Js0, rng)
+        lev = Level(0.0, A[0], B[0], float(qg[0]), 1.0, 1.0, np.zeros((1, 1), bool), lev.limit)
+    radius_mm, radius_deg = radii(prob.rig, prob.goal, prob.off, d, lev.c, prob.Js0, rng)
     profile = [p for p in lev.profile if p[0] < lev.c] + ([(lev.c, float(q), min(lev.alpha_t, lev.alpha_r))]
                                                           if lev.c > 0 else [])
     return Certificate(law="dp, cartesian", weights=d, A=lev.A, B=lev.B, rho=float(rho), mu=float(mu),

@@ -42,7 +42,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 if TYPE_CHECKING:
-    from .certificate import _Level, _Problem, _Samples
+    from .certificate import _Problem
+    from .certificate_sampling import Level, Samples
 
 __all__ = ["Iv", "VerifiedLevel", "verified_level", "box_enclosures"]
 
@@ -160,7 +161,7 @@ class _Boxes:
 
 def box_enclosures(prob: _Problem, lo: NDArray, hi: NDArray) -> _Boxes:
     """Interval enclosures over chart boxes ``[lo, hi]`` (n, 5): the errors, ``T Js K S`` and visibility."""
-    from .certificate import MARGIN_PX
+    from .certificate_sampling import MARGIN_PX
 
     g = prob.goal
     a, b = _normal_basis(g.d)
@@ -275,7 +276,7 @@ def _bounds(bx: _Boxes, d: NDArray, alpha: NDArray, L: int) -> tuple[NDArray, ND
     return A, B, q, rho, mu
 
 
-def verified_level(prob: _Problem, d: NDArray, sampled: _Level, sam: _Samples) -> VerifiedLevel:
+def verified_level(prob: _Problem, d: NDArray, sampled: Level, sam: Samples) -> VerifiedLevel:
     """A level ``c <= c*_sampled`` verified by boxes, for the weights ``d`` of the sampled certificate.
 
     The first level tried is the largest profiled sampled level whose sampled q leaves at least half
@@ -308,10 +309,10 @@ def verified_level(prob: _Problem, d: NDArray, sampled: _Level, sam: _Samples) -
                          math.nan, limit, 0)
 
 
-def _try(prob: _Problem, d: NDArray, c: float, sam: _Samples) -> tuple[VerifiedLevel | None, str]:
-    from .certificate import _alphas
+def _try(prob: _Problem, d: NDArray, c: float, sam: Samples) -> tuple[VerifiedLevel | None, str]:
+    from .certificate_sampling import alphas
 
-    a_t, a_r = (float(x[0]) for x in _alphas(np.array([c]), d, prob.gain, prob.speed, prob.rate))
+    a_t, a_r = (float(x[0]) for x in alphas(np.array([c]), d, prob.gain, prob.speed, prob.rate))
     result, why = _verify_at(prob, d, c, np.array([a_t, a_t, a_t, a_r, a_r]), sam)
     if result is None:
         return None, why
@@ -319,7 +320,7 @@ def _try(prob: _Problem, d: NDArray, c: float, sam: _Samples) -> tuple[VerifiedL
     return VerifiedLevel(c, A, B, q, a_t, a_r, rho, mu, "", boxes, ((c, q, min(a_t, a_r)),)), ""
 
 
-def _verify_at(prob: _Problem, d: NDArray, c: float, alpha: NDArray, sam: _Samples):
+def _verify_at(prob: _Problem, d: NDArray, c: float, alpha: NDArray, sam: Samples):
     z = np.where(sam.ok, np.max(np.abs(sam.e) * d, axis=-1), np.inf)
     lev = np.maximum.accumulate(z, axis=1)
     inside = sam.ok & (lev <= c)
