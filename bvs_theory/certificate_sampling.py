@@ -165,7 +165,7 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
     Xs = X.reshape(-1, 25)[idx]
     n = len(levs)
     cum_max, cum_min = np.maximum.accumulate(Xs, axis=0), np.minimum.accumulate(Xs, axis=0)
-    cum_abs = np.maximum(cum_max, -cum_min)
+    cum_abs = np.maximum(np.abs(cum_max), np.abs(cum_min))
     scale = (d[:, None] / d[None, :]).ravel()
     gt, gr = float(np.linalg.norm(gain[:3] / d[:3])), float(np.linalg.norm(gain[3:] / d[3:]))
 

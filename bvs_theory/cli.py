@@ -417,6 +417,102 @@ def _run_sweep(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
 
 
+# --- bvs certify -----------------------------------------------------------------------------
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
+
+
+def config_path(text: str) -> str:
+    """A config file, or the name of a shipped one (``paper_exp`` for experiments/configs/paper_exp.toml)."""
+    if Path(text).exists() or text.endswith(".toml") or "/" in text:
+        return text
+    from importlib.resources import files
+
+    shipped = files("bvs_theory.experiments") / "configs" / f"{text}.toml"
+    return str(shipped) if shipped.is_file() else text
+
+
+def _add_certify(p: argparse.ArgumentParser) -> None:
+    p.add_argument("config", help="TOML configuration with [scenario] (or a shipped config's name, e.g. paper_exp)")
+    p.add_argument("--json", action="store_true", help="print every key of the certificate as JSON")
+    p.add_argument("--verified", action="store_true",
+                   help="bound the image Jacobian over boxes covering the region (interval arithmetic; a lower "
+                        "bound on the level, seconds) instead of sampling it (an over-estimate)")
+    p.add_argument("--samples", type=positive_int, metavar="N", help="rays from the goal (default: 64)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the sampled rays (default 0)")
+    p.add_argument("--pose", nargs=6, type=finite_float, metavar=("X", "Y", "Z", "PSI", "THETA", "PHI"),
+                   help="start pose to assess (mm, xyz Euler deg; default: [scenario] initial_pose)")
+
+
+def _run_certify(args: argparse.Namespace) -> int:
+    from .certificate import DEFAULT_SAMPLES, assess, certify
+    from .config import check_position, load_config
+
+    if args.pose is not None:
+        try:
+            check_position(args.pose[:3], "--pose")
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+    cfg = load_config(config_path(args.config))
+    try:
+        cert = certify(cfg, method="verified" if args.verified else "sampled",
+                       samples=args.samples or DEFAULT_SAMPLES, seed=args.seed)
+        start = assess(cert, cfg, args.pose)
+    except ValueError as exc:  # ConfigError is one: main reports both on one line
+        raise UserError(str(exc)) from None
+    out = {**cert.to_dict(), **start.to_dict()}
+    if args.json:
+        print_json(out)
+        return 0
+    _print_certificate(out, cfg, args.pose)
+    return 0
+
+
+def _print_certificate(c: dict[str, Any], cfg: Any, pose: Sequence[float] | None) -> None:
+    from .features import SELECT5_NAMES
+
+    def nums(values: Any, digits: int = 3) -> str:
+        return ", ".join(f"{v:.{digits}g}" for v in values)
+
+    units = ("px", "px", "px", "deg", "deg")
+    own = f"{cfg.controller.method}, {cfg.controller.level}"
+    print(f"certificate of {cfg.source}: law {c['law']} (the config's own: {own})")
+    what = ("rays from the goal: the level is an over-estimate" if c["method"] == "sampled"
+            else "rays size the boxes; interval bounds over boxes covering the region: a lower bound")
+    print(f"  method      : {c['method']} ({c['samples']} {what})")
+    print("  weights D   : " + "  ".join(f"{n} {w:.4g}/{u}" for n, w, u in zip(SELECT5_NAMES, c["weights"], units,
+                                                                               strict=True))
+          + "  (min_i d_i tol_i = 1)")
+    print(f"  signs S     : {nums(c['signs'], 1)}")
+    print(f"  latency L   : {c['latency_ticks']} control tick(s)")
+    print(f"  condition   : {c['condition']}, q = {c['contraction']:.5f} (rho {c['rho']:.4f}, mu {c['mu']:.4f}; "
+          f"saturation alpha_min {c['alpha_min']:.3g})")
+    if c["level"] > 0:
+        rm, rd = c["radius_mm"], c["radius_deg"]
+        print(f"  level c*    : {c['level']:.4g} tolerances (||D e||inf <= c*)")
+        print(f"  radius      : {rm['overall']:.3g} mm (X {rm['X']:.3g}, Y {rm['Y']:.3g}, Z {rm['Z']:.3g}); "
+              f"{rd['overall']:.3g} deg (about world x {rd['rot X']:.3g}, z {rd['rot Z']:.3g})")
+        print(f"  limited by  : {c['limit']}")
+    else:
+        print(f"  level c*    : 0 (no certificate): {c['reason']}")
+    where = "--pose" if pose is not None else "[scenario] initial_pose"
+    ratio = c["start_ratio"]
+    ratio_text = "n/a" if not np.isfinite(ratio) else f"{ratio:.4g}"
+    if c["start_certified"]:
+        print(f"  start       : {where}: inside (ratio {ratio_text}); within tolerance after at most "
+              f"{c['ticks_bound']} ticks ({c['ticks_bound'] / cfg.controller.rate_hz:.3g} s)")
+    else:
+        print(f"  start       : {where}: not certified (ratio {ratio_text}: {c['start_reason']})")
+
+
 Command = tuple[str, str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
 
@@ -433,6 +529,8 @@ def _commands() -> list[Command]:
          _run_claims),
         ("sweep", "where the method works: run sweeps of many configs on Dask, show runs, draw maps", _add_sweep,
          _run_sweep),
+        ("certify", "the region where the Cartesian-level DP law provably converges (THEORY §11)", _add_certify,
+         _run_certify),
     ]
 
 
