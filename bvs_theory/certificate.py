@@ -23,6 +23,9 @@ p1 -> p2 (world frame); rotation about the line changes no feature. Steps and Ja
 p1, as the law commands them. Errors and the weights follow ``(u1, u2, v1, th1, th2)``
 (px, px, px, deg, deg). The sampled mode is an *over-estimate* of c* (it checks samples of
 Omega_c, not all of it); the verified mode (:mod:`bvs_theory.intervals`) is a lower bound.
+
+The tick bound of a start uses q of the smallest profiled region containing it
+(:attr:`Certificate.profile`): the nested Omega_c' (c' < c*) are certified too, with smaller q.
 """
 
 from __future__ import annotations
@@ -343,14 +346,20 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     ``"dp, cartesian"``). Same config, seed and samples: same certificate.
 
     Sampled mode: ``samples`` rays from the goal (the 10 axis directions and the 32 corners of the
-    cube, then seeded uniform ones)
-    in linearised z-space, ``y = y* ⊕ t (D0 Js(y*))⁻¹ u`` with ``||u||∞ = 1``, marched on a
-    geometric grid of t and then a linear one up to 1.5 x the first level found; a sample's level is
-    the running maximum of ``||D e||∞`` along its ray (the ray's points up to it are in the same
-    component). The weights D are the fixed point of THEORY §11 on these samples: from the samples in
-    Omega_c, A0 and B0 (unweighted), the Perron weights of ``A0 + L B0 B0`` (:func:`perron_weights`,
-    a ladder of eps), keeping the one whose region ``prod_i c / (d_i tol_i)`` is largest; repeated
-    :data:`_FIXED_POINT_ITERATIONS` times. **A sampled level over-estimates c*.**
+    cube first, then seeded uniform ones) in linearised z-space, ``y = y* ⊕ t (D Js(y*))⁻¹ u`` with
+    ``||u||∞ = 1``, marched on a geometric grid of t (0.05 to 3000) and then a linear one up to 1.5 x
+    the level found on it; a sample's level is the running maximum of ``||D e||∞`` along its ray (the
+    ray's points up to it are in the same component); c* is the largest sampled level below which
+    every sample meets ``q < 1`` with the running suprema (and the saturation of that level), no ray
+    has left the view with :data:`MARGIN_PX` and ``c < 180 d_th``. Cost: 2 marches of ``samples x 44``
+    states (features and ``image_jacobian5``); about 0.1-0.2 s with the default 64 rays.
+
+    Weights (the fixed point D -> Omega_c -> A, B -> D of THEORY §11, one step): D0 = the Perron
+    weights of the goal's ``|I - M| + L |M||M|``; its region is sampled; from that region's A0, B0,
+    candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1, inf}) with the point
+    weights also scaled by 0.3 and 0.1, scored on the same samples by the region's size ``sum_i
+    log(c / (d_i tol_i))``; the best is sampled again on its own rays, and of D0 and it the one with the
+    larger region (each scored on its own rays) is kept. **A sampled level over-estimates c*.**
 
     Verified mode: the sampled certificate's D, then :func:`bvs_theory.intervals.verified_level`
     (interval bounds over boxes covering Omega_c), a lower bound on c*.
@@ -510,8 +519,9 @@ def assess(cert: Certificate, config: Config, pose_mm_deg: ArrayLike | None = No
 
     Certified when ``ratio = ||D e(y0)||∞ / c* <= 1``, the start is in Omega_c (checked on
     64 points of the straight state path from the goal: p1 on the segment, the line direction on
-    the great circle, every point seen with the margin and at level <= c*; for a sampled
-    certificate this is a sampled check too) and the signs of Js's diagonal at the start are S.
+    the great circle, every point seen with the margin and at level <= c*: a sampled check of the
+    connected component, for a verified certificate too) and the signs of Js's diagonal at the start
+    are S.
     ``config`` must be the one the certificate was made for (:func:`certificate_key`).
     """
     ratio, ok, why = _assess(cert, config, pose_mm_deg)

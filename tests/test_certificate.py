@@ -451,3 +451,17 @@ def test_cli_errors_are_one_line_with_status_2(capsys, argv, message):
         code = exc.code
     _, err = capsys.readouterr()
     assert code == 2 and err.count("\n") == 1 and message in err
+
+
+def test_certificate_sits_below_the_engine():
+    """DESIGN: the certificate is next to analysis; it imports no engine, sweep or application module."""
+    import subprocess
+    import sys
+
+    code = ("import sys, bvs_theory.certificate, bvs_theory.intervals; "
+            "print(' '.join(sorted(m for m in sys.modules if m.startswith('bvs_theory'))))")
+    loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
+    assert "bvs_theory.certificate" in loaded
+    for forbidden in ("bvs_theory.closedloop", "bvs_theory.batch", "bvs_theory.sweep", "bvs_theory.experiments",
+                      "bvs_theory.proofs", "bvs_theory.cli", "bvs_theory.robot"):
+        assert forbidden not in loaded
