@@ -101,7 +101,9 @@ class Certificate:
     radius_mm, radius_deg : dict
         ``{"overall", "X", "Y", "Z"}`` (mm) and ``{"overall", "rot X", "rot Z"}`` (deg): the largest
         sampled translation of p1 / rotation of the line (about axes normal to it; per axis about
-        world x, z) that stays in Omega_c. Capped at 1000 mm and 90 deg.
+        world x, z) that stays in Omega_c. Capped at 1000 mm and 90 deg. Sampled (41 points per path
+        to 2.5 x the linearised radius) in both modes: a verified certificate verifies the level, not
+        the radii.
     signs : ndarray (5,)
         S: signs of the diagonal of Js at the goal.
     alpha_min : float
