@@ -47,7 +47,7 @@ from ..claims import (
     to_json,
     verdict_of_proof,
 )
-from ..sweep_maps import TUNING_KEY, split_tunings, success_vs
+from ..sweep_maps import TUNED_METHODS, TUNING_KEY, split_tunings, success_vs
 from .fig07_08_feature_tracks import PAIRED, dominance
 from .runs import read_csv
 from .table_accuracy import saved_number, verdict_of_summary
@@ -296,25 +296,36 @@ def _dp_vs_kp(ev: Evidence) -> Claim:
             worse.append(kp)
     evidence = "; ".join(parts) + f". Final errors: {_run_text('exp_dp', ev.runs['exp_dp'])}; " \
                                   f"{_run_text('exp_kp-kalman', ev.runs['exp_kp-kalman'])} (table_accuracy.md)"
-    if "sensing" in ev.sweeps:
-        evidence += ". Under noise and latency (the sensing sweep): " + _by_noise(ev.sweeps["sensing"])
     verdict = FAILS if "exp_kp-kalman" in worse else CONDITIONAL if worse else HOLDS
     condition = f"not against {', '.join(worse)}" if verdict == CONDITIONAL else None
+    sensing = ev.sweeps.get("sensing") or []
+    if sensing and "sensing.pixel_noise_px" in sensing[0]:
+        rates, worse_from = _noise_rates(sensing)
+        evidence += ". Under noise and latency (the sensing sweep): " + rates
+        if worse_from is not None and verdict != FAILS:
+            verdict = CONDITIONAL
+            condition = "; ".join(filter(None, [condition, f"pixel noise below {worse_from:g} px (from there DP's "
+                                                             "success interval lies below a noise-aware KP law's)"]))
     return Claim(id=spec.id, claim=spec.claim, where=spec.where, verdict=verdict, condition=condition,
                  evidence=evidence, command=f"bvs reproduce --out {ev.results_dir}")
 
 
-def _by_noise(rows: Sequence[Mapping[str, Any]]) -> str:
-    """Per pixel noise of a sensing sweep: each method's success (95 % Wilson interval), the best first."""
+def _noise_rates(rows: Sequence[Mapping[str, Any]]) -> tuple[str, float | None]:
+    """Per pixel noise of a sensing sweep: each method's success (95 % Wilson interval), the best first;
+    and the smallest noise at which DP's interval lies wholly below that of an estimating KP law of the
+    noise-aware tuning (None if nowhere)."""
     import pandas as pd
 
-    table = pd.DataFrame(rows)
-    parts = []
-    for noise, g in success_vs(table, "sensing.pixel_noise_px").groupby("bin", sort=True):
+    parts, worse_from = [], None
+    for noise, g in success_vs(pd.DataFrame(rows), "sensing.pixel_noise_px").groupby("bin", sort=True):
         ranked = g.sort_values(["rate", "wilson_lo"], ascending=False)
         parts.append(f"{noise:g} px: " + ", ".join(f"{r.method} {r.successes}/{r.n} ({100 * r.wilson_lo:.0f}-"
                                                     f"{100 * r.wilson_hi:.0f} %)" for r in ranked.itertuples()))
-    return "; ".join(parts) + " (KP laws noise-aware unless marked fixed; sweeps/sensing/summary.md has latency)"
+        dp, kp = g[g["method"] == "dp"], g[g["method"].isin(TUNED_METHODS)]
+        if worse_from is None and len(dp) and len(kp) and float(dp["wilson_hi"].max()) < float(kp["wilson_lo"].max()):
+            worse_from = float(noise)
+    text = "; ".join(parts) + " (KP laws noise-aware unless marked fixed; sweeps/sensing/summary.md has latency)"
+    return text, worse_from
 
 
 def _no_jacobian(ev: Evidence) -> Claim:

@@ -169,3 +169,43 @@ def test_frames_carry_the_measured_pixels():
     s, _ = features_from_pixels(frame.uv_px[None], np.ones((1, 2), bool))
     assert s[0] == pytest.approx(frame.s, abs=1e-12)
     assert not np.allclose(frame.uv_px, frame.truth.uv_px[0])
+
+
+# --- the tunings in the maps and the ledger -------------------------------------------------------
+
+def _tuning_rows(dp_fails_at: float | None) -> list[dict]:
+    """Synthetic sensing rows: 2 noise levels x 2 tunings x 30 samples, DP and KP-Kalman; DP fails every
+    draw at ``dp_fails_at`` px, the fixed KP-Kalman every draw, the noise-aware one none."""
+    rows, run_id = [], 0
+    for cell, (noise, tuning) in enumerate([(n, t) for n in (1.0, 3.0) for t in ("noise-aware", "fixed")]):
+        for sample in range(30):
+            for method in ("dp", "kp-kalman"):
+                ok = not ((method == "dp" and noise == dp_fails_at) or (method == "kp-kalman" and tuning == "fixed"))
+                rows.append({"run_id": run_id, "draw": cell * 30 + sample, "method": method, "level": "cartesian",
+                             "status": "converged" if ok else "timeout", "success": ok,
+                             "sensing.pixel_noise_px": noise, "controller.kp_tuning": tuning,
+                             "sensing.seed": 1000 + sample})
+                run_id += 1
+    return rows
+
+
+def test_split_tunings_pairs_the_fixed_law_with_dp_on_the_same_draw():
+    import pandas as pd
+
+    from bvs_theory.sweep_maps import paired_outcomes, split_tunings
+
+    table = split_tunings(pd.DataFrame(_tuning_rows(None)))
+    assert sorted(table["method"].unique()) == ["dp", "kp-kalman", "kp-kalman (fixed)"]
+    assert (table["method"] == "dp").sum() == 60  # DP's rows of the fixed cells repeat its runs: dropped
+    fixed = table[table["method"] == "kp-kalman (fixed)"]
+    assert set(fixed["draw"]) <= set(table.loc[table["method"] == "dp", "draw"])
+    paired = paired_outcomes(table).set_index("other")
+    assert paired.loc["kp-kalman (fixed)", "draws"] == 60 and paired.loc["kp-kalman (fixed)", "reference_only"] == 60
+
+
+def test_dp_vs_kp_condition_is_the_noise_where_dp_falls_below_the_tuned_kp():
+    from bvs_theory.experiments.claims import _noise_rates, _split_tunings
+
+    text, worse_from = _noise_rates(_split_tunings(_tuning_rows(3.0)))
+    assert worse_from == 3.0 and "3 px: kp-kalman 30/30" in text
+    assert _noise_rates(_split_tunings(_tuning_rows(None)))[1] is None  # DP as good as the tuned KP everywhere
