@@ -58,7 +58,7 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False) -> list
     ----------
     configs : sequence of Config
         Torque-level (``[controller] level = "torque"``, integrator ``rk4``) configs that share
-        ``[robot]``, ``[controller] rate_hz`` and the RK4 step (``rk4_step_s``).
+        ``[robot]``, ``[controller] torque_rate_hz`` and the RK4 step (``rk4_step_s``).
     progress : bool
         A tqdm bar over the control ticks.
 
@@ -84,7 +84,7 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False) -> list
     robot = _validated(configs)
     _check_memory(configs, robot.nv)
     c = configs[0].controller
-    n_sub = round((1.0 / c.rate_hz) / c.rk4_step_s)
+    n_sub = round((1.0 / c.torque_rate_hz) / c.rk4_step_s)
     kinematics, rk4 = BatchKinematics(robot), BatchRK4(robot, n_sub, c.rk4_step_s)
     starts = [_start(cfg, robot) for cfg in configs]
     running = [i for i, s in enumerate(starts) if isinstance(s, _Started)]
@@ -108,7 +108,7 @@ def batch_key(config: Config) -> tuple | None:
     c = config.controller
     if c.level != "torque" or c.integrator != "rk4":
         return None
-    return (dataclasses.astuple(config.robot), c.rate_hz, c.rk4_step_s)
+    return (dataclasses.astuple(config.robot), c.torque_rate_hz, c.rk4_step_s)
 
 
 def _validated(configs: list[Config]) -> Robot:
@@ -141,7 +141,8 @@ def _difference(first: Config, cfg: Config, i: int) -> str:
         if a != b:
             return f"the configs of a batch share the arm: [robot] {f.name} is {a!r} in config 0, {b!r} in config {i}"
     c0, c = first.controller, cfg.controller
-    key, what, a, b = (("rate_hz", "control rate", c0.rate_hz, c.rate_hz) if c0.rate_hz != c.rate_hz else
+    key, what, a, b = (("torque_rate_hz", "control rate", c0.torque_rate_hz, c.torque_rate_hz)
+                       if c0.torque_rate_hz != c.torque_rate_hz else
                        ("dt_s", "RK4 step (rk4_step_s)", c0.rk4_step_s, c.rk4_step_s))
     return f"the configs of a batch share the {what}: [controller] {key} gives {a!r} in config 0, {b!r} in config {i}"
 
@@ -154,7 +155,7 @@ def _memory_limit_bytes() -> int:
 def _check_memory(configs: list[Config], nv: int) -> None:
     """Refuse a batch whose records (:class:`_Lockstep`: 3 nv + 25 floats per run and tick) would not fit."""
     c = configs[0].controller
-    samples = max(round(cfg.scenario.duration_s * c.rate_hz) for cfg in configs) + 1
+    samples = max(round(cfg.scenario.duration_s * c.torque_rate_hz) for cfg in configs) + 1
     need, limit = 8 * (3 * nv + 25) * samples * len(configs), _memory_limit_bytes()
     if need > limit:
         raise ValueError(f"a batch of {len(configs)} runs of {samples} samples records {need / 1e9:.1f} GB, more than "
@@ -176,8 +177,8 @@ class _Lockstep:
                  rk4: BatchRK4) -> None:
         n, nv = len(configs), robot.nv
         self.configs, self.kinematics, self.rk4 = configs, kinematics, rk4
-        self.period = 1.0 / configs[0].controller.rate_hz
-        self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.rate_hz) for cfg in configs])
+        self.period = 1.0 / configs[0].controller.torque_rate_hz
+        self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.torque_rate_hz) for cfg in configs])
         self.sensors = [s.sensor for s in starts]
         self.trackers = _Trackers(np.array([cfg.controller.tolerance for cfg in configs], dtype=float),
                                   np.array([cfg.controller.hold_s for cfg in configs]))

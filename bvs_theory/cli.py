@@ -136,7 +136,9 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
     p.add_argument("config", help="TOML configuration with [scenario] (e.g. experiments/configs/paper_sim.toml)")
     p.add_argument("--method", choices=METHODS, help="override [controller] method")
     p.add_argument("--level", choices=LEVELS, help="override [controller] level")
-    p.add_argument("--rate", type=finite_float, metavar="HZ", help="override [controller] rate_hz")
+    p.add_argument("--rate", type=finite_float, metavar="HZ",
+                   help="override the control rate of the run's level: [controller] rate_hz, or torque_rate_hz at the "
+                        "torque level")
     p.add_argument("--json", action="store_true", help="print the summary as JSON on stdout")
     p.add_argument("--out", metavar="DIR", help="save the run (run.npz + run.json) in DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -149,7 +151,8 @@ def _run_simulate(args: argparse.Namespace) -> int:
     out = output_dir(args.out) if args.out else None
     cfg = load_config(args.config)
     if args.rate is not None:
-        cfg = cfg.with_controller(rate_hz=args.rate)
+        torque = (args.level or cfg.controller.level) == "torque"
+        cfg = cfg.with_controller(**{"torque_rate_hz" if torque else "rate_hz": args.rate})
     result = simulate(cfg, method=args.method, level=args.level, progress=not (args.quiet or args.json))
     summary = result.summary()
     if out is not None:

@@ -335,7 +335,8 @@ def _start(config: Config, robot: Robot) -> _Started | SimResult:
     sensor = Sensor(rig, offset, config.sensing)
     p_star, R_star = pose_mm_deg_to_position_rotation(sc.desired_pose)
     s_star = features(rig, p_star, R_star, offset).s[0]
-    meta: dict[str, Any] = {"method": c.method, "level": c.level, "tolerance": list(c.tolerance),
+    meta: dict[str, Any] = {"method": c.method, "level": c.level, "control_rate_hz": c.control_rate_hz,
+                            "tolerance": list(c.tolerance),
                             "p2_offset_mm": list(config.markers.p2_offset_mm), "config": dict(config.raw),
                             "config_source": config.source, "bvs_theory_version": __version__, "warnings": []}
     wall = time.perf_counter()
@@ -478,7 +479,7 @@ def _run_torque(config: Config, robot: Robot, sensor: Sensor, q0: NDArray, probe
         record_us((perf() - t0) * 1e6)
         return tau
 
-    res = simulate_dynamics(robot, q0, np.zeros(robot.nv), controller, control_period_s=1.0 / c.rate_hz,
+    res = simulate_dynamics(robot, q0, np.zeros(robot.nv), controller, control_period_s=1.0 / c.torque_rate_hz,
                             duration_s=config.scenario.duration_s, method=c.integrator, dt_s=c.rk4_step_s,
                             stop=lambda t, q, dq: state["stop"], progress=progress)
     status = {"completed": "timeout", "joint_limit": "joint_limit", "diverged": "diverged"}.get(res.status)

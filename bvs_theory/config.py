@@ -232,7 +232,8 @@ class ScenarioConfig:
     desired_pose: tuple[float, ...] = spec("float", length=6, unit="mm, deg",
                                            doc="s* = features of this pose")
     duration_s: float = spec("float", sign="positive", unit="s",
-                             doc="a whole number of control periods 1 / [controller] rate_hz", default=20.0)
+                             doc="a whole number of control periods (1 / [controller] rate_hz, or torque_rate_hz "
+                                 "at the torque level)", default=20.0)
 
     def __post_init__(self) -> None:
         for name in ("initial_pose", "desired_pose"):
@@ -267,7 +268,11 @@ class ControllerConfig:
 
     method: str = spec("str", choices=METHODS, default="dp")
     level: str = spec("str", choices=LEVELS, default="cartesian")
-    rate_hz: float = spec("float", sign="positive", unit="Hz", default=50.0)
+    rate_hz: float = spec("float", sign="positive", unit="Hz",
+                          doc="Cartesian level: the law's rate (a camera rate: one command per frame)", default=50.0)
+    torque_rate_hz: float = spec("float", sign="positive", unit="Hz",
+                                 doc="torque level: the rate of tau = g - Kd dq - J5^T Kp S e (zero-order hold); "
+                                     "the vision error still changes at the frame rate", default=1000.0)
     execution: str = spec("str", choices=("line", "pose"),
                           doc="cartesian level: the arm executes only point + line, or the full pose", default="line")
     tolerance: tuple[float, ...] = spec("float", length=5, sign="positive", unit="px, px, px, deg, deg",
@@ -314,9 +319,15 @@ class ControllerConfig:
                        default=1e-3)
 
     @property
+    def control_rate_hz(self) -> float:
+        """The control rate of the configured level: ``rate_hz`` (Cartesian) or ``torque_rate_hz`` (torque), Hz."""
+        return self.torque_rate_hz if self.level == "torque" else self.rate_hz
+
+    @property
     def rk4_step_s(self) -> float:
-        """The RK4 step actually used: the largest divisor ``T / n`` of the control period not above ``dt_s``."""
-        period = 1.0 / self.rate_hz
+        """The RK4 step actually used: the largest divisor ``T / n`` of the control period
+        (1 / :attr:`control_rate_hz`) not above ``dt_s``."""
+        period = 1.0 / self.control_rate_hz
         return period / max(1, math.ceil(period / self.dt_s - 1e-9))
 
     def kd_for(self, nv: int, arm: str) -> NDArray[np.float64]:
@@ -415,10 +426,12 @@ def _rig(c1: CameraConfig, c2: CameraConfig) -> Rig:
 def _check_timing(config: Config) -> Config:
     """Cross-section checks: the run lasts a whole number of control periods."""
     if config.scenario is not None:
-        periods = config.scenario.duration_s * config.controller.rate_hz
+        c = config.controller
+        key = "torque_rate_hz" if c.level == "torque" else "rate_hz"
+        periods = config.scenario.duration_s * c.control_rate_hz
         if abs(periods - round(periods)) > 1e-6 * max(1.0, periods) or round(periods) < 1:
             raise ConfigError(f"[scenario] duration_s = {config.scenario.duration_s:g} s is not a whole number of "
-                              f"control periods (1 / [controller] rate_hz = {1.0 / config.controller.rate_hz:.6g} s)")
+                              f"control periods (1 / [controller] {key} = {1.0 / c.control_rate_hz:.6g} s)")
     return config
 
 

@@ -38,7 +38,7 @@ from ..features import PER_MM_DEG, image_jacobian5
 from ..geometry import pose_mm_deg_to_position_rotation
 from ..results import SimResult, to_jsonable
 from . import kp_noise
-from .runs import RunCache, figure_cli, write_figure
+from .runs import TORQUE_RATE_HZ, RunCache, figure_cli, write_figure
 
 __all__ = ["TORQUE_GAIN_SCAN", "pairing_data", "lyapunov_data", "jacobian_error_data", "torque_gain_scan",
            "evidence", "markdown", "main"]
@@ -87,7 +87,7 @@ def jacobian_error_data(cache: RunCache, scenario: str,
 
 def torque_gain_scan(cache: RunCache) -> list[dict[str, Any]]:
     """The simulation's torque-level DP with the gains of :data:`TORQUE_GAIN_SCAN` (quick: 2 s runs)."""
-    base = cache.config("sim").with_controller(level="torque", rate_hz=1000.0)
+    base = cache.config("sim").with_controller(level="torque", torque_rate_hz=TORQUE_RATE_HZ)
     rows = []
     for kp, duration in TORQUE_GAIN_SCAN:
         duration = min(duration, base.scenario.duration_s) if cache.quick else duration

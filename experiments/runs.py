@@ -141,7 +141,7 @@ class RunCache:
         spec = RUNS[name]
         cfg = self.config(spec.scenario)
         if spec.level == "torque":
-            cfg = cfg.with_controller(rate_hz=TORQUE_RATE_HZ)
+            cfg = cfg.with_controller(torque_rate_hz=TORQUE_RATE_HZ)
         result = simulate(cfg, method=spec.method, level=spec.level)
         result = result.replace(metadata={**result.metadata, "run_name": name, "quick": self.quick})
         if self.out_dir is not None:

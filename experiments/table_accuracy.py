@@ -195,7 +195,7 @@ def data(results: Mapping[str, SimResult]) -> list[dict[str, Any]]:
         final_ds = tuple(float(ds[f"{n}_err_{u}"][-1]) if k else float("nan")
                          for n, u in zip(FEATURE_NAMES, FEATURE_UNITS, strict=True))
         paper = PAPER.get((scenario, method), {})
-        rate = r.metadata.get("config", {}).get("controller", {}).get("rate_hz")
+        rate = r.metadata.get("control_rate_hz", r.metadata.get("config", {}).get("controller", {}).get("rate_hz"))
         rows.append({
             "run": name, "arm": _arm(r), "scenario": scenario, "method": method, "level": level, "rate_hz": rate,
             "status": r.status, "message": r.message, "time_to_converge_s": r.time_to_converge_s,

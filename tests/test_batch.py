@@ -110,7 +110,7 @@ def test_a_batch_refuses_configs_that_do_not_share_arm_rate_or_step(exp_config, 
     monkeypatch.setattr(batch_module, "_start", no_work)
     base = _scenario(exp_config.with_controller(**TORQUE), duration_s=0.1)
     other_tool = dataclasses.replace(base, robot=dataclasses.replace(base.robot, tool_offset_mm=(0.0, 0.0, 10.0)))
-    cases = [(other_tool, "tool_offset_mm"), (base.with_controller(rate_hz=500.0), "rate_hz"),
+    cases = [(other_tool, "tool_offset_mm"), (base.with_controller(torque_rate_hz=500.0), "torque_rate_hz"),
              (base.with_controller(dt_s=5e-4), "dt_s"), (base.with_controller(level="cartesian"), "level"),
              (base.with_controller(integrator="RK45"), "integrator")]
     for bad, key in cases:

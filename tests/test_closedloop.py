@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import numpy as np
 import pytest
 from conftest import REPO
@@ -344,3 +347,18 @@ def test_invisible_desired_pose_is_refused(exp_config):
                                           "desired_pose": [333.4, -2100.0, 408.6, -91.8, 35.5, 175.0]}}
     with pytest.raises(ConfigError, match="desired"):
         simulate(parse_config(raw), method="dp")
+
+
+def test_the_torque_law_runs_at_torque_rate_hz_whatever_rate_hz(exp_config):
+    """Issue 16 item 9: the torque level holds tau for 1 / torque_rate_hz (default 1 kHz), not for the
+    camera rate rate_hz (30 Hz here): the recorded samples are the torque ticks, and the camera rate
+    changes nothing at that level; the error the law uses still changes only at the frame rate."""
+    cfg = exp_config.with_controller(level="torque")
+    cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=0.2))
+    fast, slow_camera = simulate(cfg), simulate(cfg.with_controller(rate_hz=10.0))
+    assert np.diff(fast.t_s) == pytest.approx(np.full(fast.t_s.size - 1, 1e-3), abs=1e-12)
+    assert np.array_equal(fast.q, slow_camera.q)
+    changes = np.flatnonzero(np.any(np.diff(np.nan_to_num(fast.s_measured), axis=0) != 0, axis=1))
+    assert changes.size <= math.ceil(0.2 * cfg.sensing.frame_rate_hz) + 1
+    half = simulate(cfg.with_controller(torque_rate_hz=500.0))
+    assert np.diff(half.t_s) == pytest.approx(np.full(half.t_s.size - 1, 2e-3), abs=1e-12)
