@@ -46,15 +46,19 @@ def finite_float(text: str) -> float:
     return value
 
 
-def workers_count(text: str) -> int:
-    """argparse type of ``--workers``: an integer >= 0 (0: in-process, no Dask)."""
+def _int_at_least(text: str, low: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be >= 0, got {value}")
+    if value < low:
+        raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
     return value
+
+
+def workers_count(text: str) -> int:
+    """argparse type of ``--workers``: an integer >= 0 (0: in-process, no Dask)."""
+    return _int_at_least(text, 0)
 
 
 def output_dir(path: str) -> Path:
@@ -424,13 +428,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
 
 def positive_int(text: str) -> int:
     """argparse type: an integer >= 1."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
+    return _int_at_least(text, 1)
 
 
 def config_path(text: str) -> str:
