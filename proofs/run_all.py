@@ -35,6 +35,7 @@ PROOFS: dict[str, str] = {
     "P4": "p4_line_angle",
     "lyapunov": "lyapunov",
     "pairing": "pairing",
+    "certificate": "certificate",
 }
 
 #: File name of the proofs' results (:func:`results_to_json`) in a report directory.
@@ -68,7 +69,7 @@ def run_proofs(ids: list[str] | None = None, progress: bool = False) -> list[Pro
     Parameters
     ----------
     ids : list of str, optional
-        Any of "P1", "P2", "P3", "P4", "lyapunov", "pairing".
+        Any of "P1", "P2", "P3", "P4", "lyapunov", "pairing", "certificate".
     progress : bool
         Print one line per proof on stderr.
 
