@@ -40,6 +40,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
 import numpy as np
 import sympy as sp
@@ -60,9 +61,13 @@ from bvs_theory.prover import (
     decide_sign,
 )
 
+if TYPE_CHECKING:
+    from bvs_theory.certificate import Certificate
+
 __all__ = ["ID", "prove", "law_step", "noisy_step", "trajectory", "delay_rhs", "recursion_rhs",
            "noisy_recursion_rhs", "delay_identity", "recursion_identity", "delay_identity_symbolic_L",
-           "nonnegative_polynomial", "triangle_inequality", "saturation_q", "corners", "corner_check",
+           "nonnegative_polynomial", "triangle_inequality", "saturation_q", "saturation_rho", "corners",
+           "corner_check", "mixed_corner_case",
            "box_iteration", "experiment_certificates"]
 
 ID = "certificate"
@@ -378,7 +383,7 @@ def _window_findings(L: int = 2, n: int = 2) -> list[Finding]:
     syms = [*A, *B, *(s for gb in g for s in gb)]
     ok = all(nonnegative_polynomial(target[i] - bound[i], syms) for i in range(n))
     f_bound = Finding(claim=f"window bound: A|z_k| + sum_i B B |z_(k-i-L)| <= (A + L B B) 1 W when |z_j| <= W "
-                            f"(nonnegative coefficients; {n} x {n}, L = {L})",
+                            f"(nonnegative coefficients; {n} x {n}, L = {L}), so ||z_(k+1)|| <= q W < W if q < 1",
                       verdict=CONDITIONAL if ok else INCONCLUSIVE, condition=("1 - q",),
                       expression=sp.latex(sp.Le(sp.Symbol("\\|z_{k+1}\\|_\\infty"),
                                                 sp.Symbol("\\|A + L B B\\|_\\infty") * W)))
@@ -388,7 +393,8 @@ def _window_findings(L: int = 2, n: int = 2) -> list[Finding]:
     rho, mu = sp.symbols("rho mu", nonnegative=True)
     h = sp.symbols(f"h_0:{L + 1}", nonnegative=True)
     norm_gap = (rho + L * mu ** 2) * W - (rho * (W - h[0]) + sum(mu ** 2 * (W - h[b]) for b in range(1, L + 1)))
-    f_norm = Finding(claim=f"norm form: rho ||z_k|| + sum_i mu^2 ||z_(k-i-L)|| <= (rho + L mu^2) W (L = {L})",
+    f_norm = Finding(claim=f"norm form: rho ||z_k|| + sum_i mu^2 ||z_(k-i-L)|| <= (rho + L mu^2) W (L = {L}), "
+                           "< W if rho + L mu^2 < 1",
                      verdict=CONDITIONAL if nonnegative_polynomial(norm_gap, [rho, mu, *h]) else INCONCLUSIVE,
                      condition=("1 - \\rho - L\\mu^2",),
                      expression=sp.latex(sp.Le(sp.Symbol("\\|z_{k+1}\\|_\\infty"), (rho + L * mu ** 2) * W)))
@@ -692,7 +698,7 @@ def _scalar_delay_counterexample(m: float = 1.5, ticks: int = 60) -> Counterexam
 
 
 @lru_cache(maxsize=1)
-def experiment_certificates() -> tuple[object, object]:
+def experiment_certificates() -> tuple[Certificate, Certificate]:
     """``(verified, sampled)`` certificates of the shipped ``paper_exp.toml`` (verified takes ~8 s)."""
     from bvs_theory.certificate import certify
     from bvs_theory.config import load_config
@@ -702,7 +708,7 @@ def experiment_certificates() -> tuple[object, object]:
     return certify(cfg, method="verified"), certify(cfg, method="sampled")
 
 
-def _experiment(cert_v: object, cert_s: object) -> tuple[Finding, Finding, list[tuple[str, float]]]:
+def _experiment(cert_v: Certificate, cert_s: Certificate) -> tuple[Finding, Finding, list[tuple[str, float]]]:
     """The shipped experiment's numbers, and the closed loop in its verified box."""
     metrics: list[tuple[str, float]] = []
     for name, c in (("verified", cert_v), ("sampled", cert_s)):
