@@ -272,7 +272,8 @@ def _run_robot_info(args: argparse.Namespace) -> int:
 # --- bvs prove -------------------------------------------------------------------------------
 
 def _add_prove(p: argparse.ArgumentParser) -> None:
-    p.add_argument("ids", nargs="*", metavar="ID", help="proofs to run (P1 P2 P3 P4 lyapunov pairing; default all)")
+    p.add_argument("ids", nargs="*", metavar="ID",
+                   help="proofs to run (P1 P2 P3 P4 lyapunov pairing certificate; default all)")
     p.add_argument("--json", action="store_true", help="print a JSON list of {id, claim, verdict, condition, delta}")
     p.add_argument("--out", metavar="DIR", help="write into DIR each derivation as Markdown + LaTeX and as an "
                                                 "executed notebook (.ipynb), and the results as proofs.json")
@@ -522,7 +523,8 @@ def _commands() -> list[Command]:
         ("features", "features s = (u1, v1, th1, u2, v2, th2) of one tool pose", _add_features, _run_features),
         ("simulate", "servo the simulated arm from the two cameras (DP or KP)", _add_simulate, _run_simulate),
         ("config", "list every configuration key (units, defaults) or --check a file", _add_config, _run_config),
-        ("prove", "SymPy proofs of Properties 1-4, the Lyapunov step and the pairing", _add_prove, _run_prove),
+        ("prove", "SymPy proofs of Properties 1-4, the Lyapunov step, the pairing and DP's certified region",
+         _add_prove, _run_prove),
         ("robot", "robot models: export a URDF, or show joints, limits, speeds, masses", _add_robot, _run_robot),
         ("reproduce", "run the paper's simulation and comparison; write figures, CSVs, table", _add_reproduce,
          _run_reproduce),

@@ -355,7 +355,7 @@ def test_json_and_table_and_report(fast_results, tmp_path):
 def test_unknown_proof_id():
     with pytest.raises(ValueError, match="unknown proof id"):
         run_all.run_proofs(["P9"])
-    assert run_all.proof_ids() == ["P1", "P2", "P3", "P4", "lyapunov", "pairing"]
+    assert run_all.proof_ids() == ["P1", "P2", "P3", "P4", "lyapunov", "pairing", "certificate"]
 
 
 @pytest.mark.slow
@@ -420,3 +420,12 @@ def test_report_writes_results_json_that_loads_back(fast_results, tmp_path):
     (tmp_path / "bad.json").write_text('{"id": "P1"}')
     with pytest.raises(ValueError, match="not a list of proof results"):
         run_all.load_results_json(tmp_path / "bad.json")
+
+
+def test_prove_help_names_every_proof():
+    """`bvs prove --help` lists the ids by hand (importing the proofs would cost seconds at every start):
+    it must name each registered proof."""
+    from bvs_theory.cli import build_parser
+
+    text = build_parser()._subparsers._group_actions[0].choices["prove"].format_help()
+    assert all(pid in text for pid in run_all.proof_ids())
