@@ -67,7 +67,7 @@ DEFAULT_SAMPLES = 64
 METHODS = ("sampled", "verified")
 _LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of the first pass
 _LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
-_PERRON_EPS = (1e-2, 0.1, np.inf)  # Perron weights of P + eps rho E (inf: 1/tol)
+_PERRON_EPS = (1e-2, 0.1)  # Perron weights of P + eps rho E
 _FIXED_POINT_ITERATIONS = 1
 _POINT_SCALES = (1.0, 0.3, 0.1)
 
@@ -402,7 +402,8 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
 
 
 def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False) -> Level:
-    return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile)
+    return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile,
+                      fill=sam.fill)
 
 
 def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
@@ -414,8 +415,7 @@ def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
     t_fine = np.linspace(0.0, 1.5 * max(scan.c, _LEVELS_COARSE[0]), _LEVELS_FINE + 1)[1:]
     fine = march(prob.rig, prob.goal, prob.off, directions[:, None, :] * t_fine[None, :, None], K_S, prob.T)
     order = np.argsort(np.concatenate([_LEVELS_COARSE, t_fine]), kind="stable")
-    sam = join_marches(sam, fine)
-    sam = Samples(sam.e[:, order], sam.X[:, order], sam.ok[:, order], sam.pose[:, order])
+    sam = join_marches(sam, fine).reordered(order)
     return sam, _scan(sam, d, prob)
 
 
@@ -436,7 +436,9 @@ def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDAr
     if scan.c > 0:
         A0, B0 = scan.A * (d[None, :] / d[:, None]), scan.B * (d[None, :] / d[:, None])
     else:
-        X0 = sam.X[:, 0][sam.ok[:, 0]]
+        first = np.zeros_like(sam.ok)
+        first[:, 0] = sam.ok[:, 0]
+        X0 = sam.fill_where(first)
         A0, B0 = np.max(np.abs(np.eye(5) - X0), axis=0), np.max(np.abs(X0), axis=0)
     P0 = A0 + prob.L * B0 @ B0
     best, best_volume = None, _volume(scan, d, prob.tol)
@@ -454,7 +456,7 @@ def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDAr
 def _certificate(prob: _Problem, d: NDArray, lev: Any, sam: Samples | None, method: str, samples: int,
                  rng: np.random.Generator) -> Certificate:
     if lev.c > 0:
-        X_in = sam.X[lev.inside] if sam is not None else None
+        X_in = sam.fill_where(lev.inside) if sam is not None else None
         rho, mu = (lev.rho, lev.mu) if X_in is None else norm_forms(X_in, d, lev.alpha_t, lev.alpha_r)
         q_norm = rho + prob.L * mu**2
         condition, q = ("norm", q_norm) if q_norm < lev.q else ("elementwise", lev.q)

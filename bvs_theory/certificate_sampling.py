@@ -9,6 +9,7 @@ Omega_c (it checks samples).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,6 +25,7 @@ __all__ = ["MARGIN_PX", "GoalState", "Samples", "Level", "apply_step", "unit_dir
 #: Omega_c must keep both markers this far inside both images (px).
 MARGIN_PX = 5.0
 _AXIS_NAMES = ("X", "Y", "Z")
+_FIRST_BLOCK = 512  # samples (in level order) whose X a scan computes first
 _PROFILE_POINTS = 12  # levels c' <= c* at which q is kept (the tick bound of a start uses its own level)
 
 
@@ -50,12 +52,45 @@ def apply_step(goal: GoalState, delta: ArrayLike) -> tuple[NDArray[np.float64], 
 @dataclass(frozen=True, eq=False)
 class Samples:
     """States on rays from the goal: ``e`` (R, K, 5), ``X`` (R, K, 5, 5) = T Js K S (unweighted; NaN
-    where not needed), ``ok`` (R, K) visible with margin and non-degenerate, ``pose`` (R, K, 6)."""
+    where not computed yet), ``ok`` (R, K) visible with margin and non-degenerate, ``pose`` (R, K, 6).
+
+    ``X`` is computed lazily (:meth:`fill`): a level scan needs it only up to its first failing level,
+    and most sampled states lie beyond it. ``p_m`` (R, K, 3), ``R`` (R, K, 3, 3) are the states,
+    ``done`` (R, K) marks where ``X`` holds, ``jac`` maps states to X; ``X`` is C-contiguous, so
+    ``X.reshape(-1, 25)`` is a view that sees what :meth:`fill` writes.
+    """
 
     e: NDArray
     X: NDArray
     ok: NDArray
     pose: NDArray
+    p_m: NDArray | None = None
+    R: NDArray | None = None
+    done: NDArray | None = None
+    jac: Callable[[NDArray, NDArray], NDArray] | None = None
+
+    def fill(self, flat: NDArray) -> None:
+        """Compute ``X`` at the flat sample indices ``flat`` (into ``(R * K,)``) where not done yet."""
+        if self.jac is None:
+            return
+        flat = np.asarray(flat, dtype=np.intp)
+        todo = flat[~self.done.ravel()[flat]]
+        if todo.size:
+            self.X.reshape(-1, 5, 5)[todo] = self.jac(self.p_m.reshape(-1, 3)[todo], self.R.reshape(-1, 3, 3)[todo])
+            self.done.reshape(-1)[todo] = True
+
+    def fill_where(self, mask: NDArray) -> NDArray:
+        """``X[mask]`` (n, 5, 5) after computing it there; ``mask`` (R, K) bool."""
+        self.fill(np.flatnonzero(mask))
+        return self.X[mask]
+
+    def reordered(self, order: NDArray) -> Samples:
+        """The same rays with their samples in ``order`` (K,)."""
+        def take(x: NDArray | None) -> NDArray | None:
+            return None if x is None else np.ascontiguousarray(x[:, order])
+
+        return Samples(take(self.e), take(self.X), take(self.ok), take(self.pose), take(self.p_m), take(self.R),
+                       take(self.done), self.jac)
 
 
 def unit_directions(samples: int, rng: np.random.Generator) -> NDArray:
@@ -71,24 +106,29 @@ def unit_directions(samples: int, rng: np.random.Generator) -> NDArray:
 
 
 def march(rig: Rig, goal: GoalState, off: NDArray, steps: NDArray, K_S: NDArray, T: float) -> Samples:
-    """Evaluate e and X at ``goal ⊕ steps`` (R, K, 5); Js only where needed (before a ray's first bad point)."""
+    """Evaluate e at ``goal ⊕ steps`` (R, K, 5); X = T Js K S is left to :meth:`Samples.fill` (only visible
+    states before a ray's first bad point are ever filled)."""
     R_, K_ = steps.shape[:2]
     p, Rm = apply_step(goal, steps.reshape(-1, 5))
     res = features(rig, p, Rm, off, margin_px=MARGIN_PX)
     ok = np.logical_and.accumulate(res.valid.reshape(R_, K_), axis=1)
     e = np.where(ok[..., None], feature_error5(res.s, goal.s).reshape(R_, K_, 5), np.nan)
-    X = np.full((R_ * K_, 5, 5), np.nan)
-    flat = ok.ravel()
-    if flat.any():
-        X[flat] = T * (image_jacobian5(rig, p[flat], Rm[flat], off) * PER_MM_DEG) * K_S[None, None, :]
     pose = np.concatenate([p * 1e3, np.degrees(matrix_to_euler_xyz(Rm))], axis=1).reshape(R_, K_, 6)
-    return Samples(e, X.reshape(R_, K_, 5, 5), ok, pose)
+
+    def jac(p_m: NDArray, R: NDArray) -> NDArray:
+        return T * (image_jacobian5(rig, p_m, R, off) * PER_MM_DEG) * K_S[None, None, :]
+
+    return Samples(e, np.full((R_, K_, 5, 5), np.nan), ok, pose, p.reshape(R_, K_, 3), Rm.reshape(R_, K_, 3, 3),
+                   np.zeros((R_, K_), bool), jac)
 
 
 def join_marches(a: Samples, b: Samples) -> Samples:
-    """Two marches of the same rays, merged along each ray in order of the ray parameter."""
-    return Samples(*(np.concatenate([x, y], axis=1) for x, y in
-                      ((a.e, b.e), (a.X, b.X), (a.ok, b.ok), (a.pose, b.pose))))
+    """Two marches of the same rays (and the same ``jac``), merged along each ray (``a``'s samples first)."""
+    def cat(x: NDArray | None, y: NDArray | None) -> NDArray | None:
+        return None if x is None else np.concatenate([x, y], axis=1)
+
+    return Samples(cat(a.e, b.e), cat(a.X, b.X), cat(a.ok, b.ok), cat(a.pose, b.pose), cat(a.p_m, b.p_m),
+                   cat(a.R, b.R), cat(a.done, b.done), a.jac)
 
 
 def alphas(c: NDArray, d: NDArray, gain: NDArray, speed: float, rate: float) -> tuple[NDArray, NDArray]:
@@ -135,14 +175,21 @@ class Level:
 
 
 def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, gain: NDArray, L: int,
-               max_speed_mm_s: float, max_rate_deg_s: float, *, profile: bool = False) -> Level:
+               max_speed_mm_s: float, max_rate_deg_s: float, *, profile: bool = False,
+               fill: Callable[[NDArray], None] | None = None) -> Level:
     """The sampled level for weights ``d``: the largest sampled level c such that every sample of
     Omega_c (level = running max of ``||D e||∞`` along its ray) meets ``q < 1``, no ray leaves the view
     (with the margin) below c, and ``c < 180 d_th`` (wrapped angle errors continuous).
 
     ``e`` (R, K, 5), ``X`` (R, K, 5, 5), ``ok`` (R, K), ``pose`` (R, K, 6) along rays in order;
     ``max_speed_mm_s``, ``max_rate_deg_s``: the saturation limits. ``profile``: also keep q at
-    :data:`_PROFILE_POINTS` levels below c (:attr:`Level.profile`).
+    :data:`_PROFILE_POINTS` levels below c (:attr:`Level.profile`). ``fill``: computes X at flat sample
+    indices (:meth:`Samples.fill`); given, X is filled only for the samples in level order up to a prefix
+    whose suprema already fail (doubling from :data:`_FIRST_BLOCK`), else X must be complete.
+
+    Every sample at level ``<= c`` (ties included) enters the suprema of level c; the first distinct sampled
+    level with ``q >= 1`` ends the scan (q is nondecreasing in c: the suprema grow and the alphas fall;
+    it is searched vectorised on every ``sqrt(n)``-th level, then within the bracket).
     """
     z = np.where(ok, np.max(np.abs(e) * d, axis=-1), np.inf)
     lev = np.maximum.accumulate(z, axis=1)
@@ -161,44 +208,53 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
     flat = np.flatnonzero(keep)
     order = np.argsort(lev.ravel()[flat], kind="stable")
     idx = flat[order]
-    levs = lev.ravel()[idx]
-    Xs = X.reshape(-1, 25)[idx]
+    sorted_levs = lev.ravel()[idx]
+    consts = ((d[:, None] / d[None, :]).ravel(), L, max_speed_mm_s / float(np.linalg.norm(gain[:3] / d[:3])),
+              max_rate_deg_s / float(np.linalg.norm(gain[3:] / d[3:])))
+    if fill is not None and len(idx):  # the shortest level-ordered prefix (whole tie groups) whose q fails
+        k = min(len(idx), _FIRST_BLOCK)
+        while True:
+            k = int(np.searchsorted(sorted_levs, sorted_levs[k - 1], side="right"))
+            fill(idx[:k])
+            Xk = X.reshape(-1, 25)[idx[:k]]
+            q_k = _suprema_at(sorted_levs[k - 1:k], Xk.max(axis=0)[None], Xk.min(axis=0)[None], *consts)[2][0]
+            if q_k >= 1.0 or k == len(idx):
+                break
+            k = min(len(idx), 2 * k)
+        idx, sorted_levs = idx[:k], sorted_levs[:k]
+    # The last sample of each distinct level: the suprema there cover every sample at level <= it (ties too).
+    ends = np.flatnonzero(np.append(sorted_levs[1:] != sorted_levs[:-1], True)) if len(idx) else idx
+    levs = sorted_levs[ends]
     n = len(levs)
-    cum_max, cum_min = np.maximum.accumulate(Xs, axis=0), np.minimum.accumulate(Xs, axis=0)
-    cum_abs = np.maximum(np.abs(cum_max), np.abs(cum_min))
-    scale = (d[:, None] / d[None, :]).ravel()
-    gt, gr = float(np.linalg.norm(gain[:3] / d[:3])), float(np.linalg.norm(gain[3:] / d[3:]))
+    Xs = X.reshape(-1, 25)[idx]
+    cum_max = np.maximum.accumulate(Xs, axis=0)[ends]
+    cum_min = np.minimum.accumulate(Xs, axis=0)[ends]
+
+    def suprema_at(j: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+        return _suprema_at(levs[j], cum_max[j], cum_min[j], *consts)
 
     def at(j: int) -> tuple[NDArray, NDArray, float, float, float]:
-        """A, B, q, alpha_t, alpha_r of the first j + 1 samples (monotone in j: sups grow, alphas fall).
+        A, B, q, a_t, a_r = suprema_at(np.array([j]))
+        return A[0], B[0], float(q[0]), float(a_t[0]), float(a_r[0])
 
-        The diagonal of ``|I - X diag(alpha)|`` is convex in X_ii and in alpha_i: its supremum is at the
-        extremes of X_ii and at the corners alpha in {alpha_min, 1}; off the diagonal ``|X_ij| alpha_j <=
-        |X_ij|``, and ``|X diag(alpha)| <= |X|``.
-        """
-        c = float(levs[j])
-        a_t = min(1.0, max_speed_mm_s / (c * gt)) if c > 0 else 1.0
-        a_r = min(1.0, max_rate_deg_s / (c * gr)) if c > 0 else 1.0
-        B = (cum_abs[j] * scale).reshape(5, 5)
-        hi_, lo_ = cum_max[j, ::6], cum_min[j, ::6]
-        alpha = np.array([a_t, a_t, a_t, a_r, a_r])
-        A = B.copy()
-        A.flat[::6] = np.maximum(np.maximum(np.abs(1 - hi_), np.abs(1 - lo_)),
-                                 np.maximum(np.abs(1 - alpha * hi_), np.abs(1 - alpha * lo_)))
-        q = float(np.max((A + L * (B @ B)).sum(axis=1)))
-        return A, B, q, a_t, a_r
-
-    lo, hi = -1, n  # q < 1 through prefix lo; q >= 1 from prefix hi on (bisection on the monotone q)
-    if n and at(n - 1)[2] >= 1.0:
-        hi = n - 1
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            lo, hi = (mid, hi) if at(mid)[2] < 1.0 else (lo, mid)
+    # q is nondecreasing in the level (the suprema grow, the alphas fall), so the first failing level ends
+    # the scan: found on every step-th level, then on every level of the bracket (about 2 sqrt(n) levels).
+    hi = -1
+    if n:
+        step = max(1, math.isqrt(n))
+        coarse = np.unique(np.append(np.arange(step - 1, n, step), n - 1))
+        fail = np.flatnonzero(suprema_at(coarse)[2] >= 1.0)
+        if fail.size:
+            f = int(fail[0])
+            bracket = np.arange(0 if f == 0 else int(coarse[f - 1]) + 1, int(coarse[f]) + 1)
+            hi = int(bracket[np.argmax(suprema_at(bracket)[2] >= 1.0)])
+    if hi >= 0:
+        lo = hi - 1
         A, B, q, _, _ = at(hi)
         row = int(np.argmax(np.sum(A + L * (B @ B), axis=-1)))
         col = int(np.argmax(A[row] + L * (B @ B)[row]))
         limits.append((float(levs[hi]), f"q = {q:.4f} >= 1 (row {SELECT5_NAMES[row]}, largest entry "
-                                        f"{SELECT5_NAMES[col]}) at pose {_fmt(pose.reshape(-1, 6)[idx[hi]])}"))
+                                        f"{SELECT5_NAMES[col]}) at pose {_fmt(pose.reshape(-1, 6)[idx[ends[hi]]])}"))
     else:
         lo = n - 1
     why = min(limits, key=lambda x: x[0])[1]
@@ -207,13 +263,40 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
         return Level(0.0, A, B, q, 1.0, 1.0, np.zeros_like(ok), why)
     A, B, q, a_t, a_r = at(lo)
     c = float(levs[lo])
-    kept = []
-    for target in [] if not profile else np.geomspace(max(float(levs[0]), 1e-3 * c, 1e-12), c, _PROFILE_POINTS):
-        j = min(int(np.searchsorted(levs, target, side="right")) - 1, lo)
-        if j >= 0 and (not kept or levs[j] > kept[-1][0]):
-            _, _, qj, atj, arj = at(j)
-            kept.append((float(levs[j]), qj, min(atj, arj)))
+    kept: list[tuple[float, float, float]] = []
+    if profile:
+        targets = np.geomspace(max(float(levs[0]), 1e-3 * c, 1e-12), c, _PROFILE_POINTS)
+        js = np.unique(np.minimum(np.searchsorted(levs, targets, side="right") - 1, lo))
+        js = js[js >= 0]
+        _, _, qs, ats, ars = suprema_at(js)
+        kept = [(float(levs[j]), float(qj), float(min(tj, rj))) for j, qj, tj, rj in zip(js, qs, ats, ars, strict=True)]
     return Level(c, A, B, q, a_t, a_r, valid & (lev <= c), why, tuple(kept))
+
+
+def _suprema_at(levs: NDArray, hi: NDArray, lo: NDArray, scale: NDArray, L: int, speed_per_level: float,
+                rate_per_level: float) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+    """A, B (m, 5, 5), q, alpha_t, alpha_r (m,) at m levels from the unweighted extremes ``hi``, ``lo`` (m, 25)
+    of X over the samples at or below each level; ``scale`` (25,) = ``d_i / d_j``; ``speed_per_level``,
+    ``rate_per_level``: the saturation limits over the largest step per unit level (:func:`alphas`).
+
+    The diagonal of ``|I - X diag(alpha)|`` is convex in X_ii and in alpha_i: its supremum is at the
+    extremes of X_ii and at the corners alpha in {alpha_min, 1}; off the diagonal ``|X_ij| alpha_j <=
+    |X_ij|``, and ``|X diag(alpha)| <= |X|``.
+    """
+    m = len(levs)
+    pos = levs > 0
+    c = np.where(pos, levs, 1.0)
+    a_t = np.where(pos, np.minimum(1.0, speed_per_level / c), 1.0)
+    a_r = np.where(pos, np.minimum(1.0, rate_per_level / c), 1.0)
+    B = (np.maximum(np.abs(hi), np.abs(lo)) * scale).reshape(m, 5, 5)
+    hi_d, lo_d = hi[:, ::6], lo[:, ::6]
+    alpha = np.empty((m, 5))
+    alpha[:, :3], alpha[:, 3:] = a_t[:, None], a_r[:, None]
+    A = B.copy()
+    A.reshape(m, 25)[:, ::6] = np.maximum(np.maximum(np.abs(1 - hi_d), np.abs(1 - lo_d)),
+                                          np.maximum(np.abs(1 - alpha * hi_d), np.abs(1 - alpha * lo_d)))
+    q = np.max((A + L * np.matmul(B, B)).sum(axis=-1), axis=-1) if m else np.zeros(0)
+    return A, B, q, a_t, a_r
 
 
 def _fmt(pose: NDArray) -> str:

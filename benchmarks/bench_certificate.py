@@ -1,0 +1,68 @@
+"""Time a sampled certificate (issue 17: at most 50 ms per distinct input, default 64 rays).
+
+Run: ``python benchmarks/bench_certificate.py [--repeat N]``. For the shipped experiment and
+simulation configs (and one drawn-like variant of each: a camera misalignment, so no cache
+helps), reports the best of ``N`` wall times of ``certify(config)`` (sampled, the default
+samples) and, as a yardstick timed in the same process, the best time of the features and
+``image_jacobian5`` of 1000 poses (the work one ray march does). The ratio certificate /
+yardstick drifts less than the wall time on a shared machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+
+import numpy as np
+
+from bvs_theory.certificate import certify
+from bvs_theory.config import parse_config, read_toml
+from bvs_theory.experiments import CONFIGS
+from bvs_theory.features import features, image_jacobian5
+from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+
+BUDGET_S = 0.050
+
+
+def best_of(fn, repeat: int) -> float:
+    """Best wall time of ``repeat`` calls (s)."""
+    times = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def configs() -> dict[str, object]:
+    """The shipped experiment and simulation configs, and each with camera 1 misaligned by ~1 deg."""
+    out = {}
+    for name in ("paper_exp", "paper_sim"):
+        table = read_toml(CONFIGS / f"{name}.toml")
+        out[name] = parse_config(table, source=name)
+        moved = copy.deepcopy(table)
+        moved.setdefault("camera1", {})["misalignment_deg"] = [0.8, -0.5, 0.3]
+        out[f"{name} (misaligned)"] = parse_config(moved, source=name)
+    return out
+
+
+def main(repeat: int = 5) -> None:
+    cfgs = configs()
+    cfg = next(iter(cfgs.values()))
+    rig, off = cfg.rig(), cfg.markers.p2_offset_m
+    poses = np.asarray(cfg.scenario.desired_pose) + np.random.default_rng(0).normal(0, [5, 5, 5, 1, 1, 1], (1000, 6))
+    p, R = pose_mm_deg_to_position_rotation(poses)
+    yard = best_of(lambda: (features(rig, p, R, off), image_jacobian5(rig, p, R, off)), repeat)
+    print(f"yardstick: features + image_jacobian5 of 1000 poses: {yard * 1e3:.1f} ms")
+    for name, config in cfgs.items():
+        t = best_of(lambda config=config: certify(config), repeat)
+        flag = "ok" if t <= BUDGET_S else "OVER"
+        print(f"certify {name:28s} {t * 1e3:6.1f} ms  ({t / yard:5.1f} x yardstick; budget {BUDGET_S * 1e3:.0f} ms: "
+              f"{flag})")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=5)
+    main(parser.parse_args().repeat)
