@@ -31,6 +31,7 @@ from . import sweep_maps
 __all__ = [
     "HOLDS", "CONDITIONAL", "FAILS", "NOT_REPRODUCIBLE", "OPEN", "VERDICTS", "COLUMNS", "PROOF_VERDICTS",
     "Claim", "SuccessRate", "wilson_interval", "success_rates", "read_sweep", "verdict_of_proof", "text_table",
+    "MIN_CONDITION_DRAWS", "SweepVerdict", "sweep_verdict",
     "format_table", "markdown", "to_json",
 ]
 
@@ -189,6 +190,134 @@ def success_rates(rows: Iterable[Mapping[str, Any]]) -> list[SuccessRate]:
                                errors=sum(r["status"] == "error" for r in members),
                                statuses=tuple(sorted(counts.items())), first_failure=failed[0] if failed else None))
     return out
+
+
+#: A condition found on the sweep's rows must hold for at least this many valid draws, all successful.
+MIN_CONDITION_DRAWS = 100
+
+
+@dataclass(frozen=True, kw_only=True)
+class SweepVerdict:
+    """The ledger's verdict on one method's sweep rows (:func:`sweep_verdict`).
+
+    Attributes
+    ----------
+    verdict : str
+        ``holds``, ``holds under a condition`` or ``fails``.
+    condition : str or None
+        The condition, in words, for ``holds under a condition``.
+    evidence : str
+        Overall rate; the condition tried (found on the even draws, checked on the odd ones) with the
+        success rates inside and outside it.
+    inside, outside : tuple of int
+        ``(successes, n)`` of the valid runs inside and outside the condition (``(0, 0)`` without one).
+    """
+
+    verdict: str
+    condition: str | None
+    evidence: str
+    inside: tuple[int, int] = (0, 0)
+    outside: tuple[int, int] = (0, 0)
+
+
+def _rate_text(k: int, n: int) -> str:
+    if not n:
+        return "0/0"
+    lo, hi = wilson_interval(k, n)
+    return f"{k}/{n} = {100 * k / n:.1f} % [{100 * lo:.1f}, {100 * hi:.1f}] %"
+
+
+def _threshold(values: Any, success: Any) -> tuple[float, str, int] | None:
+    """The one-sided threshold on ``values`` keeping the most rows, all successful: ``(t, "<=" or ">=", kept)``."""
+    import numpy as np
+
+    v, ok = np.asarray(values, float), np.asarray(success, bool)
+    finite = np.isfinite(v)
+    v, ok = v[finite], ok[finite]
+    best = None
+    for side in ("<=", ">="):
+        w = v if side == "<=" else -v
+        bad = w[~ok]
+        limit = np.min(bad) if bad.size else np.inf
+        keep = w < limit
+        if not keep.any():
+            continue
+        t = float(np.max(w[keep]))
+        kept = int(keep.sum())
+        if best is None or kept > best[2]:
+            best = (t if side == "<=" else -t, side, kept)
+    return best
+
+
+def sweep_verdict(rows: Sequence[Mapping[str, Any]], method: str, *, min_draws: int = MIN_CONDITION_DRAWS,
+                  prefer_certificate: bool = False) -> SweepVerdict | None:
+    """The verdict rule for a sweep-backed claim about ``method`` (issue 17), None without valid runs.
+
+    ``holds`` if every valid run (not ``invalid_setup`` nor ``error``) succeeded. Otherwise ``holds under
+    a condition`` when a condition holds for at least ``min_draws`` valid runs, all successful, *found*
+    on the even draw ids and *confirmed* on the odd ones. The candidates: the certificate (``certified``
+    true: a start inside the sampled certificate of the row's own config) and one threshold on one drawn
+    numeric column (a column named ``section.key``, varied): on the even half, per column and side
+    (``<=`` or ``>=``), the threshold keeping the most draws with no failure; the best column is kept and
+    then checked on the odd half (no second try there). Of the confirmed candidates the one holding for
+    more runs is stated (the certificate first when ``prefer_certificate``). Otherwise ``fails`` with the
+    rate. The evidence gives the success rates inside and outside the tried condition.
+    """
+    import numpy as np
+    import pandas as pd
+
+    t = pd.DataFrame(list(rows))
+    t = t[(t["method"].astype(str) == method) & ~t["status"].isin(("invalid_setup", "error"))]
+    if t.empty:
+        return None
+    success = t["success"].map(_bool).to_numpy(bool)
+    k, n = int(success.sum()), len(t)
+    overall = f"{method}: {_rate_text(k, n)} of the valid runs succeeded"
+    if k == n:
+        return SweepVerdict(verdict=HOLDS, condition=None, evidence=overall + " (every one)", inside=(k, n))
+    draw = t["draw"].to_numpy(int) if "draw" in t else t["run_id"].to_numpy(int)
+    even = draw % 2 == 0
+    candidates: list[tuple[str, np.ndarray, str]] = []  # (condition, mask over t, how it was found)
+    if "certified" in t and t["certified"].map(_bool).any():
+        mask = t["certified"].map(_bool).to_numpy(bool)
+        candidates.append(("the start is inside the sampled certificate of the run's own config (THEORY §11; "
+                           "`certified`)", mask, "the certificate"))
+    numeric = [c for c in t.columns if "." in c and pd.api.types.is_numeric_dtype(t[c])
+               and not pd.api.types.is_bool_dtype(t[c]) and t[c].nunique() > 1]
+    best = None
+    for column in numeric:
+        found = _threshold(t.loc[even, column], success[even])
+        if found is not None and (best is None or found[2] > best[1][2]):
+            best = (column, found)
+    if best is not None:
+        column, (thr, side, kept) = best
+        values = t[column].to_numpy(float)
+        mask = values <= thr if side == "<=" else values >= thr
+        candidates.append((f"{column} {side} {thr:.4g}", mask, f"the threshold keeping the most even draws ({kept}) "
+                                                              "with no failure"))
+    tried, confirmed = [], []
+    for condition, mask, how in candidates:
+        ke, ne = int(success[mask & even].sum()), int((mask & even).sum())
+        ko, no = int(success[mask & ~even].sum()), int((mask & ~even).sum())
+        inside = (int(success[mask].sum()), int(mask.sum()))
+        outside = (int(success[~mask].sum()), int((~mask).sum()))
+        ok = ne > 0 and ke == ne and ko == no and inside[1] >= min_draws
+        why = ("" if ok else f" - not enough: fewer than {min_draws} runs inside"
+               if ke == ne and ko == no else " - not confirmed: failures inside on the "
+               + ("even (finding) half" if ke < ne else "odd (confirming) half"))
+        tried.append(f"{condition} ({how}; even draws {ke}/{ne}, odd draws {ko}/{no}; inside "
+                     f"{_rate_text(*inside)}, outside {_rate_text(*outside)}){why}")
+        if ok:
+            confirmed.append((condition, inside, outside, how == "the certificate"))
+    evidence = overall + ("; conditions tried: " + "; ".join(tried) if tried else "; no condition to try")
+    if confirmed:
+        certificate = [c for c in confirmed if c[3]]
+        condition, inside, outside, _ = (certificate[0] if prefer_certificate and certificate
+                                         else max(confirmed, key=lambda c: c[1][1]))
+        return SweepVerdict(verdict=CONDITIONAL, condition=f"{condition} (found on the even draws, confirmed on the "
+                            f"odd ones; {inside[1]} runs, all successful)", evidence=evidence, inside=inside,
+                            outside=outside)
+    return SweepVerdict(verdict=FAILS, condition=None, evidence=evidence, inside=(k, n))
 
 
 def _bool(value: Any) -> bool:

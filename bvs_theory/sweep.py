@@ -19,7 +19,16 @@ A DIR whose ``sweep.json`` holds another spec hash is refused.
 Row schema (:data:`ROW_COLUMNS`, then every drawn value, see
 :func:`bvs_theory.sweep_spec.draw_values`): ``run_id, draw, method, level, status, success,
 time_to_converge_s, max_feature_error, final_position_error_mm, final_line_direction_error_deg,
-wall_s, message``; for runs that start, the analytic pairing (:func:`pairing_columns`).
+wall_s, message, certified, certificate_ratio, certified_ticks``; for runs that start, the analytic
+pairing (:func:`pairing_columns`).
+``certified`` (bool), ``certificate_ratio`` (``||D e(y0)||∞ / c*``, float) and ``certified_ticks``
+(the tick bound, float; NaN unless certified) are the sampled certificate of the DP law at the
+Cartesian level (:mod:`bvs_theory.certificate`) made from the row's own config (its cameras,
+markers, goal, gains, rates and latency as drawn) and assessed at its start: on DP rows only
+(every level: the certificate is of the Cartesian law whatever the row's level); other methods,
+``invalid_setup`` rows and configs the certificate refuses (e.g. a control rate that is not a
+whole multiple of the frame rate) get False, NaN, NaN. One certificate per distinct
+:func:`~bvs_theory.certificate.certificate_key`, cached per worker process.
 ``status`` is one of :data:`SWEEP_STATUSES`: a closed-loop status,
 ``invalid_setup`` (start or goal not visible, start unreachable or not probeable: the draw,
 not the method, is at fault) or ``error`` (an unexpected exception; ``message`` holds it).
@@ -28,11 +37,12 @@ not the method, is at fault) or ``error`` (an unexpected exception; ``message`` 
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 import traceback
 import uuid
-from collections import Counter
+from collections import Counter, OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,14 +58,18 @@ from .results import PAPER_BOUNDS, STATUSES, SimResult
 from .sweep_spec import SweepSpec, draw_values, parse_spec, run_config, run_key, to_toml
 
 __all__ = ["ROW_COLUMNS", "SWEEP_STATUSES", "SweepError", "SweepReport", "SweepStore", "setup_problem",
-           "pairing_columns",
+           "pairing_columns", "certificate_columns", "NOT_CERTIFIED",
            "simulate_configs", "result_row", "run_chunk", "run_sweep", "load_results", "chunk_ids"]
 
 #: Every status a sweep row can have.
 SWEEP_STATUSES = (*STATUSES, "invalid_setup", "error")
 #: The fixed columns of a row, in order (drawn values follow).
 ROW_COLUMNS = ("run_id", "draw", "method", "level", "status", "success", "time_to_converge_s", "max_feature_error",
-               "final_position_error_mm", "final_line_direction_error_deg", "wall_s", "message")
+               "final_position_error_mm", "final_line_direction_error_deg", "wall_s", "message", "certified",
+               "certificate_ratio", "certified_ticks")
+#: Certificates kept per worker process (:func:`certificate_columns`), keyed by ``certificate_key``.
+CERTIFICATE_CACHE_SIZE = 256
+_CERTIFICATES: OrderedDict[str, Any] = OrderedDict()
 
 
 class SweepError(RuntimeError):
@@ -96,6 +110,39 @@ def pairing_columns(config: Config) -> dict[str, float]:
     changes = int(np.sum(np.sign(stats.paired[0]) != np.sign(stats.paired[1])))
     return {"pairing_min_dominance_start": float(dominance[0]), "pairing_min_dominance_goal": float(dominance[1]),
             "pairing_sign_changes": changes}
+
+
+#: The certificate columns of a row that is not certified (another method, a refused config, no setup).
+NOT_CERTIFIED: dict[str, Any] = {"certified": False, "certificate_ratio": math.nan, "certified_ticks": math.nan}
+
+
+def certificate_columns(config: Config) -> dict[str, Any]:
+    """``certified``, ``certificate_ratio``, ``certified_ticks`` of a run's own config (module docstring).
+
+    The sampled certificate (:func:`bvs_theory.certificate.certify`, default samples, seed 0) of
+    ``config`` itself, cached by :func:`~bvs_theory.certificate.certificate_key` (at most
+    :data:`CERTIFICATE_CACHE_SIZE` per process, least recently used dropped), assessed at
+    ``[scenario] initial_pose``. A config the certificate refuses (``ValueError``, ``ConfigError``)
+    gives :data:`NOT_CERTIFIED`; the ratio is kept when the start is seen but not certified.
+    """
+    from .certificate import assess, certificate_key, certify
+
+    try:
+        key = certificate_key(config)
+        cert = _CERTIFICATES.get(key)
+        if cert is None:
+            cert = certify(config)
+            _CERTIFICATES[key] = cert
+            while len(_CERTIFICATES) > CERTIFICATE_CACHE_SIZE:
+                _CERTIFICATES.popitem(last=False)
+        else:
+            _CERTIFICATES.move_to_end(key)
+        verdict = assess(cert, config)
+    except (ValueError, ConfigError):
+        return dict(NOT_CERTIFIED)
+    ticks = verdict.ticks_bound
+    return {"certified": bool(verdict.start_certified), "certificate_ratio": float(verdict.start_ratio),
+            "certified_ticks": float(ticks) if verdict.start_certified and ticks is not None else math.nan}
 
 
 def _simulate_serial(config: Config) -> tuple[SimResult | BaseException, float]:
@@ -186,18 +233,23 @@ def run_chunk(spec: SweepSpec, run_ids: Sequence[int]) -> list[dict[str, Any]]:
             config = run_config(spec, run_id)
             problem = setup_problem(config)
             pairing = pairing_columns(config) if problem is None else {}
+            cert = certificate_columns(config) if problem is None and key.method == "dp" else dict(NOT_CERTIFIED)
         except Exception as exc:  # a drawn config that cannot be built or analysed
             row = _nan_row("invalid_setup" if isinstance(exc, ConfigError) else "error", f"{type(exc).__name__}: {exc}")
-            rows.append({**head, **row, "wall_s": 0.0, **drawn[key.draw]})
+            rows.append({**head, **row, "wall_s": 0.0, **NOT_CERTIFIED, **drawn[key.draw]})
             continue
         if problem is not None:
-            rows.append({**head, **_nan_row("invalid_setup", problem), "wall_s": 0.0, **drawn[key.draw]})
+            rows.append({**head, **_nan_row("invalid_setup", problem), "wall_s": 0.0, **NOT_CERTIFIED,
+                         **drawn[key.draw]})
             continue
         rows.append(None)
         configs.append(config)
-        slots.append((len(rows) - 1, {**head, **pairing}, key.draw))
-    for (slot, head, draw), (result, wall) in zip(slots, simulate_configs(configs), strict=True):
-        rows[slot] = {**head, **result_row(result), "wall_s": wall, **drawn[draw]}
+        slots.append((len(rows) - 1, {**head, **pairing}, key.draw, cert))
+    for (slot, head, draw, cert), (result, wall) in zip(slots, simulate_configs(configs), strict=True):
+        row = {**head, **result_row(result), "wall_s": wall, **cert, **drawn[draw]}
+        if row["status"] == "invalid_setup":  # the loop's own start-up refused the draw
+            row.update(NOT_CERTIFIED)
+        rows[slot] = row
     return [_ordered(r) for r in rows if r is not None]
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["Z95", "EXCLUDED", "TUNING_KEY", "TUNED_METHODS", "split_tunings", "wilson_interval", "rated",
            "success_vs", "success_heatmap", "paired_outcomes",
-           "method_summary", "write_maps"]
+           "method_summary", "RATIO_BINS", "ARM_FAILURES", "success_vs_ratio", "row_budgets", "CertificateCheck",
+           "certificate_check", "write_maps"]
 
 #: Two-sided 95 % normal quantile (Phi^-1(0.975)).
 Z95 = 1.959963984540054
@@ -169,6 +171,131 @@ def method_summary(table: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows).fillna({c: 0 for c in pd.DataFrame(rows).columns if c.startswith("status_")})
 
 
+#: Bins of the certificate ratio ``||D e(y0)||∞ / c*`` (the last is open: it holds ``inf``, no certificate).
+RATIO_BINS = (0.0, 1.0, 2.0, 4.0, math.inf)
+_RATIO_LABELS = ("< 1", "1-2", "2-4", "> 4")
+_RATIO_CENTRES = (0.5, 1.5, 3.0, 6.0)  # where the plot puts each bin
+#: Statuses that are the arm's failure, not the law's: the certificate leaves them out (THEORY §11).
+ARM_FAILURES = ("joint_limit", "ik_failed")
+
+
+def success_vs_ratio(table: pd.DataFrame) -> pd.DataFrame:
+    """DP's success rate against the certificate ratio of its start, in :data:`RATIO_BINS`.
+
+    Rated DP rows with a ratio (``certificate_ratio`` not NaN; ``inf``, no certificate or a start not
+    seen, falls in the last bin). Columns: method, level, bin (plot position), bin_lo, bin_hi, label, n,
+    successes, rate, wilson_lo, wilson_hi, certified (rows of the bin with ``certified`` true).
+    """
+    cols = ["method", "level", "bin", "bin_lo", "bin_hi", "label", "n", "successes", "rate", "wilson_lo",
+            "wilson_hi", "certified"]
+    if "certificate_ratio" not in table.columns:
+        return pd.DataFrame(columns=cols)
+    t = rated(table)
+    t = t[(t["method"] == "dp") & t["certificate_ratio"].notna()]
+    if t.empty:
+        return pd.DataFrame(columns=cols)
+    ratio = t["certificate_ratio"].astype(float).to_numpy()
+    index = np.clip(np.searchsorted(RATIO_BINS, ratio, side="right") - 1, 0, len(_RATIO_LABELS) - 1)
+    index = np.where(ratio == 1.0, 0, index)  # ratio 1 is on the region's boundary: inside
+    t = t.assign(bin=np.take(_RATIO_CENTRES, index), bin_lo=np.take(RATIO_BINS[:-1], index),
+                 bin_hi=np.take(RATIO_BINS[1:], index), label=np.take(_RATIO_LABELS, index),
+                 certified=t["certified"].astype(bool))
+    keys = ["method", "level", "bin", "bin_lo", "bin_hi", "label"]
+    out = _rates(t.groupby(keys))
+    certified = t.groupby(keys)["certified"].sum().astype(int).rename("certified").reset_index()
+    return out.merge(certified, on=keys, how="left")[cols]
+
+
+def row_budgets(directory: str | Path, run_ids: Sequence[int]) -> pd.DataFrame:
+    """Per run (index run_id): ``pixel_noise_px``, ``budget_ticks`` (duration x rate) and ``hold_ticks``
+    (hold x rate) of its own config, rebuilt from the sweep directory's stored spec."""
+    from .sweep import SweepStore
+    from .sweep_spec import run_config
+
+    spec = SweepStore(directory).spec()
+    rows = []
+    for run_id in run_ids:
+        cfg = run_config(spec, int(run_id))
+        rate = cfg.controller.rate_hz
+        rows.append({"run_id": int(run_id), "pixel_noise_px": float(cfg.sensing.pixel_noise_px),
+                     "budget_ticks": float(cfg.scenario.duration_s * rate),
+                     "hold_ticks": float(math.ceil(cfg.controller.hold_s * rate - 1e-9))})
+    return pd.DataFrame(rows, columns=["run_id", "pixel_noise_px", "budget_ticks", "hold_ticks"]).set_index("run_id")
+
+
+@dataclass(frozen=True, kw_only=True)
+class CertificateCheck:
+    """THEORY §11's prediction on a sweep's rows: every certified noise-free draw whose tick bound plus
+    the hold fits its time budget converges, unless the arm fails.
+
+    Attributes
+    ----------
+    certified : int
+        DP rows at the Cartesian level (the certified law) with ``certified`` true (rated).
+    eligible : int
+        Of those, noise-free (pixel noise 0) with ``certified_ticks + hold <= duration x rate``.
+    converged : int
+        Eligible rows with status ``converged``.
+    arm_failures : dict
+        Eligible rows per status of :data:`ARM_FAILURES` (not a refutation).
+    counterexamples : list of int
+        run_id of every other eligible row (a refutation of the theorem, or of the sampled level).
+    not_eligible : int
+        Certified rows left out (noisy, or a tick bound beyond the budget).
+    """
+
+    certified: int
+    eligible: int
+    converged: int
+    arm_failures: dict[str, int]
+    counterexamples: list[int]
+    not_eligible: int
+
+    @property
+    def holds(self) -> bool:
+        """No counterexample (vacuous when nothing is eligible)."""
+        return not self.counterexamples
+
+    def sentence(self) -> str:
+        """The check in so many words, with its counts."""
+        arm = sum(self.arm_failures.values())
+        arm_text = ", ".join(f"{s} {n}" for s, n in self.arm_failures.items() if n) or "none"
+        head = (f"Prediction (THEORY §11): every certified noise-free draw whose tick bound plus the hold fits its "
+                f"time budget converges, unless the arm fails. {self.certified} DP runs are certified; "
+                f"{self.eligible} are noise-free with the bound within the budget ({self.not_eligible} left out); "
+                f"of these {self.converged} converged, {arm} failed by the arm ({arm_text}: not a refutation)")
+        if not self.eligible:
+            return head + ": nothing to check (vacuous)."
+        if self.holds:
+            return head + f" and none failed otherwise: the prediction holds on all {self.eligible}."
+        ids = ", ".join(str(i) for i in self.counterexamples[:20])
+        more = f" (and {len(self.counterexamples) - 20} more)" if len(self.counterexamples) > 20 else ""
+        return head + f"; {len(self.counterexamples)} did not converge: the prediction FAILS (run_id {ids}{more})."
+
+
+def certificate_check(table: pd.DataFrame, budgets: pd.DataFrame | None) -> CertificateCheck:
+    """:class:`CertificateCheck` of ``table``'s rows; ``budgets`` from :func:`row_budgets` (None: every
+    certified row is taken as noise-free and within its budget only if the table's columns say so)."""
+    if "certified" not in table.columns:
+        return CertificateCheck(certified=0, eligible=0, converged=0, arm_failures={s: 0 for s in ARM_FAILURES},
+                                counterexamples=[], not_eligible=0)
+    t = rated(table)
+    t = t[(t["method"] == "dp") & (t["level"] == "cartesian") & t["certified"].astype(bool)]
+    if budgets is None or t.empty:
+        fits = pd.Series(budgets is not None, index=t.index)
+    else:
+        b = budgets.reindex(t["run_id"].to_numpy())
+        fits = pd.Series((b["pixel_noise_px"].to_numpy() == 0)
+                         & (t["certified_ticks"].to_numpy(float) + b["hold_ticks"].to_numpy()
+                            <= b["budget_ticks"].to_numpy()), index=t.index)
+    e = t[fits]
+    arm = {s: int((e["status"] == s).sum()) for s in ARM_FAILURES}
+    bad = e[(e["status"] != "converged") & ~e["status"].isin(ARM_FAILURES)]
+    return CertificateCheck(certified=len(t), eligible=len(e), converged=int((e["status"] == "converged").sum()),
+                            arm_failures=arm, counterexamples=[int(i) for i in bad["run_id"]],
+                            not_eligible=len(t) - len(e))
+
+
 def _slug(column: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", column).strip("_")
 
@@ -214,6 +341,18 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
         paths.append(out / "map_heatmap.csv")
         if len(heat):
             paths.append(plots.save_figure(plots.plot_sweep_heatmap(heat, x, y), out / "map_heatmap.png"))
+    ratio = success_vs_ratio(table)
+    check = None
+    if len(ratio):
+        ratio.to_csv(out / "map_success_vs_certificate_ratio.csv", index=False)
+        paths.append(out / "map_success_vs_certificate_ratio.csv")
+        paths.append(plots.save_figure(plots.plot_sweep_success(ratio, "certificate_ratio"),
+                                       out / "map_success_vs_certificate_ratio.png"))
+        certified_ids = table.loc[(table["method"] == "dp") & table["certified"].astype(bool), "run_id"]
+        budgets = None
+        if (out / "sweep.json").is_file():
+            budgets = row_budgets(out, certified_ids.tolist())
+        check = certificate_check(table, budgets)
     counts = table["status"].value_counts()
     md = [f"# Sweep `{name}`: where each method works", "",
           f"{len(table)} runs; statuses: " + ", ".join(f"{s} {c}" for s, c in counts.items()) + ".",
@@ -230,6 +369,14 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
         md += [f"## Success rate vs `{column}`", "",
                _markdown(data[["method", "level", "bin_lo", "bin_hi", "n", "rate", "wilson_lo", "wilson_hi",
                                "invalid_setup"]]), ""]
+    if check is not None:
+        md += ["## Success vs the certificate ratio (DP)", "",
+               "The ratio is ||D e(y0)||∞ / c* of the start for the sampled certificate of the row's own config "
+               "(THEORY §11; `inf`, no certificate, is in `> 4`); `certified` counts the starts inside it.", "",
+               _markdown(ratio[["method", "level", "label", "n", "successes", "rate", "wilson_lo", "wilson_hi",
+                                "certified"]]), "",
+               check.sentence() if budgets is not None else
+               check.sentence() + " (No stored spec: the time budgets are unknown, nothing is checked.)", ""]
     (out / "summary.md").write_text("\n".join(md))
     paths.append(out / "summary.md")
     return paths

@@ -44,10 +44,11 @@ from ..claims import (
     markdown,
     read_sweep,
     success_rates,
+    sweep_verdict,
     to_json,
     verdict_of_proof,
 )
-from ..sweep_maps import TUNING_KEY, split_tunings, success_vs
+from ..sweep_maps import TUNING_KEY, certificate_check, row_budgets, split_tunings, success_vs
 from .fig07_08_feature_tracks import PAIRED, dominance
 from .runs import read_csv
 from .table_accuracy import saved_number, verdict_of_summary
@@ -58,7 +59,7 @@ __all__ = ["STEM", "SWEEP_NAMES", "Evidence", "load_evidence", "ledger", "write"
 STEM = "claims"
 #: The shipped sweeps of ``bvs sweep`` (``experiments/sweeps/<name>.toml``), stored by
 #: ``bvs reproduce --sweeps`` in ``<results>/sweeps/<name>/results.parquet``.
-SWEEP_NAMES = ("calibration", "basin", "sensing", "markers", "gains")
+SWEEP_NAMES = ("calibration", "basin", "sensing", "markers", "gains", "certified")
 _SCENARIO_NAMES = {"sim": "simulation", "exp": "experiment"}
 
 
@@ -397,20 +398,20 @@ def _paper_numbers(ev: Evidence) -> Claim:
 
 # --- sweep-backed rows --------------------------------------------------------------------------
 
-def _sweep_row(ev: Evidence, spec: _Spec, sweep: str, method: str, required_level: str, contrast: str) -> Claim:
-    """From a sweep's rows: holds if every valid run of ``method`` succeeded; under a condition if only
-    the runs at ``required_level`` did; fails if some at ``required_level`` failed."""
+def _sweep_row(ev: Evidence, spec: _Spec, sweep: str, method: str, contrast: str, *,
+               prefer_certificate: bool = False) -> Claim:
+    """From a sweep's rows, by :func:`bvs_theory.claims.sweep_verdict`: holds if every valid run of
+    ``method`` succeeded; under a condition (the certificate, or one threshold on one drawn value, found
+    on the even draws and confirmed on the odd ones, for >= 100 runs all successful); else fails."""
     command = f"bvs sweep run experiments/sweeps/{sweep}.toml --out {ev.results_dir / 'sweeps' / sweep}"
     rows = ev.sweeps.get(sweep)
     if rows is None:
         return _open(spec, f"the {sweep} sweep ({ev.results_dir / 'sweeps' / sweep / 'results.parquet'})",
                      command, f"bvs reproduce --sweeps --out {ev.results_dir}")
     rates = success_rates(rows)
-    mine = [r for r in rates if r.method == method and r.n > 0]
-    if not mine:
+    judged = sweep_verdict(rows, method, prefer_certificate=prefer_certificate)
+    if judged is None:
         return _open(spec, f"valid {method} runs in the {sweep} sweep", command)
-    required = [r for r in mine if r.level == required_level] or mine
-    failing = [r for r in mine if r.successes < r.n]
 
     def show(r: SuccessRate) -> str:
         more = f", first failure run {r.first_failure}" if r.first_failure is not None else ""
@@ -421,17 +422,42 @@ def _sweep_row(ev: Evidence, spec: _Spec, sweep: str, method: str, required_leve
     evidence = (f"{sweep} sweep, {len(rows)} rows ({invalid} invalid_setup"
                 + (f", {errors} error (an exception in the toolkit: see their message)" if errors else "")
                 + ", left out): "
-                + "; ".join(show(r) for r in rates) + f". {contrast} Rerun a row: bvs sweep show "
-                f"{ev.results_dir / 'sweeps' / sweep} RUN_ID")
-    if not failing:
-        verdict, condition = HOLDS, None
-    elif all(r.successes == r.n for r in required):
-        verdict = CONDITIONAL
-        condition = f"{method} at the {required_level} level only (" + "; ".join(r.text for r in failing) + ")"
-    else:
-        verdict, condition = FAILS, None
-    return Claim(id=spec.id, claim=spec.claim, where=spec.where, verdict=verdict, condition=condition,
+                + "; ".join(show(r) for r in rates) + f". Verdict rule: {judged.evidence}. {contrast} Rerun a row: "
+                f"bvs sweep show {ev.results_dir / 'sweeps' / sweep} RUN_ID")
+    return Claim(id=spec.id, claim=spec.claim, where=spec.where, verdict=judged.verdict, condition=judged.condition,
                  evidence=evidence, command=command)
+
+
+def _certified_region(ev: Evidence) -> Claim:
+    """The proof's verdict on THEORY §11's certificate, checked on the sweeps' certified draws."""
+    spec = _Spec("certified-region", "DP at the Cartesian level converges from every start at rest inside the "
+                                     "certified region Omega_c* (THEORY §11)", "THEORY §11 (not in the paper)")
+    row = _proof_row(ev, spec)
+    checks = []
+    bad: list[str] = []
+    import pandas as pd
+
+    for name, rows in ev.sweeps.items():
+        table = pd.DataFrame(list(rows))
+        if "certified" not in table or not table["certified"].astype(bool).any():
+            continue
+        directory = ev.results_dir / "sweeps" / name
+        ids = table.loc[table["certified"].astype(bool) & (table["method"] == "dp"), "run_id"].tolist()
+        budgets = row_budgets(directory, ids) if (directory / "sweep.json").is_file() else None
+        check = certificate_check(table, budgets)
+        law = len(check.counterexamples)
+        checks.append(f"{name}: {check.certified} certified DP runs, {check.eligible} noise-free within their tick "
+                      f"bound's budget: {check.converged} converged, arm failures "
+                      + ", ".join(f"{k} {v}" for k, v in check.arm_failures.items()) + f", law failures {law}"
+                      + (f" (run_id {', '.join(map(str, check.counterexamples[:10]))})" if law else ""))
+        bad += [f"{name} run {i}" for i in check.counterexamples]
+    sweeps = ("; the sweeps' certified draws: " + "; ".join(checks)) if checks else \
+        "; no sweep with certified draws yet (bvs sweep run experiments/sweeps/certified.toml)"
+    if bad:
+        return dataclasses.replace(row, verdict=FAILS, condition=None,
+                                   evidence=f"certified draws that did not converge: {', '.join(bad[:10])}. "
+                                            + row.evidence + sweeps)
+    return dataclasses.replace(row, evidence=row.evidence + sweeps)
 
 
 def _global_stability(ev: Evidence) -> Claim:
@@ -440,19 +466,19 @@ def _global_stability(ev: Evidence) -> Claim:
     hint = ""
     if "sim_dp_torque" in ev.runs and not ev.quick:
         hint = f"Beside it: {_run_text('sim_dp_torque', ev.runs['sim_dp_torque'])} from the paper's own start."
-    return _sweep_row(ev, spec, "basin", "dp", "torque", hint)
+    return _sweep_row(ev, spec, "basin", "dp", hint, prefer_certificate=True)
 
 
 def _uncalibrated(ev: Evidence) -> Claim:
     spec = _Spec("uncalibrated", "no intrinsic or extrinsic camera parameter is needed", "Abstract; Introduction")
-    return _sweep_row(ev, spec, "calibration", "dp", "cartesian",
+    return _sweep_row(ev, spec, "calibration", "dp",
                       "kp-nominal is the calibrated baseline that believes the unperturbed cameras.")
 
 
 def _sensing(ev: Evidence) -> Claim:
     spec = _Spec("sensing", "DP works with a real camera's pixel noise and frame latency",
                  "§Experiment (the real platform)")
-    return _sweep_row(ev, spec, "sensing", "dp", "cartesian", "")
+    return _sweep_row(ev, spec, "sensing", "dp", "")
 
 
 def ledger(ev: Evidence) -> list[Claim]:
@@ -480,6 +506,7 @@ def ledger(ev: Evidence) -> list[Claim]:
         _no_jacobian(ev),
         _lyapunov(ev),
         _global_stability(ev),
+        _certified_region(ev),
         _uncalibrated(ev),
         _no_robot_model(ev),
         _sensing(ev),
