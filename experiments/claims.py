@@ -310,6 +310,8 @@ def _by_noise(rows: Sequence[Mapping[str, Any]]) -> str:
     import pandas as pd
 
     table = pd.DataFrame(rows)
+    if "sensing.pixel_noise_px" not in table:
+        return "no drawn pixel noise in its rows"
     parts = []
     for noise, g in success_vs(table, "sensing.pixel_noise_px").groupby("bin", sort=True):
         ranked = g.sort_values(["rate", "wilson_lo"], ascending=False)
@@ -432,7 +434,8 @@ def _certified_region(ev: Evidence) -> Claim:
     """The proof's verdict on THEORY §11's certificate, checked on the sweeps' certified draws."""
     spec = _Spec("certified-region", "DP at the Cartesian level converges from every start at rest inside the "
                                      "certified region Omega_c* (THEORY §11)", "THEORY §11 (not in the paper)")
-    row = _proof_row(ev, spec)
+    # proof id "certificate" (proofs/certificate.py, `bvs prove certificate`); the row's own id is spec.id
+    row = dataclasses.replace(_proof_row(ev, dataclasses.replace(spec, id="certificate")), id=spec.id)
     checks = []
     bad: list[str] = []
     import pandas as pd

@@ -246,7 +246,7 @@ def _sweep_rows(n=40, failures=(), invalid=(), levels=("cartesian", "torque"), m
             for level in levels:
                 status = "invalid_setup" if i in invalid else "timeout" if (method, level, i) in failures \
                     else "converged"
-                rows.append({"run_id": run_id, "method": method, "level": level, "status": status,
+                rows.append({"run_id": run_id, "draw": i, "method": method, "level": level, "status": status,
                              "success": status == "converged", "time_to_converge_s": 1.0, "max_feature_error": 0.1,
                              "final_position_error_mm": 0.1, "final_line_direction_error_deg": 0.1, "wall_s": 0.1,
                              "message": "", "scenario.initial_pose[0]": 1.0})
@@ -289,11 +289,52 @@ def test_one_failed_torque_run_makes_global_stability_fail(tmp_path, evidence):
     assert f"first failure run {failed_id}" in row.evidence
 
 
-def test_a_failure_at_the_other_level_is_a_condition(tmp_path, evidence):
+def test_a_failure_at_the_other_level_is_no_longer_a_condition(tmp_path, evidence):
+    """The verdict rule of issue 17: a level is not one of the candidate conditions (the certificate or a
+    threshold on a drawn value); 40 draws are too few for any condition."""
     _write_parquet(tmp_path, "calibration", _sweep_rows(failures={("dp", "torque", 1)}))
     ev = L.load_evidence(tmp_path)
     row = _rows(_with(evidence, results_dir=tmp_path, sweeps=ev.sweeps))["uncalibrated"]
-    assert row.verdict == CONDITIONAL and row.condition.startswith("dp at the cartesian level only")
+    assert row.verdict == FAILS and "Verdict rule: dp: 79/80" in row.evidence
+
+
+def test_a_threshold_condition_found_on_even_draws_and_confirmed_on_odd(tmp_path, evidence):
+    rows = _sweep_rows(n=300, levels=("cartesian",), methods=("dp",))
+    for r in rows:  # noise drawn on a 0.1 px grid; DP fails above 1.5 px
+        r["sensing.pixel_noise_px"] = (r["draw"] * 7 % 31) / 10
+        if r["sensing.pixel_noise_px"] > 1.5:
+            r.update(status="timeout", success=False)
+    _write_parquet(tmp_path, "sensing", rows)
+    row = _rows(_with(evidence, results_dir=tmp_path, sweeps=L.load_evidence(tmp_path).sweeps))["sensing"]
+    assert row.verdict == CONDITIONAL and row.condition.startswith("sensing.pixel_noise_px <= 1.5 ")
+    assert "confirmed on the odd ones" in row.condition and "outside 0/" in row.evidence
+
+
+def test_certified_region_is_open_without_the_proof_and_fails_on_a_certified_failure(tmp_path, evidence):
+    row = _rows(evidence)["certified-region"]
+    assert row.verdict == OPEN and "bvs prove certificate" in row.command
+    rows = _sweep_rows(n=20, levels=("cartesian",), methods=("dp",))
+    for r in rows:
+        r.update(certified=r["draw"] < 10, certificate_ratio=0.5, certified_ticks=10.0)
+    rows[3].update(status="timeout", success=False)  # a certified draw that did not converge
+    rows[4].update(status="joint_limit", success=False)  # the arm's failure: counted apart
+    path = _write_parquet(tmp_path, "certified", rows)
+    row = _rows(_with(evidence, results_dir=tmp_path, sweeps=L.load_evidence(tmp_path).sweeps))["certified-region"]
+    assert row.verdict == OPEN and "10 certified DP runs, 0 noise-free" in row.evidence  # no stored spec: no budgets
+    from bvs_theory.sweep import SweepStore
+    from bvs_theory.sweep_spec import parse_spec
+
+    spec = parse_spec({"sweep": {"base": "paper_exp.toml", "methods": ["dp"], "levels": ["cartesian"],
+                                 "samples": 20, "seed": 0},
+                       "fixed": {"scenario.duration_s": 3.0, "controller.hold_s": 0.2, "sensing.pixel_noise_px": 0.0}})
+    store = SweepStore(tmp_path / "store")
+    store.open(spec)
+    # 90 ticks of budget, a 6-tick hold: a 10-tick bound fits
+    (path.parent / "sweep.json").write_text(store.meta_path.read_text())
+    row = _rows(_with(evidence, results_dir=tmp_path, sweeps=L.load_evidence(tmp_path).sweeps))["certified-region"]
+    assert row.verdict == FAILS and f"certified run {rows[3]['run_id']}" in row.evidence
+    assert "10 certified DP runs, 10 noise-free" in row.evidence and "joint_limit 1" in row.evidence
+    assert "converged 8" not in row.evidence and "8 converged" in row.evidence
 
 
 def test_invalid_setups_do_not_count_as_failures(tmp_path, evidence):
@@ -383,4 +424,4 @@ def test_cli_user_errors(tmp_path, capsys):
     assert err.count("\n") == 1 and "cannot read the evidence" in err
     assert main(["claims", "--results", str(tmp_path / "absent")]) == 0
     out, err = capsys.readouterr()
-    assert "every claim is open" in err and "18 open" in out
+    assert "every claim is open" in err and "19 open" in out
