@@ -4,8 +4,9 @@ Run: ``python benchmarks/bench_certificate.py [--repeat N]``. For the shipped ex
 simulation configs (and one drawn-like variant of each: a camera misalignment, so no cache
 helps), reports the best of ``N`` wall times of ``certify(config)`` (sampled, the default
 samples) and, as a yardstick timed in the same process, the best time of the features and
-``image_jacobian5`` of 1000 poses (the work one ray march does). The ratio certificate /
-yardstick drifts less than the wall time on a shared machine.
+``image_jacobian5`` of 1000 poses (the work one ray march does). Wall and CPU time (of
+this process) are both printed; the budget is checked on the CPU time, and the ratio certificate /
+yardstick (CPU) drifts less than either on a shared machine.
 """
 
 from __future__ import annotations
@@ -25,14 +26,18 @@ from bvs_theory.geometry import pose_mm_deg_to_position_rotation
 BUDGET_S = 0.050
 
 
-def best_of(fn, repeat: int) -> float:
-    """Best wall time of ``repeat`` calls (s)."""
-    times = []
+def best_of(fn, repeat: int) -> tuple[float, float]:
+    """Best wall time and best CPU time of this process (``time.process_time``) of ``repeat`` calls (s).
+
+    On a shared machine the wall time includes waiting for a core; the CPU time does not (it is what
+    the call costs when it has a core to itself)."""
+    wall, cpu = [], []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t0)
-    return min(times)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return min(wall), min(cpu)
 
 
 def configs() -> dict[str, object]:
@@ -53,13 +58,13 @@ def main(repeat: int = 5) -> None:
     rig, off = cfg.rig(), cfg.markers.p2_offset_m
     poses = np.asarray(cfg.scenario.desired_pose) + np.random.default_rng(0).normal(0, [5, 5, 5, 1, 1, 1], (1000, 6))
     p, R = pose_mm_deg_to_position_rotation(poses)
-    yard = best_of(lambda: (features(rig, p, R, off), image_jacobian5(rig, p, R, off)), repeat)
-    print(f"yardstick: features + image_jacobian5 of 1000 poses: {yard * 1e3:.1f} ms")
+    yard, yard_cpu = best_of(lambda: (features(rig, p, R, off), image_jacobian5(rig, p, R, off)), repeat)
+    print(f"yardstick: features + image_jacobian5 of 1000 poses: {yard * 1e3:.1f} ms wall, {yard_cpu * 1e3:.1f} ms CPU")
     for name, config in cfgs.items():
-        t = best_of(lambda config=config: certify(config), repeat)
-        flag = "ok" if t <= BUDGET_S else "OVER"
-        print(f"certify {name:28s} {t * 1e3:6.1f} ms  ({t / yard:5.1f} x yardstick; budget {BUDGET_S * 1e3:.0f} ms: "
-              f"{flag})")
+        t, t_cpu = best_of(lambda config=config: certify(config), repeat)
+        flag = "ok" if t_cpu <= BUDGET_S else "OVER"
+        print(f"certify {name:28s} {t * 1e3:6.1f} ms wall, {t_cpu * 1e3:6.1f} ms CPU ({t_cpu / yard_cpu:5.1f} x "
+              f"yardstick; budget {BUDGET_S * 1e3:.0f} ms CPU: {flag})")
 
 
 if __name__ == "__main__":

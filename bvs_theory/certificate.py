@@ -69,7 +69,7 @@ _LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of 
 _LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
 _PERRON_EPS = (1e-2, 0.1)  # Perron weights of P + eps rho E
 _FIXED_POINT_ITERATIONS = 1
-_POINT_SCALES = (1.0, 0.3, 0.1)
+_POINT_SCALES = (0.3, 0.1)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -403,7 +403,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
 
 def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False) -> Level:
     return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile,
-                      fill=sam.fill)
+                      fill=sam.fill, done=sam.done)
 
 
 def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:

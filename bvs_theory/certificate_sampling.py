@@ -25,7 +25,7 @@ __all__ = ["MARGIN_PX", "GoalState", "Samples", "Level", "apply_step", "unit_dir
 #: Omega_c must keep both markers this far inside both images (px).
 MARGIN_PX = 5.0
 _AXIS_NAMES = ("X", "Y", "Z")
-_FIRST_BLOCK = 512  # samples (in level order) whose X a scan computes first
+_FIRST_BLOCK = 256  # samples (in level order) whose X a scan computes first
 _PROFILE_POINTS = 12  # levels c' <= c* at which q is kept (the tick bound of a start uses its own level)
 
 
@@ -176,7 +176,7 @@ class Level:
 
 def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, gain: NDArray, L: int,
                max_speed_mm_s: float, max_rate_deg_s: float, *, profile: bool = False,
-               fill: Callable[[NDArray], None] | None = None) -> Level:
+               fill: Callable[[NDArray], None] | None = None, done: NDArray | None = None) -> Level:
     """The sampled level for weights ``d``: the largest sampled level c such that every sample of
     Omega_c (level = running max of ``||D e||∞`` along its ray) meets ``q < 1``, no ray leaves the view
     (with the margin) below c, and ``c < 180 d_th`` (wrapped angle errors continuous).
@@ -185,13 +185,15 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
     ``max_speed_mm_s``, ``max_rate_deg_s``: the saturation limits. ``profile``: also keep q at
     :data:`_PROFILE_POINTS` levels below c (:attr:`Level.profile`). ``fill``: computes X at flat sample
     indices (:meth:`Samples.fill`); given, X is filled only for the samples in level order up to a prefix
-    whose suprema already fail (doubling from :data:`_FIRST_BLOCK`), else X must be complete.
+    whose suprema already fail (doubling from :data:`_FIRST_BLOCK`), else X must be complete; ``done``
+    (R, K), where X is computed already (every kept sample done: no growth, the whole scan at once).
 
     Every sample at level ``<= c`` (ties included) enters the suprema of level c; the first distinct sampled
     level with ``q >= 1`` ends the scan (q is nondecreasing in c: the suprema grow and the alphas fall;
     it is searched vectorised on every ``sqrt(n)``-th level, then within the bracket).
     """
-    z = np.where(ok, np.max(np.abs(e) * d, axis=-1), np.inf)
+    abs_e = np.abs(np.moveaxis(e, -1, 0))  # (5, R, K): the max over the features is 4 elementwise maxima
+    z = np.where(ok, np.max(abs_e * d[:, None, None], axis=0), np.inf)
     lev = np.maximum.accumulate(z, axis=1)
     lev[:, 0] = np.where(ok[:, 0], lev[:, 0], 0.0)
     limits = [(180.0 * min(d[3], d[4]), "the wrapped angle errors reach 180 deg")]
@@ -211,24 +213,39 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
     sorted_levs = lev.ravel()[idx]
     consts = ((d[:, None] / d[None, :]).ravel(), L, max_speed_mm_s / float(np.linalg.norm(gain[:3] / d[:3])),
               max_rate_deg_s / float(np.linalg.norm(gain[3:] / d[3:])))
-    if fill is not None and len(idx):  # the shortest level-ordered prefix (whole tie groups) whose q fails
+    # Samples [0, start) are known to pass (q < 1 at their last level, with the running extremes run_hi,
+    # run_lo); the first failure, if any, lies in [start, end).
+    start, end, run_hi, run_lo = 0, len(idx), None, None
+    # the shortest level-ordered prefix (whole tie groups) whose q fails, unless every X is there already
+    if fill is not None and len(idx) and not (done is not None and done.ravel()[idx].all()):
         k = min(len(idx), _FIRST_BLOCK)
         while True:
             k = int(np.searchsorted(sorted_levs, sorted_levs[k - 1], side="right"))
-            fill(idx[:k])
-            Xk = X.reshape(-1, 25)[idx[:k]]
-            q_k = _suprema_at(sorted_levs[k - 1:k], Xk.max(axis=0)[None], Xk.min(axis=0)[None], *consts)[2][0]
+            fill(idx[start:k])
+            block = X.reshape(-1, 25)[idx[start:k]]
+            new_hi, new_lo = block.max(axis=0), block.min(axis=0)
+            if run_hi is not None:
+                new_hi, new_lo = np.maximum(new_hi, run_hi), np.minimum(new_lo, run_lo)
+            q_k = _q_one(float(sorted_levs[k - 1]), new_hi, new_lo, *consts)
             if q_k >= 1.0 or k == len(idx):
+                end = k
                 break
+            start, run_hi, run_lo = k, new_hi, new_lo
             k = min(len(idx), 2 * k)
-        idx, sorted_levs = idx[:k], sorted_levs[:k]
+        if profile:  # the profile needs every level below c: scan from the first sample
+            start, run_hi, run_lo = 0, None, None
+    seg, seg_levs = idx[start:end], sorted_levs[start:end]
     # The last sample of each distinct level: the suprema there cover every sample at level <= it (ties too).
-    ends = np.flatnonzero(np.append(sorted_levs[1:] != sorted_levs[:-1], True)) if len(idx) else idx
-    levs = sorted_levs[ends]
-    n = len(levs)
-    Xs = X.reshape(-1, 25)[idx]
+    ends = np.flatnonzero(np.append(seg_levs[1:] != seg_levs[:-1], True)) if len(seg) else seg
+    levs, where = seg_levs[ends], seg[ends]
+    Xs = X.reshape(-1, 25)[seg]
     cum_max = np.maximum.accumulate(Xs, axis=0)[ends]
     cum_min = np.minimum.accumulate(Xs, axis=0)[ends]
+    if run_hi is not None:  # the passing prefix enters as one level (its last), ahead of the segment
+        cum_max = np.vstack([run_hi, np.maximum(cum_max, run_hi)])
+        cum_min = np.vstack([run_lo, np.minimum(cum_min, run_lo)])
+        levs, where = np.append(sorted_levs[start - 1], levs), np.append(idx[start - 1], where)
+    n = len(levs)
 
     def suprema_at(j: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
         return _suprema_at(levs[j], cum_max[j], cum_min[j], *consts)
@@ -254,7 +271,7 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
         row = int(np.argmax(np.sum(A + L * (B @ B), axis=-1)))
         col = int(np.argmax(A[row] + L * (B @ B)[row]))
         limits.append((float(levs[hi]), f"q = {q:.4f} >= 1 (row {SELECT5_NAMES[row]}, largest entry "
-                                        f"{SELECT5_NAMES[col]}) at pose {_fmt(pose.reshape(-1, 6)[idx[ends[hi]]])}"))
+                                        f"{SELECT5_NAMES[col]}) at pose {_fmt(pose.reshape(-1, 6)[where[hi]])}"))
     else:
         lo = n - 1
     why = min(limits, key=lambda x: x[0])[1]
@@ -271,6 +288,20 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
         _, _, qs, ats, ars = suprema_at(js)
         kept = [(float(levs[j]), float(qj), float(min(tj, rj))) for j, qj, tj, rj in zip(js, qs, ats, ars, strict=True)]
     return Level(c, A, B, q, a_t, a_r, valid & (lev <= c), why, tuple(kept))
+
+
+def _q_one(level: float, hi: NDArray, lo: NDArray, scale: NDArray, L: int, speed_per_level: float,
+           rate_per_level: float) -> float:
+    """q of :func:`_suprema_at` at one level (the same arithmetic, without the stacking)."""
+    a_t = min(1.0, speed_per_level / level) if level > 0 else 1.0
+    a_r = min(1.0, rate_per_level / level) if level > 0 else 1.0
+    B = (np.maximum(np.abs(hi), np.abs(lo)) * scale).reshape(5, 5)
+    hi_d, lo_d = hi[::6], lo[::6]
+    alpha = np.array([a_t, a_t, a_t, a_r, a_r])
+    A = B.copy()
+    A.flat[::6] = np.maximum(np.maximum(np.abs(1 - hi_d), np.abs(1 - lo_d)),
+                             np.maximum(np.abs(1 - alpha * hi_d), np.abs(1 - alpha * lo_d)))
+    return float(np.max((A + L * (B @ B)).sum(axis=1)))
 
 
 def _suprema_at(levs: NDArray, hi: NDArray, lo: NDArray, scale: NDArray, L: int, speed_per_level: float,
