@@ -354,12 +354,16 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     ray's points up to it are in the same component); c* is the largest sampled level below which
     every sample meets ``q < 1`` with the running suprema (and the saturation of that level), no ray
     has left the view with :data:`MARGIN_PX` and ``c < 180 d_th``. Cost: 2 marches of ``samples x 44``
-    states (features and ``image_jacobian5``); about 0.1-0.2 s with the default 64 rays.
+    states (features; ``image_jacobian5`` only where a scan reaches, :meth:`Samples.fill`) and 9 level
+    scans; about 0.1 s of CPU with the default 64 rays on a loaded 2-core machine
+    (``benchmarks/bench_certificate.py``).
 
     Weights (the fixed point D -> Omega_c -> A, B -> D of THEORY §11, one step): D0 = the Perron
     weights of the goal's ``|I - M| + L |M||M|``; its region is sampled; from that region's A0, B0,
-    candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1, inf}) with the point
-    weights also scaled by 0.3 and 0.1, scored on the same samples by the region's size ``sum_i
+    candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1}) with the point
+    weights scaled by 0.3 and 0.1 (four candidates; the unscaled ones and eps = inf, D = 1/tol, were
+    dropped: they never won on the shipped configs and seven variants of them, see the commit log),
+    scored on the same samples by the region's size ``sum_i
     log(c / (d_i tol_i))``; the best is sampled again on its own rays, and of D0 and it the one with the
     larger region (each scored on its own rays) is kept. **A sampled level over-estimates c*.**
 
