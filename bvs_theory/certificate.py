@@ -395,8 +395,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
         sam, scan = _sample(prob, d, u)  # Omega_c of the new weights, sampled on its own rays
         if _volume(scan, d, prob.tol) > best[0]:
             best = (_volume(scan, d, prob.tol), d, sam, scan)
-    _, d, sam, _ = best
-    scan = _scan(sam, d, prob, profile=True)
+    _, d, sam, scan = best  # the joined scan of _sample carries the profile already
     if method == "verified":
         from .intervals import verified_level
 
@@ -405,9 +404,9 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     return _certificate(prob, d, scan, sam, "sampled", samples, rng)
 
 
-def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False) -> Level:
+def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False, level_hint: float | None = None) -> Level:
     return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile,
-                      fill=sam.fill, done=sam.done)
+                      fill=sam.fill, done=sam.done, level_hint=level_hint)
 
 
 def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
@@ -420,7 +419,7 @@ def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
     fine = march(prob.rig, prob.goal, prob.off, directions[:, None, :] * t_fine[None, :, None], K_S, prob.T)
     order = np.argsort(np.concatenate([_LEVELS_COARSE, t_fine]), kind="stable")
     sam = join_marches(sam, fine).reordered(order)
-    return sam, _scan(sam, d, prob)
+    return sam, _scan(sam, d, prob, profile=True, level_hint=scan.c if scan.c > 0 else None)
 
 
 def _volume(lev: Level, w: NDArray, tol: NDArray) -> float:
@@ -445,6 +444,7 @@ def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDAr
         X0 = sam.fill_where(first)
         A0, B0 = np.max(np.abs(np.eye(5) - X0), axis=0), np.max(np.abs(X0), axis=0)
     P0 = A0 + prob.L * B0 @ B0
+    sam.fill(np.flatnonzero(sam.ok))  # the candidates reach most samples: compute the rest at once
     best, best_volume = None, _volume(scan, d, prob.tol)
     for eps in _PERRON_EPS:
         base = perron_weights(P0, prob.tol, eps)

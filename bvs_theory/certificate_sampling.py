@@ -176,7 +176,8 @@ class Level:
 
 def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, gain: NDArray, L: int,
                max_speed_mm_s: float, max_rate_deg_s: float, *, profile: bool = False,
-               fill: Callable[[NDArray], None] | None = None, done: NDArray | None = None) -> Level:
+               fill: Callable[[NDArray], None] | None = None, done: NDArray | None = None,
+               level_hint: float | None = None) -> Level:
     """The sampled level for weights ``d``: the largest sampled level c such that every sample of
     Omega_c (level = running max of ``||D e||∞`` along its ray) meets ``q < 1``, no ray leaves the view
     (with the margin) below c, and ``c < 180 d_th`` (wrapped angle errors continuous).
@@ -186,7 +187,9 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
     :data:`_PROFILE_POINTS` levels below c (:attr:`Level.profile`). ``fill``: computes X at flat sample
     indices (:meth:`Samples.fill`); given, X is filled only for the samples in level order up to a prefix
     whose suprema already fail (doubling from :data:`_FIRST_BLOCK`), else X must be complete; ``done``
-    (R, K), where X is computed already (every kept sample done: no growth, the whole scan at once).
+    (R, K), where X is computed already (every kept sample done: no growth, the whole scan at once);
+    ``level_hint``: a level near the expected c (the first prefix then reaches a little beyond it; the
+    result does not depend on it).
 
     Every sample at level ``<= c`` (ties included) enters the suprema of level c; the first distinct sampled
     level with ``q >= 1`` ends the scan (q is nondecreasing in c: the suprema grow and the alphas fall;
@@ -218,7 +221,8 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
     start, end, run_hi, run_lo = 0, len(idx), None, None
     # the shortest level-ordered prefix (whole tie groups) whose q fails, unless every X is there already
     if fill is not None and len(idx) and not (done is not None and done.ravel()[idx].all()):
-        k = min(len(idx), _FIRST_BLOCK)
+        k = _FIRST_BLOCK if level_hint is None else int(np.searchsorted(sorted_levs, 1.1 * level_hint, side="right"))
+        k = max(1, min(len(idx), k))
         while True:
             k = int(np.searchsorted(sorted_levs, sorted_levs[k - 1], side="right"))
             fill(idx[start:k])
