@@ -122,8 +122,9 @@ def certificate_columns(config: Config) -> dict[str, Any]:
     The sampled certificate (:func:`bvs_theory.certificate.certify`, default samples, seed 0) of
     ``config`` itself, cached by :func:`~bvs_theory.certificate.certificate_key` (at most
     :data:`CERTIFICATE_CACHE_SIZE` per process, least recently used dropped), assessed at
-    ``[scenario] initial_pose``. A config the certificate refuses (``ValueError``, ``ConfigError``)
-    gives :data:`NOT_CERTIFIED`; the ratio is kept when the start is seen but not certified.
+    ``[scenario] initial_pose``. A config the certificate refuses (``ValueError``, ``ConfigError``,
+    a singular Jacobian at the goal) gives :data:`NOT_CERTIFIED`; the ratio is kept when the start is
+    seen but not certified (``inf`` without a certificate).
     """
     from .certificate import assess, certificate_key, certify
 
@@ -138,7 +139,7 @@ def certificate_columns(config: Config) -> dict[str, Any]:
         else:
             _CERTIFICATES.move_to_end(key)
         verdict = assess(cert, config)
-    except (ValueError, ConfigError):
+    except (ValueError, ConfigError, np.linalg.LinAlgError):  # refused inputs (another exception: an error row)
         return dict(NOT_CERTIFIED)
     ticks = verdict.ticks_bound
     return {"certified": bool(verdict.start_certified), "certificate_ratio": float(verdict.start_ratio),
