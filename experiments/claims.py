@@ -13,7 +13,12 @@ results directory (the ``--out`` of ``bvs reproduce``, default ``results``), nev
 * ``fig07_feature_tracks.csv`` / ``fig08_feature_tracks.csv``: the single-axis feature tracks;
 * ``sweeps/<name>/results.parquet`` (or ``results.csv``), the shipped sweeps of ``bvs sweep``
   (``bvs reproduce --sweeps``): success rates per method and level with 95 % Wilson intervals,
-  ``invalid_setup`` rows left out and counted.
+  ``invalid_setup`` rows left out and counted; the verdict by :func:`bvs_theory.claims.sweep_verdict`
+  (holds; holds under a condition found on the even draws and confirmed on the odd ones, the
+  certificate or one threshold on one drawn value, for >= 100 runs all successful; else fails);
+* the row ``certified-region``: ``bvs prove certificate``'s verdict (proof id ``certificate``), and
+  every sweep's certified DP draws against THEORY §11's prediction
+  (:func:`bvs_theory.sweep_maps.certificate_check`: no law failure; arm failures counted apart).
 
 Evidence that is missing (or runs shortened by ``--quick``) makes the row ``open`` with the
 command that would produce it. Run alone: ``python -m bvs_theory.experiments.claims --results DIR``.
