@@ -67,9 +67,9 @@ DEFAULT_SAMPLES = 64
 METHODS = ("sampled", "verified")
 _LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of the first pass
 _LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
-_PERRON_EPS = (1e-2, 0.1, np.inf)  # Perron weights of P + eps rho E (inf: 1/tol)
+_PERRON_EPS = (1e-2, 0.1)  # Perron weights of P + eps rho E
 _FIXED_POINT_ITERATIONS = 1
-_POINT_SCALES = (1.0, 0.3, 0.1)
+_POINT_SCALES = (0.3, 0.1)
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -354,12 +354,16 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     ray's points up to it are in the same component); c* is the largest sampled level below which
     every sample meets ``q < 1`` with the running suprema (and the saturation of that level), no ray
     has left the view with :data:`MARGIN_PX` and ``c < 180 d_th``. Cost: 2 marches of ``samples x 44``
-    states (features and ``image_jacobian5``); about 0.1-0.2 s with the default 64 rays.
+    states (features; ``image_jacobian5`` only where a scan reaches, :meth:`Samples.fill`) and 9 level
+    scans; about 0.1 s of CPU with the default 64 rays on a loaded 2-core machine
+    (``benchmarks/bench_certificate.py``).
 
     Weights (the fixed point D -> Omega_c -> A, B -> D of THEORY §11, one step): D0 = the Perron
     weights of the goal's ``|I - M| + L |M||M|``; its region is sampled; from that region's A0, B0,
-    candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1, inf}) with the point
-    weights also scaled by 0.3 and 0.1, scored on the same samples by the region's size ``sum_i
+    candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1}) with the point
+    weights scaled by 0.3 and 0.1 (four candidates; the unscaled ones and eps = inf, D = 1/tol, were
+    dropped: they never won on the shipped configs and seven variants of them, see the commit log),
+    scored on the same samples by the region's size ``sum_i
     log(c / (d_i tol_i))``; the best is sampled again on its own rays, and of D0 and it the one with the
     larger region (each scored on its own rays) is kept. **A sampled level over-estimates c*.**
 
@@ -391,8 +395,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
         sam, scan = _sample(prob, d, u)  # Omega_c of the new weights, sampled on its own rays
         if _volume(scan, d, prob.tol) > best[0]:
             best = (_volume(scan, d, prob.tol), d, sam, scan)
-    _, d, sam, _ = best
-    scan = _scan(sam, d, prob, profile=True)
+    _, d, sam, scan = best  # the joined scan of _sample carries the profile already
     if method == "verified":
         from .intervals import verified_level
 
@@ -401,8 +404,9 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     return _certificate(prob, d, scan, sam, "sampled", samples, rng)
 
 
-def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False) -> Level:
-    return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile)
+def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False, level_hint: float | None = None) -> Level:
+    return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile,
+                      fill=sam.fill, done=sam.done, level_hint=level_hint)
 
 
 def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
@@ -414,9 +418,8 @@ def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
     t_fine = np.linspace(0.0, 1.5 * max(scan.c, _LEVELS_COARSE[0]), _LEVELS_FINE + 1)[1:]
     fine = march(prob.rig, prob.goal, prob.off, directions[:, None, :] * t_fine[None, :, None], K_S, prob.T)
     order = np.argsort(np.concatenate([_LEVELS_COARSE, t_fine]), kind="stable")
-    sam = join_marches(sam, fine)
-    sam = Samples(sam.e[:, order], sam.X[:, order], sam.ok[:, order], sam.pose[:, order])
-    return sam, _scan(sam, d, prob)
+    sam = join_marches(sam, fine).reordered(order)
+    return sam, _scan(sam, d, prob, profile=True, level_hint=scan.c if scan.c > 0 else None)
 
 
 def _volume(lev: Level, w: NDArray, tol: NDArray) -> float:
@@ -436,9 +439,12 @@ def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDAr
     if scan.c > 0:
         A0, B0 = scan.A * (d[None, :] / d[:, None]), scan.B * (d[None, :] / d[:, None])
     else:
-        X0 = sam.X[:, 0][sam.ok[:, 0]]
+        first = np.zeros_like(sam.ok)
+        first[:, 0] = sam.ok[:, 0]
+        X0 = sam.fill_where(first)
         A0, B0 = np.max(np.abs(np.eye(5) - X0), axis=0), np.max(np.abs(X0), axis=0)
     P0 = A0 + prob.L * B0 @ B0
+    sam.fill(np.flatnonzero(sam.ok))  # the candidates reach most samples: compute the rest at once
     best, best_volume = None, _volume(scan, d, prob.tol)
     for eps in _PERRON_EPS:
         base = perron_weights(P0, prob.tol, eps)
@@ -454,7 +460,7 @@ def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDAr
 def _certificate(prob: _Problem, d: NDArray, lev: Any, sam: Samples | None, method: str, samples: int,
                  rng: np.random.Generator) -> Certificate:
     if lev.c > 0:
-        X_in = sam.X[lev.inside] if sam is not None else None
+        X_in = sam.fill_where(lev.inside) if sam is not None else None
         rho, mu = (lev.rho, lev.mu) if X_in is None else norm_forms(X_in, d, lev.alpha_t, lev.alpha_r)
         q_norm = rho + prob.L * mu**2
         condition, q = ("norm", q_norm) if q_norm < lev.q else ("elementwise", lev.q)

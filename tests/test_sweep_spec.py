@@ -184,8 +184,10 @@ def test_to_toml_round_trips_spec_and_run_tables():
 
 
 def test_shipped_sweeps_validate_with_at_least_2000_runs():
+    from bvs_theory.experiments.claims import SWEEP_NAMES
+
     names = shipped_sweeps()
-    assert set(names) == {"calibration", "basin", "sensing", "markers", "gains"}
+    assert set(names) == set(SWEEP_NAMES)  # every shipped sweep is read by the claims ledger, and only those
     for path in names.values():
         spec = load_spec(path)
         assert spec.n_runs >= 2000, spec.name
@@ -195,6 +197,6 @@ def test_shipped_sweeps_validate_with_at_least_2000_runs():
 def test_sweep_list_names_the_shipped_sweeps(capsys):
     assert main(["sweep", "list"]) == 0
     out = capsys.readouterr().out
-    for name in ("calibration", "basin", "sensing", "markers", "gains"):
+    for name in ("calibration", "basin", "sensing", "markers", "gains", "certified"):
         assert name in out
     assert "10000 runs" in out  # calibration: 4 methods x 2500 draws (the 10^4)
