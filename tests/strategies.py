@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+import copy
+
 import numpy as np
 from hypothesis import strategies as st
 
 from bvs_theory.camera import Intrinsics, bi_axial_rig
+from bvs_theory.geometry import rotation_from_vector
 
 __all__ = ["finite", "euler_deg", "workspace_pose_mm_deg", "quaternion_to_matrix", "uniform_quaternion",
-           "rotation_matrix", "misaligned_rig", "config_table", "PAPER_INTRINSICS"]
+           "rotation_matrix", "misaligned_rig", "config_table", "near_shipped_table", "z_direction",
+           "PAPER_INTRINSICS"]
 
 PAPER_INTRINSICS = Intrinsics.from_sensor((1024, 768), (4.8, 3.6), 12.0)
 
@@ -120,3 +124,42 @@ def config_table(draw, methods: tuple[str, ...], levels: tuple[str, ...] = ("car
                     "latency_frames": draw(st.integers(0, 5)), "pixel_noise_px": draw(finite(0.0, 3.0)),
                     "round_to_pixel": draw(st.booleans()), "seed": draw(st.integers(0, 2**31 - 1))},
     }
+
+
+@st.composite
+def near_shipped_table(draw, base: dict, *, max_offset_mm: float = 20.0, max_tilt_deg: float = 2.0,
+                       max_misalignment_deg: float = 1.0, max_marker_deg: float = 8.0,
+                       latency_frames: tuple[int, int] = (0, 2), gain_factor: tuple[float, float] = (0.5, 4.0)) -> dict:
+    """A shipped configuration table (as parsed TOML) with its rig, markers, latency and DP gains perturbed.
+
+    Small changes around ``base`` (e.g. ``read_toml(paper_exp.toml)``, not modified): each camera
+    centre moved by up to ``max_offset_mm`` per axis, its tilt ``psi_deg`` by up to ``max_tilt_deg``,
+    a misalignment of up to ``max_misalignment_deg`` about each axis; the marker offset p2 turned by
+    up to ``max_marker_deg`` (about a drawn axis) and scaled by 0.8-1.25; ``latency_frames`` drawn in
+    the closed range; each DP gain multiplied by a factor in ``gain_factor``. Noise, start and
+    duration are left to the caller.
+    """
+    table = copy.deepcopy(base)
+    for name in ("camera1", "camera2"):
+        cam = table[name]
+        cam["position_mm"] = [c + draw(finite(-max_offset_mm, max_offset_mm)) for c in cam["position_mm"]]
+        cam["psi_deg"] = cam["psi_deg"] + draw(finite(-max_tilt_deg, max_tilt_deg))
+        cam["misalignment_deg"] = [draw(finite(-max_misalignment_deg, max_misalignment_deg)) for _ in range(3)]
+    axis = np.array([draw(finite(-1, 1)) for _ in range(3)])
+    p2 = np.asarray(table["markers"]["p2_offset_mm"], dtype=float)
+    if np.linalg.norm(axis) > 1e-3:
+        w = axis / np.linalg.norm(axis) * np.radians(draw(finite(-max_marker_deg, max_marker_deg)))
+        p2 = rotation_from_vector(w) @ p2
+    table["markers"]["p2_offset_mm"] = (p2 * draw(finite(0.8, 1.25))).tolist()
+    table["sensing"]["latency_frames"] = draw(st.integers(*latency_frames))
+    table["controller"]["gain_per_s"] = [g * draw(finite(*gain_factor)) for g in table["controller"]["gain_per_s"]]
+    return table
+
+
+@st.composite
+def z_direction(draw, n: int = 5) -> np.ndarray:
+    """A direction of unit max-norm in R^n (the weighted-error space z = D e of THEORY §11): one entry
+    is +-1 (which one and its sign drawn), the others in [-1, 1]."""
+    u = np.array([draw(finite(-1, 1)) for _ in range(n)])
+    u[draw(st.integers(0, n - 1))] = draw(st.sampled_from((-1.0, 1.0)))
+    return u
