@@ -109,6 +109,9 @@ def _windows(z, span):
 def _certified_run(data, *, speed_scales=(1.0,)):
     """Draw a rig near the experiment's, certify it, draw a certified start; run DP noise-free."""
     table = data.draw(near_shipped_table(EXP_TABLE), label="table")
+    boost = data.draw(st.sampled_from((1.0, 6.0, 8.0)), label="translation gains boost")  # fast, latency-bound loops
+    table["controller"]["gain_per_s"] = [g * (boost if i < 3 else 1.0)
+                                         for i, g in enumerate(table["controller"]["gain_per_s"])]
     table["sensing"].update(pixel_noise_px=0.0, round_to_pixel=False)
     table["scenario"]["duration_s"] = RUN_S
     try:
@@ -152,7 +155,7 @@ def _check_decay(run_cfg, cert, result, *, window=None, use_alpha=True):
     assert np.array_equal(result.signs, cert.signs)  # the probe found the certificate's S
 
 
-@settings(max_examples=8, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+@settings(max_examples=12, suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 @given(data=st.data())
 def test_window_maximum_decays_from_certified_starts(data):
     """From a start inside Omega_c* (a rig, markers, gains and latency 0-2 drawn near the experiment's),
@@ -169,6 +172,26 @@ def test_window_maximum_decays_when_the_joint_speed_limit_scales_the_steps(data)
     1 - alpha (1 - q) does (THEORY §11)."""
     run_cfg, cert, result = _certified_run(data, speed_scales=(1e-4, 1e-5))
     assume(np.min(_step_scales(result, run_cfg)[cert.latency_ticks:]) < 0.1)  # the limit did bind
+    _check_decay(run_cfg, cert, result)
+
+
+def test_a_window_of_2L_plus_1_ticks_is_needed_with_latency():
+    """The experiment's rig, one frame of latency (L = 1), translation gains 8 x: from a certified start
+    the maximum over L + 1 ticks rises (the delayed error overshoots), the one over 2L + 1 does not."""
+    table = copy.deepcopy(EXP_TABLE)
+    table["sensing"].update(pixel_noise_px=0.0, latency_frames=1)
+    table["scenario"]["duration_s"] = RUN_S
+    gains = table["controller"]["gain_per_s"]
+    table["controller"]["gain_per_s"] = [8.0 * g if i < 3 else g for i, g in enumerate(gains)]
+    cfg = parse_config(table, source="paper_exp, fast translation")
+    cert = certify(cfg)
+    table["scenario"]["initial_pose"] = _pose_in_z_space(cfg, cert, np.array([-1.0, 0.3, 0.2, 0.0, 0.0]), 0.9).tolist()
+    run_cfg = parse_config(table, source="paper_exp, fast translation")
+    assert cert.latency_ticks == 1 and assess(cert, run_cfg).start_certified
+    result = closedloop.simulate(run_cfg)
+    z = np.max(np.abs(result.e) * cert.weights, axis=1)
+    short = _windows(z, cert.latency_ticks + 1)
+    assert np.any(short[1:] > short[:-1] * (1 + SLACK))
     _check_decay(run_cfg, cert, result)
 
 
