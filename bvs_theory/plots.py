@@ -44,6 +44,7 @@ __all__ = [
     "plot_pairing",
     "plot_vdot",
     "plot_jacobian_error",
+    "plot_certified_region",
     "plot_feature_tracks",
     "plot_sweep_success",
     "plot_sweep_heatmap",
@@ -410,6 +411,57 @@ def plot_jacobian_error(data: Mapping[str, np.ndarray], ax: Axes | None = None) 
     ax.set_title("KP Jacobian estimates against the true image Jacobian")
     ax.legend(loc="best", fontsize="small")
     return ax.figure
+
+
+def plot_certified_region(data: Mapping[str, np.ndarray], axes: Sequence[Axes] | None = None) -> Figure:
+    """Where DP provably works: ``||D e||∞ / c*`` on two slices through the goal, per scenario (2 x 2 panels).
+
+    ``data`` is :func:`bvs_theory.experiments.certified_region.data`: for each scenario ``<s>`` (rows)
+    the ``<s>_xy_*`` (X-Y at the goal's Z) and ``<s>_rot_*`` (rot X - rot Z, p1 at the goal) grids and
+    ratios, and the certificate's ``<s>_level``, ``_contraction``, ``_latency_ticks``. The colour is the
+    ratio (log scale; white: not seen by both cameras with the margin); the black line is the level set
+    1, whose component around the goal (the cross) is the certified region. Each filled patch's gid is
+    its ratio column.
+    """
+    from matplotlib.colors import LogNorm
+
+    scenarios = [k[: -len("_level")] for k in data if k.endswith("_level")]
+    names = {"exp": "experiment (paper_exp)", "sim": "simulation (paper_sim)"}
+    slices = (("xy", "X_mm", "Y_mm", "X offset (mm)", "Y offset (mm)", "X-Y at the goal's Z"),
+              ("rot", "rotX_deg", "rotZ_deg", "rot X (deg)", "rot Z (deg)", "line direction turned, p1 at the goal"))
+    if axes is None:
+        fig = Figure(figsize=(10.0, 4.3 * len(scenarios)), layout="constrained")
+        panels = list(fig.subplots(len(scenarios), 2, squeeze=False).ravel())
+    else:
+        panels = list(axes)
+        if len(panels) != 2 * len(scenarios):
+            raise ValueError(f"this figure has {2 * len(scenarios)} panels, got {len(panels)} axes")
+        fig = panels[0].figure
+    norm = LogNorm(vmin=0.05, vmax=20.0)
+    mesh = None
+    for row, scenario in enumerate(scenarios):
+        level, q = float(data[f"{scenario}_level"][0]), float(data[f"{scenario}_contraction"][0])
+        L = int(data[f"{scenario}_latency_ticks"][0])
+        for col, (key, xa, ya, xlabel, ylabel, what) in enumerate(slices):
+            ax = panels[2 * row + col]
+            x, y = data[f"{scenario}_{key}_{xa}"], data[f"{scenario}_{key}_{ya}"]
+            ratio = np.asarray(data[f"{scenario}_{key}_ratio"], float).reshape(y.size, x.size)
+            shown = np.clip(np.nan_to_num(ratio, nan=np.inf), norm.vmin, None)
+            shown = np.where(np.isfinite(ratio), shown, np.nan)
+            mesh = ax.pcolormesh(x, y, shown, norm=norm, cmap="RdYlGn_r", shading="nearest")
+            mesh.set_gid(f"{scenario}_{key}_ratio")
+            if np.nanmin(ratio) < 1 < np.nanmax(ratio):
+                ax.contour(x, y, ratio, levels=[1.0], colors="k", linewidths=1.5)
+            ax.plot([0.0], [0.0], "k+", ms=10)
+            ax.set_xlabel(xlabel)
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{names.get(scenario, scenario)}: {what}\nc* = {level:.3g} tolerances, q = {q:.4f}, L = {L}",
+                         fontsize="medium")
+    if mesh is not None:
+        fig.colorbar(mesh, ax=panels, label="||D e||∞ / c*  (≤ 1 and connected to the goal: certified)",
+                     shrink=0.8)
+    fig.suptitle("Where DP provably works: the sampled certified region (THEORY §11), slices through the goal")
+    return fig
 
 
 def plot_feature_tracks(tracks: Mapping[str, np.ndarray], moves: Sequence[str], *, figure: int = 7,

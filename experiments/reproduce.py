@@ -17,6 +17,7 @@ table as Markdown and CSV:
 ``fig18_camera2_angle_error``        Fig. 18, experiment: th2 error (deg)
 ``fig19_compare_pose_errors``        Fig. 19, experiment: position norm (mm), line direction (deg)
 ``fig20_compare_paths_3d``           Fig. 20, experiment: 3-D paths (mm)
+``certified_region``                 where DP provably works: ||D e|| / c* on slices through the goals
 ``table_accuracy.md`` / ``.csv``     final errors vs the paper's numbers, verdicts, cost
 ``findings.md`` (+ 2 figures)        where the theory breaks, with the numbers
 ``marker_sweep.md`` / ``.csv``       outcome of every method for five p2 placements
@@ -49,6 +50,7 @@ from ..claims import Claim
 from ..proofs import run_all
 from . import (
     arms,
+    certified_region,
     convergence_maps,
     fig07_08_feature_tracks,
     fig11_feature_errors,
@@ -75,6 +77,7 @@ FIGURE_MODULES: dict[str, Callable[..., list[Path]]] = {
     "fig15_18_compare_features": fig15_18_compare_features.main,
     "fig19_compare_pose": fig19_compare_pose.main,
     "fig20_compare_paths": fig20_compare_paths.main,
+    "certified_region": certified_region.main,
     "table_accuracy": table_accuracy.main,
     "findings": findings.main,
     "marker_sweep": marker_sweep.main,
@@ -132,7 +135,7 @@ def expected_files(out_dir: Path) -> list[Path]:
     out_dir = Path(out_dir)
     stems = ["fig07_feature_tracks", "fig08_feature_tracks", fig11_feature_errors.STEM, fig12_pose_errors.STEM,
              fig13_path_3d.STEM, *fig15_18_compare_features.STEMS.values(), fig19_compare_pose.STEM,
-             fig20_compare_paths.STEM]
+             fig20_compare_paths.STEM, certified_region.STEM]
     files = [out_dir / f"{s}.{ext}" for s in stems for ext in ("png", "csv")]
     files += [out_dir / f"{table_accuracy.STEM}.md", out_dir / f"{table_accuracy.STEM}.csv"]
     files += [out_dir / f"findings_{s}.{ext}" for s in ("pairing", "lyapunov", "jacobian") for ext in ("png", "csv")]
