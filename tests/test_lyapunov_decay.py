@@ -136,15 +136,17 @@ def _certified_run(data, *, speed_scales=(1.0,)):
     return run_cfg, cert, result
 
 
-def _check_decay(run_cfg, cert, result, *, window=None, use_alpha=True):
-    """The theorem of THEORY §11 on one run's records (``window``/``use_alpha``: the planted variants)."""
+def _check_decay(run_cfg, cert, result):
+    """The theorem of THEORY §11 on one run's records: the window maximum W_k of ||D e||∞ over 2L+1 ticks
+    never rises, and ``W_{k+2L+1} <= (1 - alpha (1 - q)) W_k`` with q of the region at level W_k and alpha
+    the smallest step scale of steps k..k+2L."""
     L = cert.latency_ticks
     z = np.max(np.abs(result.e) * cert.weights, axis=1)
-    W = _windows(z, 2 * L + 1 if window is None else window)
+    W = _windows(z, 2 * L + 1)
     rose = W[1:] > W[:-1] * (1 + SLACK)
     assert not rose.any(), f"window maximum rose at tick {np.argmax(rose)} (L = {L})"  # never increases
     # falls per window by 1 - alpha (1 - q), alpha the smallest step scale of the window's steps
-    alpha = _step_scales(result, run_cfg) if use_alpha else np.ones(z.size - 1)
+    alpha = _step_scales(result, run_cfg)
     n = 2 * L + 1
     for k in range(z.size - n):
         q = _contraction_at(cert, W[k])
