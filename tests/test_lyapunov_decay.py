@@ -143,12 +143,19 @@ def _check_decay(run_cfg, cert, result):
     L = cert.latency_ticks
     z = np.max(np.abs(result.e) * cert.weights, axis=1)
     W = _windows(z, 2 * L + 1)
-    rose = W[1:] > W[:-1] * (1 + SLACK)
+    # The arm executes a command only to closedloop's residual (1e-7 m, 1e-7 rad): a step T K e below it is
+    # not executed, so near the goal z stalls at ~ d_i tol_exec / (T K_i); check above 10 x that floor.
+    c = run_cfg.controller
+    tol_exec = np.array([1e-4, 1e-4, 1e-4, np.degrees(1e-7), np.degrees(1e-7)])  # mm, deg
+    floor = 10.0 * float(np.max(cert.weights * tol_exec * c.rate_hz / np.asarray(c.gain_per_s)))
+    rose = (W[1:] > W[:-1] * (1 + SLACK)) & (W[:-1] > floor)
     assert not rose.any(), f"window maximum rose at tick {np.argmax(rose)} (L = {L})"  # never increases
     # falls per window by 1 - alpha (1 - q), alpha the smallest step scale of the window's steps
     alpha = _step_scales(result, run_cfg)
     n = 2 * L + 1
     for k in range(z.size - n):
+        if W[k] <= floor:
+            break
         q = _contraction_at(cert, W[k])
         factor = 1.0 - float(np.min(alpha[k:k + n])) * (1.0 - q)
         assert W[k + n] <= factor * W[k] * (1 + SLACK) + 1e-12, (
