@@ -28,7 +28,25 @@ Distributions (``lo, hi`` inclusive; angles in deg, lengths in mm):
 ``around_desired``  initial_pose       start = desired pose moved by d ~ U(distance_mm) along a
                                        random direction and rotated by r ~ U(rotation_deg) about
                                        a random axis (world frame)
+``aim``             cameraN.           camera placement by aim (THEORY §3): the centre's two
+                    position_mm        coordinates off the aim plane = base + a random direction
+                                       in that plane x U(offset_mm); the in-plane coordinate and
+                                       the tilt aim the optical axis at the target; then an aim
+                                       error (angle ~ U(error_deg) about a random axis) and the
+                                       misalignment (~ U(misalignment_deg), optional), both in
+                                       the camera's own frame after the tilt; sets
+                                       position_mm, psi_deg and misalignment_deg
 ==================  =================  ======================================================
+
+**Aim.** ``"camera1.position_mm" = { aim = { offset_mm = [lo, hi], error_deg = [lo, hi],
+misalignment_deg = [lo, hi], target_mm = [x, y, z] } }`` (the last two optional; the target
+defaults to p1 at the goal, ``scenario.desired_pose``). Camera 1's optical axis stays in the
+plane x = x1 (its x axis is world x), camera 2's in y = y2. To aim at P: ``x1 = P_x``,
+``psi1 = atan2(P_z - z1, P_y - y1)``; ``y2 = P_y``, ``psi2 = atan2(-(P_z - z2), P_x - x2)``.
+The camera's rotation is ``R_tilt B E_aim E_mis`` and ``misalignment_deg`` holds the xyz angles of
+``E_aim E_mis``; the row records ``cameraN.position_mm.offset_mm``, ``cameraN.aim_error_deg``
+and ``cameraN.misalignment_deg.angle_deg``. The spec may not also set that camera's
+``psi_deg`` or ``misalignment_deg``.
 
 **Run ids.** ``N = cells x samples x methods x levels``; run id
 ``((cell * samples + sample) * len(methods) + method) * len(levels) + level``, the grid cells in
@@ -78,7 +96,7 @@ from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rot
 
 __all__ = ["DISTRIBUTIONS", "SHIPPED_CONFIGS", "SHIPPED_SWEEPS", "Distribution", "RunKey", "SweepSpec",
            "load_spec", "parse_spec", "run_key", "draw_values", "run_table", "run_config", "shipped_sweeps",
-           "to_toml"]
+           "to_toml", "aim_camera"]
 
 #: Where the shipped configurations and sweeps live (package data of bvs_theory.experiments).
 SHIPPED_CONFIGS, SHIPPED_SWEEPS = CONFIGS, SWEEPS
@@ -92,7 +110,11 @@ DISTRIBUTIONS: dict[str, str] = {
     "direction": "radius > 0: uniform on the sphere (mm)",
     "misalignment": "[lo, hi] >= 0 deg: random-axis rotation, for camera1/2.misalignment_deg",
     "around_desired": "{ distance_mm = [lo, hi], rotation_deg = [lo, hi] }, for scenario.initial_pose",
+    "aim": "{ offset_mm = [lo, hi], error_deg = [lo, hi], misalignment_deg = [lo, hi] (optional), "
+           "target_mm = [x, y, z] (optional, default p1 at the goal) }, for camera1/2.position_mm",
 }
+#: Keys of an ``aim`` table: required, and optional.
+_AIM_REQUIRED, _AIM_OPTIONAL = ("offset_mm", "error_deg"), ("misalignment_deg", "target_mm")
 _CAMERA_SECTIONS = ("camera1", "camera2")
 #: Sections a sweep may vary, and their dataclasses (for the key check).
 _SECTION_CLASSES: dict[str, type] = {"camera1": CameraConfig, "camera2": CameraConfig, "markers": MarkersConfig,
@@ -174,7 +196,7 @@ class SweepSpec:
         scalar_grid = [key for key, values in self.grid if not isinstance(values[0], list | tuple)]
         scalar_random = [column for key, d in self.random
                          if not (d.kind == "choice" and isinstance(d.param[0], list | tuple))
-                         for column in (_driver(key, d), *([f"{key}.rotation_deg"] * (d.kind == "around_desired")))]
+                         for column in (_driver(key, d), *_extra_columns(key, d))]
         return scalar_grid + scalar_random
 
     def with_changes(self, *, samples: int | None = None, fixed: Mapping[str, Any] | None = None,
@@ -197,7 +219,50 @@ def _driver(key: str, d: Distribution) -> str:
     of the vector from the z axis of its frame (the tool's, for markers.p2_offset_mm).
     """
     return {"misalignment": f"{key}.angle_deg", "around_desired": f"{key}.distance_mm",
-            "scale": f"{key}.scale", "offset_mm": f"{key}.offset_mm", "direction": f"{key}.polar_deg"}.get(d.kind, key)
+            "scale": f"{key}.scale", "offset_mm": f"{key}.offset_mm", "direction": f"{key}.polar_deg",
+            "aim": f"{key}.offset_mm"}.get(d.kind, key)
+
+
+def _extra_columns(key: str, d: Distribution) -> list[str]:
+    """Row columns of the further scalars a distribution records (after :func:`_driver`'s)."""
+    if d.kind == "around_desired":
+        return [f"{key}.rotation_deg"]
+    if d.kind == "aim":
+        camera = key.split(".")[0]
+        return [f"{camera}.psi_deg", f"{camera}.aim_error_deg",
+                *([f"{camera}.misalignment_deg.angle_deg"] * (d.param["misalignment_deg"] is not None))]
+    return []
+
+
+def aim_camera(camera: str, target_mm: Sequence[float], position_mm: Sequence[float]) -> tuple[list[float], float]:
+    """Place a camera of the bi-axial rig so that its optical axis passes through a target (THEORY §3).
+
+    Parameters
+    ----------
+    camera : {"camera1", "camera2"}
+    target_mm : sequence of 3 floats
+        The target P in the world frame, mm.
+    position_mm : sequence of 3 floats
+        A centre whose two coordinates off the aim plane are kept (y, z for camera 1; x, z for
+        camera 2), mm.
+
+    Returns
+    -------
+    position_mm : list of 3 floats
+        The centre with its in-plane coordinate set to the target's (``x1 = P_x``, ``y2 = P_y``), mm.
+    psi_deg : float
+        ``psi1 = atan2(P_z - z1, P_y - y1)`` or ``psi2 = atan2(-(P_z - z2), P_x - x2)``, deg.
+    """
+    P, t = [float(v) for v in target_mm], [float(v) for v in position_mm]
+    if camera == "camera1":
+        t[0] = P[0]
+        psi = math.atan2(P[2] - t[2], P[1] - t[1])
+    elif camera == "camera2":
+        t[1] = P[1]
+        psi = math.atan2(-(P[2] - t[2]), P[0] - t[0])
+    else:
+        raise ValueError(f"camera must be camera1 or camera2, got {camera!r}")
+    return t, math.degrees(psi)
 
 
 # --- validation ------------------------------------------------------------------------------
@@ -284,6 +349,8 @@ def _parse_distribution(key: str, entry: Any, base: Config, base_table: Mapping[
         if not isinstance(param, Mapping) or set(param) != {"distance_mm", "rotation_deg"}:
             raise _fail(where, f"expected {{ distance_mm = [lo, hi], rotation_deg = [lo, hi] }}, got {param!r}")
         return Distribution(kind, {k: _pair(param[k], f"{where} {k}", nonnegative=True) for k in sorted(param)})
+    if kind == "aim":
+        return Distribution(kind, _parse_aim(key, param, where))
     if kind == "direction":
         if not (isinstance(param, int | float) and not isinstance(param, bool) and math.isfinite(param)
                 and param > 0):
@@ -311,6 +378,28 @@ def _parse_distribution(key: str, entry: Any, base: Config, base_table: Mapping[
     for end in ends:  # both ends must make a valid config
         _validate_value(base_table, key, end, where)
     return Distribution(kind, (lo, hi))
+
+
+def _parse_aim(key: str, param: Any, where: str) -> dict[str, Any]:
+    """The validated table of an ``aim`` distribution (see the module docstring)."""
+    if key not in {f"{c}.position_mm" for c in _CAMERA_SECTIONS}:
+        raise _fail(where, f"applies to camera1.position_mm or camera2.position_mm, not {key}")
+    allowed = (*_AIM_REQUIRED, *_AIM_OPTIONAL)
+    if not isinstance(param, Mapping):
+        raise _fail(where, f"expected {{ {' = ..., '.join(allowed)} = ... }}, got {param!r}")
+    if unknown := sorted(set(param) - set(allowed)):
+        raise _fail(where, f"unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
+    if missing := [k for k in _AIM_REQUIRED if k not in param]:
+        raise _fail(where, f"{missing[0]} is missing")
+    out: dict[str, Any] = {k: _pair(param[k], f"{where} {k}", nonnegative=True) for k in _AIM_REQUIRED}
+    out["misalignment_deg"] = (_pair(param["misalignment_deg"], f"{where} misalignment_deg", nonnegative=True)
+                               if "misalignment_deg" in param else None)
+    target = param.get("target_mm")
+    if target is not None and not (isinstance(target, list) and len(target) == 3 and all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in target)):
+        raise _fail(f"{where} target_mm", f"expected [x, y, z] (three finite numbers, mm), got {target!r}")
+    out["target_mm"] = None if target is None else tuple(float(v) for v in target)
+    return out
 
 
 def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_table: Mapping[str, Any] | None = None,
@@ -376,6 +465,14 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
         if key in seen:
             raise ConfigError(f"sweep spec: key {key!r} is given twice (in [fixed], [grid] or [random])")
         seen.add(key)
+    for key, d in random:
+        if d.kind == "aim":
+            camera = key.split(".")[0]
+            for name in ("psi_deg", "misalignment_deg"):
+                if f"{camera}.{name}" in seen:
+                    raise ConfigError(f"[random] {key!r} aim: sets {camera}.{name} itself; remove "
+                                      f"'{camera}.{name}' from [fixed], [grid] and [random] (give the misalignment "
+                                      f"as the aim's misalignment_deg)")
     return SweepSpec(name=name, table=copy.deepcopy(dict(table)), base_table=copy.deepcopy(dict(base_table)),
                      methods=tuple(sw["methods"]), levels=tuple(sw.get("levels", ["cartesian"])),
                      samples=sw["samples"], seed=sw.get("seed", 0), fixed=tuple(fixed), grid=tuple(grid),
@@ -463,7 +560,11 @@ def draw_values(spec: SweepSpec, draw: int) -> tuple[dict[str, Any], dict[str, f
     values: dict[str, Any] = dict(_cell_values(spec, cell))
     drivers: dict[str, float] = {}
     rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(sample,)))
+    aims = []
     for key, d in spec.random:
+        if d.kind == "aim":  # after the others: the goal it aims at may be drawn
+            aims.append((key, d))
+            continue
         # one child stream per key: adding a key to a spec leaves the other keys' draws unchanged
         sub = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(sample, _key_id(key))))
         values[key], driver = _draw(sub, d, _base_value(base, key), base)
@@ -471,6 +572,12 @@ def draw_values(spec: SweepSpec, draw: int) -> tuple[dict[str, Any], dict[str, f
             drivers[_driver(key, d)] = driver[0]
             if d.kind == "around_desired":
                 drivers[f"{key}.rotation_deg"] = driver[1]
+    for key, d in aims:
+        sub = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(sample, _key_id(key))))
+        goal = values.get("scenario.desired_pose", base.scenario.desired_pose)
+        placed, driver = _draw_aim(sub, key, d.param, _base_value(base, key), goal)
+        values.update(placed)
+        drivers.update(driver)
     if "sensing.seed" not in values and "sensing.seed" not in dict(spec.fixed):
         values["sensing.seed"] = int(rng.integers(0, 2**31 - 1))
     columns: dict[str, float] = {}
@@ -515,6 +622,34 @@ def _draw(rng: np.random.Generator, d: Distribution, base_value: Any,
     p_start = p * 1e3 + distance * _unit(rng)
     R_start = rotation_from_vector(np.radians(rotation) * _unit(rng)) @ R
     return [*p_start.tolist(), *np.degrees(matrix_to_euler_xyz(R_start)).tolist()], (distance, rotation)
+
+
+def _draw_aim(rng: np.random.Generator, key: str, param: Mapping[str, Any], base_position_mm: Sequence[float],
+              goal_pose: Sequence[float]) -> tuple[dict[str, Any], dict[str, float]]:
+    """One camera placed by aim: ``(key -> config value, row column -> drawn number)``.
+
+    The offset is a uniform direction in the two off-plane coordinates times U(offset_mm); then
+    :func:`aim_camera`; then ``E_aim E_mis`` (each exp(a [n]x), n uniform on the sphere) written as
+    the misalignment's xyz angles.
+    """
+    camera = key.split(".")[0]
+    free = (1, 2) if camera == "camera1" else (0, 2)
+    length = float(rng.uniform(*param["offset_mm"]))
+    phi = float(rng.uniform(0.0, 2.0 * math.pi))
+    position = [float(v) for v in base_position_mm]
+    position[free[0]] += length * math.cos(phi)
+    position[free[1]] += length * math.sin(phi)
+    target = param["target_mm"] if param["target_mm"] is not None else list(goal_pose[:3])
+    position, psi = aim_camera(camera, target, position)
+    error = float(rng.uniform(*param["error_deg"]))
+    R = rotation_from_vector(np.radians(error) * _unit(rng))
+    drivers = {f"{key}.offset_mm": length, f"{camera}.psi_deg": psi, f"{camera}.aim_error_deg": error}
+    if param["misalignment_deg"] is not None:
+        angle = float(rng.uniform(*param["misalignment_deg"]))
+        R = R @ rotation_from_vector(np.radians(angle) * _unit(rng))
+        drivers[f"{camera}.misalignment_deg.angle_deg"] = angle
+    return ({key: position, f"{camera}.psi_deg": psi,
+             f"{camera}.misalignment_deg": np.degrees(matrix_to_euler_xyz(R)).tolist()}, drivers)
 
 
 def _fixed_table(spec: SweepSpec) -> dict[str, Any]:

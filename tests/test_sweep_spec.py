@@ -198,3 +198,83 @@ def test_sweep_list_names_the_shipped_sweeps(capsys):
     for name in ("calibration", "basin", "sensing", "markers", "gains"):
         assert name in out
     assert "10000 runs" in out  # calibration: 4 methods x 2500 draws (the issue's 10^4)
+
+
+# --- camera placement by aim (issue 18) --------------------------------------------------------
+
+def _aim_spec(error=(0.0, 0.0), misalignment=None, target=None):
+    aim = {"offset_mm": [0.0, 300.0], "error_deg": list(error)}
+    if misalignment is not None:
+        aim["misalignment_deg"] = list(misalignment)
+    if target is not None:
+        aim["target_mm"] = list(target)
+    return {"sweep": {"base": "paper_exp.toml", "methods": ["dp"], "samples": 12, "seed": 3},
+            "random": {"camera1.position_mm": {"aim": aim}, "camera2.position_mm": {"aim": copy.deepcopy(aim)}}}
+
+
+def _axis_miss_deg(cfg, target_mm):
+    """Angle (deg) between each camera's optical axis and the ray from its centre to the target."""
+    out = []
+    for camera in cfg.rig().cameras:
+        ray = np.asarray(target_mm) * 1e-3 - camera.t_wc_m
+        cos = float(camera.R_wc[:, 2] @ ray / np.linalg.norm(ray))
+        out.append(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    return out
+
+
+def test_aim_puts_the_target_on_the_optical_axis_before_the_aim_error():
+    spec = parse_spec(_aim_spec())
+    goal = parse_config(spec.base_table).scenario.desired_pose[:3]
+    for draw in range(spec.n_draws):
+        cfg = run_config(spec, draw)
+        for camera in cfg.rig().cameras:  # the sine of the miss, computed without arccos's loss near 0
+            ray = np.asarray(goal) * 1e-3 - camera.t_wc_m
+            assert np.linalg.norm(np.cross(camera.R_wc[:, 2], ray / np.linalg.norm(ray))) < 1e-9
+            assert camera.R_wc[:, 2] @ ray > 0  # in front, not behind
+        # the bi-axial constraint: camera 1's x axis is world x, camera 2's is world -y
+        np.testing.assert_allclose(cfg.rig().camera1.R_wc[:, 0], [1, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(cfg.rig().camera2.R_wc[:, 0], [0, -1, 0], atol=1e-12)
+        base = parse_config(spec.base_table)
+        # the off-plane coordinates moved by the drawn offset, the in-plane one is the target's
+        _, columns = draw_values(spec, draw)
+        for i, (free, plane) in enumerate((((1, 2), 0), ((0, 2), 1))):
+            cam = (cfg.camera1, cfg.camera2)[i]
+            moved = np.subtract(cam.position_mm, (base.camera1, base.camera2)[i].position_mm)[list(free)]
+            assert np.linalg.norm(moved) == pytest.approx(columns[f"camera{i + 1}.position_mm.offset_mm"])
+            assert cam.position_mm[plane] == pytest.approx(goal[plane])
+
+
+def test_aim_error_and_misalignment_rotate_the_axis_by_at_most_their_angles():
+    spec = parse_spec(_aim_spec(error=(1.0, 3.0), misalignment=(0.0, 2.0), target=(300.0, -250.0, 380.0)))
+    assert {"camera1.aim_error_deg", "camera2.misalignment_deg.angle_deg"} <= set(spec.varied())
+    for draw in range(spec.n_draws):
+        values, columns = draw_values(spec, draw)
+        cfg = run_config(spec, draw)
+        for i, miss in enumerate(_axis_miss_deg(cfg, (300.0, -250.0, 380.0))):
+            error = columns[f"camera{i + 1}.aim_error_deg"]
+            angle = columns[f"camera{i + 1}.misalignment_deg.angle_deg"]
+            assert 1.0 <= error <= 3.0 and 0.0 <= angle <= 2.0
+            assert miss <= error + angle + 1e-9
+            R = euler_xyz_to_matrix(np.radians(values[f"camera{i + 1}.misalignment_deg"]))
+            assert np.degrees(rotation_error_rad(R, np.eye(3))) <= error + angle + 1e-9
+
+
+def test_aim_refuses_what_it_cannot_do():
+    with pytest.raises(ConfigError, match=r"aim: applies to camera1.position_mm or camera2.position_mm"):
+        parse_spec({**_aim_spec(), "random": {"markers.p2_offset_mm": {"aim": {"offset_mm": [0, 1],
+                                                                                "error_deg": [0, 1]}}}})
+    table = _aim_spec()
+    table["random"]["camera1.psi_deg"] = {"uniform": [-30.0, -10.0]}
+    with pytest.raises(ConfigError, match=r"sets camera1.psi_deg itself"):
+        parse_spec(table)
+    table = _aim_spec()
+    table["random"]["camera2.position_mm"]["aim"].pop("error_deg")
+    with pytest.raises(ConfigError, match=r"'camera2.position_mm' aim: error_deg is missing"):
+        parse_spec(table)
+
+
+def test_shipped_calibration_sweep_aims_its_cameras():
+    spec = load_spec("calibration")
+    kinds = dict(spec.random)
+    assert kinds["camera1.position_mm"].kind == kinds["camera2.position_mm"].kind == "aim"
+    assert kinds["camera1.position_mm"].param["error_deg"] == (0.0, 3.0)
