@@ -468,10 +468,10 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
     for key, d in random:
         if d.kind == "aim":
             camera = key.split(".")[0]
-            for name in ("psi_deg", "misalignment_deg"):
-                if f"{camera}.{name}" in seen:
-                    raise ConfigError(f"[random] {key!r} aim: sets {camera}.{name} itself; remove "
-                                      f"'{camera}.{name}' from [fixed], [grid] and [random] (give the misalignment "
+            for covered in ("psi_deg", "misalignment_deg"):
+                if f"{camera}.{covered}" in seen:
+                    raise ConfigError(f"[random] {key!r} aim: sets {camera}.{covered} itself; remove "
+                                      f"'{camera}.{covered}' from [fixed], [grid] and [random] (give the misalignment "
                                       f"as the aim's misalignment_deg)")
     return SweepSpec(name=name, table=copy.deepcopy(dict(table)), base_table=copy.deepcopy(dict(base_table)),
                      methods=tuple(sw["methods"]), levels=tuple(sw.get("levels", ["cartesian"])),

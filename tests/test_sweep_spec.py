@@ -278,3 +278,7 @@ def test_shipped_calibration_sweep_aims_its_cameras():
     kinds = dict(spec.random)
     assert kinds["camera1.position_mm"].kind == kinds["camera2.position_mm"].kind == "aim"
     assert kinds["camera1.position_mm"].param["error_deg"] == (0.0, 3.0)
+
+
+def test_a_spec_keeps_its_name_with_an_aim():
+    assert load_spec("calibration").name == "calibration"
