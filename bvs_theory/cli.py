@@ -513,6 +513,52 @@ def _print_certificate(c: dict[str, Any], cfg: Any, pose: Sequence[float] | None
         print(f"  start       : {where}: not certified (ratio {ratio_text}: {c['start_reason']})")
 
 
+# --- bvs design ------------------------------------------------------------------------------
+
+def _add_design(p: argparse.ArgumentParser) -> None:
+    p.add_argument("spec", help="design spec TOML (or a shipped design's name: experiment, simulation)")
+    p.add_argument("--out", required=True, metavar="DIR", help="output directory (design.toml, report.md/.json, "
+                                                               "figures, validate/)")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=workers_count, metavar="N",
+                       help="evaluate candidates on a local Dask cluster of N processes (default / 0: in process)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://host:8786")
+    p.add_argument("--budget", type=positive_int, metavar="N", help="objective evaluations (default: [design] budget)")
+    p.add_argument("--validate", action="store_true",
+                   help="also run the two validation sweeps (base rig, designed rig) and write the paired outcomes")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _run_design(args: argparse.Namespace) -> int:
+    from .design import run_design
+    from .design_spec import load_design
+
+    spec = load_design(args.spec)  # validated before any work
+    output_dir(args.out)
+    result = run_design(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=not args.quiet,
+                        validate=args.validate, budget=args.budget)
+    r = result.report
+    before = r["before"]["certified_share"]
+    if r["interrupted"]:
+        print(f"bvs design: interrupted after {r['evaluations']} evaluations; the best design so far is kept",
+              file=sys.stderr)
+    if not result.feasible:
+        reason = r["after"]["reason"] if r["after"] else "no candidate evaluated"
+        print(f"design {spec.name}: no feasible design in {r['evaluations']} evaluations (the best: {reason}); "
+              f"report: {Path(args.out) / 'report.md'}", file=sys.stderr)
+        return 1
+    after = r["after"]
+    print(f"design {spec.name}: certified share {before:.1%} -> {after['certified_share']:.1%} of {r['starts']} "
+          f"starts (q {after['contraction']:.4f}, level {after['level']:.4g}); {r['evaluations']} evaluations in "
+          f"{r['wall_s']:.1f} s")
+    print(f"  design: {Path(args.out) / 'design.toml'}, report: {Path(args.out) / 'report.md'}")
+    if "validation" in r:
+        v = r["validation"]
+        print("  validation (DP success on the same draws): " + ", ".join(
+            f"{name} {v[name]['success']}/{v[name]['n']}" for name in ("base_rig", "designed_rig")))
+    return 130 if r["interrupted"] else 0
+
+
 Command = tuple[str, str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]
 
 
@@ -531,6 +577,8 @@ def _commands() -> list[Command]:
          _run_sweep),
         ("certify", "the region where the Cartesian-level DP law provably converges (THEORY §11)", _add_certify,
          _run_certify),
+        ("design", "place the cameras, p2 and the gains so that DP is certified over a task's starts", _add_design,
+         _run_design),
     ]
 
 

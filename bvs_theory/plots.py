@@ -48,6 +48,8 @@ __all__ = [
     "plot_sweep_success",
     "plot_sweep_heatmap",
     "plot_sweep_paired",
+    "plot_design_rigs",
+    "plot_design_history",
 ]
 
 #: Legend label of each method (DP is the paper's method; KP-Kalman is the paper's "KP").
@@ -508,4 +510,80 @@ def plot_sweep_paired(data: Any) -> Figure:
     ax.set_xlabel("share of paired draws")
     ax.legend(loc="lower right", fontsize="small", ncols=4)
     ax.set_title("paired outcomes on the same draw")
+    return fig
+
+
+def plot_design_rigs(rigs: Mapping[str, Rig], goal_mm: Sequence[float], starts_mm: np.ndarray,
+                     certified: Mapping[str, np.ndarray] | None = None, ax: Any = None) -> Figure:
+    """The rigs of a design (issue 18): each camera's centre and optical axis, the goal and the starts.
+
+    Parameters
+    ----------
+    rigs : mapping name -> Rig
+        E.g. ``{"base rig": ..., "designed rig": ...}``; drawn in that order.
+    goal_mm : sequence of 3 floats
+        p1 at the goal, mm.
+    starts_mm : ndarray, shape (N, 3)
+        The task's start positions of p1, mm.
+    certified : mapping name -> ndarray of bool (N,), optional
+        Per rig, which starts it certifies: the last rig's mark the starts (filled: certified).
+    ax : 3-D Axes, optional
+
+    Returns
+    -------
+    Figure
+        Lines carry gids ``"<rig>/<camera>"`` (the axis from the centre to the goal's depth).
+    """
+    if ax is None:
+        fig = Figure(figsize=(7.0, 6.0))
+        ax = fig.add_subplot(projection="3d")
+    else:
+        fig = ax.figure
+    goal = np.asarray(goal_mm, float)
+    colours = ("tab:gray", "tab:red", "tab:blue", "tab:green")
+    for (name, rig), colour in zip(rigs.items(), colours, strict=False):
+        for cam in rig.cameras:
+            t = cam.t_wc_m * 1e3
+            depth = float(np.linalg.norm(goal - t))
+            end = t + cam.R_wc[:, 2] * depth
+            ax.plot(*np.stack([t, end]).T, color=colour, gid=f"{name}/{cam.name}",
+                    label=f"{name}: optical axes" if cam.name == "camera1" else None)
+            ax.scatter(*t, color=colour, marker="s", s=30)
+            ax.text(*t, f" {cam.name[-1]}", color=colour, fontsize=8)
+    starts = np.asarray(starts_mm, float).reshape(-1, 3)
+    marks = None
+    if certified:
+        last = list(certified)[-1]
+        marks = np.asarray(certified[last], bool)
+    if marks is None:
+        ax.scatter(*starts.T, s=8, color="k", label="task starts")
+    else:
+        ax.scatter(*starts[marks].T, s=8, color="k", label=f"starts certified by the {last} ({marks.mean():.0%})")
+        ax.scatter(*starts[~marks].T, s=8, facecolors="none", edgecolors="k", label="starts not certified")
+    ax.scatter(*goal, s=60, color="gold", edgecolors="k", marker="*", label="goal (p1)")
+    ax.set_xlabel("X (mm)")
+    ax.set_ylabel("Y (mm)")
+    ax.set_zlabel("Z (mm)")
+    ax.set_title("Bi-axial rigs: camera 1 about world x, camera 2 about world y")
+    ax.legend(fontsize=7, loc="upper left")
+    return fig
+
+
+def plot_design_history(history: Sequence[Mapping[str, Any]], ax: Axes | None = None) -> Figure:
+    """The certified share as the optimiser found it: the best so far and each generation's best.
+
+    ``history`` rows have ``evaluations``, ``best_certified_share`` and ``generation_best_share``
+    (:func:`bvs_theory.design.optimise`); lines carry those names as gids.
+    """
+    fig, (ax,) = _panels(None if ax is None else [ax], 1, (6.0, 3.5))
+    x = np.array([h["evaluations"] for h in history], float)
+    for key, style in (("best_certified_share", "-"), ("generation_best_share", ":")):
+        y = 100.0 * np.array([h[key] for h in history], float)
+        _line(ax, x, y, key, linestyle=style, marker="o", markersize=3,
+              label="best so far" if key.startswith("best") else "best of the generation")
+    ax.set_xlabel("objective evaluations")
+    ax.set_ylabel("certified share of the starts (%)")
+    ax.set_ylim(0, 100)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
     return fig
