@@ -228,16 +228,17 @@ def _integer(table: Mapping[str, Any], key: str, section: str, least: int, defau
     return v
 
 
-def _section(table: Mapping[str, Any], name: str, keys: Mapping[str, str], required: bool = False) -> Mapping[str, Any]:
+def _section(table: Mapping[str, Any], name: str, keys: Mapping[str, str], required: bool = False,
+             prefix: str = "") -> Mapping[str, Any]:
     if name not in table:
         if required:
             raise ConfigError(f"design spec: section [{name}] is missing ({', '.join(keys)})")
         return {}
     body = table[name]
     if not isinstance(body, Mapping):
-        raise ConfigError(f"design spec: [{name}] must be a table, got {body!r}")
+        raise ConfigError(f"design spec: [{prefix}{name}] must be a table, got {body!r}")
     if unknown := sorted(set(body) - set(keys)):
-        raise ConfigError(f"[{name}] unknown key {unknown[0]!r}; allowed: {', '.join(keys)}")
+        raise ConfigError(f"[{prefix}{name}] unknown key {unknown[0]!r}; allowed: {', '.join(keys)}")
     return body
 
 
@@ -365,11 +366,11 @@ def parse_design(table: Mapping[str, Any], *, spec_dir: Path | None = None, name
     parameters: list[Parameter] = []
     tilt_mode = {}
     for cam in _CAMERAS:
-        body = _section(vary, cam, KEYS["vary.cameraN"])
+        body = _section(vary, cam, KEYS["vary.cameraN"], prefix="vary.")
         found, tilt_mode[cam] = _camera_parameters(cam, body, base, goal_mm)
         parameters += found
-    parameters += _marker_parameters(_section(vary, "markers", KEYS["vary.markers"]), base)
-    g = _section(vary, "controller", KEYS["vary.controller"])
+    parameters += _marker_parameters(_section(vary, "markers", KEYS["vary.markers"], prefix="vary."), base)
+    g = _section(vary, "controller", KEYS["vary.controller"], prefix="vary.")
     if "gain_per_s" in g:
         for i, (lo, hi) in enumerate(_ranges(g["gain_per_s"], 5, "[vary.controller] gain_per_s", positive=True)):
             parameters.append(Parameter(f"controller.gain_per_s[{i}]", lo, hi, base.controller.gain_per_s[i]))
