@@ -529,11 +529,14 @@ def _write_validation_specs(spec: DesignSpec, out: Path) -> None:
         _write_atomic(out / "validate" / f"{name}.toml", to_toml(_validation_table(spec, base), header))
 
 
-def validate_design(spec: DesignSpec, out: Path, *, client: Any = None, progress: bool = True) -> dict[str, Any]:
+def validate_design(spec: DesignSpec, out: Path, *, client: Any = None, progress: bool = True,
+                    samples: int | None = None) -> dict[str, Any]:
     """Run both validation sweeps and write ``validate/paired.csv`` (one row per draw).
 
     A draw the rig cannot see (``invalid_setup``) counts as a failure of that rig. Returns the
     success counts, 95 % Wilson intervals, certified shares and status counts of both rigs.
+    ``samples`` runs only the first draws (a reduced run, into ``validate/NAME_SAMPLES/`` and
+    ``paired_SAMPLES.csv``).
     """
     import pandas as pd
 
@@ -544,8 +547,10 @@ def validate_design(spec: DesignSpec, out: Path, *, client: Any = None, progress
     rows = {}
     for name in ("base_rig", "designed_rig"):
         sweep = load_spec(out / "validate" / f"{name}.toml")
-        report = run_sweep(sweep, out / "validate" / name, workers=0 if client is None else None, client=client,
-                           progress=progress)
+        if samples is not None:
+            sweep = sweep.with_changes(samples=samples)
+        where = out / "validate" / (name if samples is None else f"{name}_{samples}")
+        report = run_sweep(sweep, where, workers=0 if client is None else None, client=client, progress=progress)
         table = report.table.sort_values("draw").set_index("draw")
         cfg = parse_config(sweep.base_table, source=name)
         starts = np.array([table.loc[d, [f"scenario.initial_pose[{i}]" for i in range(6)]].to_numpy(float)
@@ -556,9 +561,10 @@ def validate_design(spec: DesignSpec, out: Path, *, client: Any = None, progress
                                    f"certified_{name}": certified}, index=table.index)
     paired = rows["base_rig"].join(rows["designed_rig"])
     paired.insert(0, "held_out", paired.index >= spec.starts)
-    tmp = out / "validate" / f".paired.{uuid.uuid4().hex[:8]}.csv"
+    stem = "paired" if samples is None else f"paired_{samples}"
+    tmp = out / "validate" / f".{stem}.{uuid.uuid4().hex[:8]}.csv"
     paired.to_csv(tmp, index_label="draw")
-    os.replace(tmp, out / "validate" / "paired.csv")
+    os.replace(tmp, out / "validate" / f"{stem}.csv")
     summary = {"draws": len(paired)}
     for name in ("base_rig", "designed_rig"):
         k, n = int(paired[f"success_{name}"].sum()), len(paired)
