@@ -27,6 +27,8 @@ table as Markdown and CSV:
 ``claims.md`` / ``claims.json``      the claims ledger: every claim, verdict, evidence
 ``convergence_maps.md``              success rates of the shipped sweeps (reduced; with
                                      ``--sweeps`` full size in ``sweeps/<name>/``)
+``designs/<name>/``                  with ``--sweeps``: each shipped rig design (``bvs design``) and
+                                     its paired validation sweeps
 ===================================  ===================================================
 
 Run alone: ``python -m bvs_theory.experiments.reproduce --out results/ [--quick]``.
@@ -47,6 +49,8 @@ from typing import Any
 from tqdm import tqdm
 
 from ..claims import Claim
+from ..design import run_design
+from ..design_spec import load_design, shipped_designs
 from ..proofs import run_all
 from . import (
     arms,
@@ -187,6 +191,11 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
     sweep_dirs = convergence_maps.run_shipped(out_dir, full=sweeps, quick=quick, workers=workers,
                                               progress=progress and sweeps)
     figures.append(out_dir / "convergence_maps.md")
+    if sweeps:  # the shipped rig designs and their paired validation sweeps (minutes each)
+        for name, path in shipped_designs().items():
+            run_design(load_design(path), out_dir / "designs" / name, workers=workers, progress=progress,
+                       validate=True)
+            figures.append(out_dir / "designs" / name / "report.md")
     figures += run_all.write_report(run_all.run_proofs(progress=progress), out_dir / "proofs")
     claims = tuple(ledger.ledger(ledger.load_evidence(out_dir)))
     figures += ledger.write(claims, out_dir)
