@@ -65,7 +65,7 @@ from numpy.typing import NDArray
 from .certificate import MARGIN_PX
 from .config import ConfigError, parse_config, read_toml
 from .experiments import CONFIGS, DESIGNS
-from .sweep_spec import SweepSpec, aim_camera, draw_values, parse_spec
+from .sweep_spec import SweepSpec, aim_camera, draw_values, parse_range, parse_spec
 
 __all__ = ["SHIPPED_DESIGNS", "KEYS", "Parameter", "Constraints", "Robust", "DesignSpec", "parse_design",
            "load_design", "shipped_designs", "candidate_table", "base_parameters", "task_sweep"]
@@ -197,24 +197,10 @@ def _number(value: Any) -> bool:
     return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
 
 
-def _range(value: Any, where: str, *, positive: bool = False, within: tuple[float, float] | None = None
-           ) -> tuple[float, float]:
-    if not (isinstance(value, list) and len(value) == 2 and all(_number(v) for v in value)):
-        raise _fail(where, f"expected [lo, hi] (two finite numbers), got {value!r}")
-    lo, hi = float(value[0]), float(value[1])
-    if lo > hi:
-        raise _fail(where, f"lo > hi in {value!r}")
-    if positive and lo <= 0:
-        raise _fail(where, f"values must be > 0, got {value!r}")
-    if within is not None and not (within[0] <= lo and hi <= within[1]):
-        raise _fail(where, f"values must lie in [{within[0]:g}, {within[1]:g}], got {value!r}")
-    return lo, hi
-
-
 def _ranges(value: Any, n: int, where: str, *, positive: bool = False) -> list[tuple[float, float]]:
     if not (isinstance(value, list) and len(value) == n):
         raise _fail(where, f"expected {n} ranges [[lo, hi], ...], got {value!r}")
-    return [_range(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value)]
+    return [parse_range(v, f"{where}[{i}]", positive=positive) for i, v in enumerate(value)]
 
 
 def _integer(table: Mapping[str, Any], key: str, section: str, least: int, default: int | None = None) -> int:
@@ -292,18 +278,18 @@ def _camera_parameters(name: str, body: Mapping[str, Any], base: Any, goal_mm: N
     if "psi_deg" in body and "psi_from_aim_deg" in body:
         raise ConfigError(f"{where} give psi_deg or psi_from_aim_deg, not both")
     if "psi_from_aim_deg" in body:
-        lo, hi = _range(body["psi_from_aim_deg"], f"{where} psi_from_aim_deg", within=(-90.0, 90.0))
+        lo, hi = parse_range(body["psi_from_aim_deg"], f"{where} psi_from_aim_deg", within=(-90.0, 90.0))
         aim = aim_camera(name, goal_mm, cam.position_mm)[1]
         out.append(Parameter(f"{name}.psi_from_aim_deg", lo, hi, _wrap(cam.psi_deg - aim)))
         mode = "aim"
     else:
-        lo, hi = _range(body["psi_deg"], f"{where} psi_deg") if "psi_deg" in body else (cam.psi_deg,) * 2
+        lo, hi = parse_range(body["psi_deg"], f"{where} psi_deg") if "psi_deg" in body else (cam.psi_deg,) * 2
         out.append(Parameter(f"{name}.psi_deg", lo, hi, cam.psi_deg))
         mode = "psi" if "psi_deg" in body else "base"
     if "focal_mm" in body:
         if cam.focal_mm is None:
             raise ConfigError(f"{where} focal_mm: the base camera gives intrinsics_px, not sensor_mm + focal_mm")
-        lo, hi = _range(body["focal_mm"], f"{where} focal_mm", positive=True)
+        lo, hi = parse_range(body["focal_mm"], f"{where} focal_mm", positive=True)
         out.append(Parameter(f"{name}.focal_mm", lo, hi, cam.focal_mm))
     return out, mode
 
@@ -322,7 +308,7 @@ def _marker_parameters(body: Mapping[str, Any], base: Any) -> list[Parameter]:
     limits = {"p2_length_mm": None, "p2_polar_deg": (0.0, 180.0), "p2_azimuth_deg": (-360.0, 360.0)}
     out = []
     for key, value in values.items():
-        lo, hi = (_range(body[key], f"[vary.markers] {key}", positive=key == "p2_length_mm", within=limits[key])
+        lo, hi = (parse_range(body[key], f"[vary.markers] {key}", positive=key == "p2_length_mm", within=limits[key])
                   if key in body else (value, value))
         out.append(Parameter(f"markers.{key}", lo, hi, value))
     return out

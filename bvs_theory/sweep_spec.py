@@ -96,7 +96,7 @@ from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rot
 
 __all__ = ["DISTRIBUTIONS", "SHIPPED_CONFIGS", "SHIPPED_SWEEPS", "Distribution", "RunKey", "SweepSpec",
            "load_spec", "parse_spec", "run_key", "draw_values", "run_table", "run_config", "shipped_sweeps",
-           "to_toml", "aim_camera"]
+           "to_toml", "aim_camera", "parse_range"]
 
 #: Where the shipped configurations and sweeps live (package data of bvs_theory.experiments).
 SHIPPED_CONFIGS, SHIPPED_SWEEPS = CONFIGS, SWEEPS
@@ -310,7 +310,10 @@ def _validate_value(base_table: Mapping[str, Any], key: str, value: Any, where: 
         raise _fail(where, f"{key} = {value!r} gives an invalid config: {exc}") from None
 
 
-def _pair(value: Any, where: str, *, nonnegative: bool = False, positive: bool = False) -> tuple[float, float]:
+def parse_range(value: Any, where: str, *, nonnegative: bool = False, positive: bool = False,
+                within: tuple[float, float] | None = None) -> tuple[float, float]:
+    """A spec's ``[lo, hi]``: two finite numbers, lo <= hi, optionally > 0, >= 0 or inside ``within``;
+    a :class:`~bvs_theory.config.ConfigError` naming ``where`` otherwise (sweep and design specs)."""
     ok = (isinstance(value, list) and len(value) == 2
           and all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in value))
     if not ok:
@@ -322,6 +325,8 @@ def _pair(value: Any, where: str, *, nonnegative: bool = False, positive: bool =
         raise _fail(where, f"values must be > 0, got {value!r}")
     if nonnegative and lo < 0:
         raise _fail(where, f"values must be >= 0, got {value!r}")
+    if within is not None and not (within[0] <= lo and hi <= within[1]):
+        raise _fail(where, f"values must lie in [{within[0]:g}, {within[1]:g}], got {value!r}")
     return lo, hi
 
 
@@ -348,7 +353,7 @@ def _parse_distribution(key: str, entry: Any, base: Config, base_table: Mapping[
             raise _fail(where, "applies to scenario.initial_pose only")
         if not isinstance(param, Mapping) or set(param) != {"distance_mm", "rotation_deg"}:
             raise _fail(where, f"expected {{ distance_mm = [lo, hi], rotation_deg = [lo, hi] }}, got {param!r}")
-        return Distribution(kind, {k: _pair(param[k], f"{where} {k}", nonnegative=True) for k in sorted(param)})
+        return Distribution(kind, {k: parse_range(param[k], f"{where} {k}", nonnegative=True) for k in sorted(param)})
     if kind == "aim":
         return Distribution(kind, _parse_aim(key, param, where))
     if kind == "direction":
@@ -361,12 +366,12 @@ def _parse_distribution(key: str, entry: Any, base: Config, base_table: Mapping[
     if kind == "misalignment":
         if name != "misalignment_deg":
             raise _fail(where, f"applies to camera1/camera2.misalignment_deg, not {key}")
-        return Distribution(kind, _pair(param, where, nonnegative=True))
+        return Distribution(kind, parse_range(param, where, nonnegative=True))
     if kind == "offset_mm":
         if not (is_vector and len(value) == 3 and name.endswith("_mm")):
             raise _fail(where, f"applies to 3-vectors in mm (e.g. camera1.position_mm), not {key}")
-        return Distribution(kind, _pair(param, where, nonnegative=True))
-    lo, hi = _pair(param, where, positive=kind == "scale")
+        return Distribution(kind, parse_range(param, where, nonnegative=True))
+    lo, hi = parse_range(param, where, positive=kind == "scale")
     if value is None or isinstance(value, bool | str) or (is_vector and not all(isinstance(v, float) for v in value)):
         raise _fail(where, f"applies to float keys; {key} is {value!r} in the base config")
     if kind == "uniform" and (is_vector or not isinstance(value, float)):
@@ -391,8 +396,8 @@ def _parse_aim(key: str, param: Any, where: str) -> dict[str, Any]:
         raise _fail(where, f"unknown key {unknown[0]!r}; allowed: {', '.join(allowed)}")
     if missing := [k for k in _AIM_REQUIRED if k not in param]:
         raise _fail(where, f"{missing[0]} is missing")
-    out: dict[str, Any] = {k: _pair(param[k], f"{where} {k}", nonnegative=True) for k in _AIM_REQUIRED}
-    out["misalignment_deg"] = (_pair(param["misalignment_deg"], f"{where} misalignment_deg", nonnegative=True)
+    out: dict[str, Any] = {k: parse_range(param[k], f"{where} {k}", nonnegative=True) for k in _AIM_REQUIRED}
+    out["misalignment_deg"] = (parse_range(param["misalignment_deg"], f"{where} misalignment_deg", nonnegative=True)
                                if "misalignment_deg" in param else None)
     target = param.get("target_mm")
     if target is not None and not (isinstance(target, list) and len(target) == 3 and all(
