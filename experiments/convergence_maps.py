@@ -25,7 +25,7 @@ from .runs import QUICK_DURATION_S
 __all__ = ["REDUCED", "EXTRA_MAPS", "reduced", "run_shipped", "markdown", "main"]
 
 #: Draws per grid cell of each reduced sweep (plain ``bvs reproduce``; under ~3 s each).
-REDUCED = {"calibration": 30, "basin": 6, "sensing": 1, "markers": 3, "gains": 3, "certified": 6}
+REDUCED = {"calibration": 6, "basin": 6, "sensing": 1, "markers": 3, "gains": 3, "certified": 3}
 #: Row columns mapped beside a sweep's varied values.
 EXTRA_MAPS = {"markers": ["pairing_min_dominance_goal"]}
 
