@@ -423,16 +423,14 @@ def _run_cartesian(config: Config, robot: Robot, sensor: Sensor, q0: NDArray, pr
         dq = pin.difference(robot.model, q, q_next) / T
         q = q_next
         R_reported = R_next if line is not None else robot.tool_pose(q)[1]
-    if hasattr(law, "pairs"):  # an estimating law: what it was fed, against the truth (metadata)
-        gate = getattr(law, "gate", None)
-        diagnostics = estimator_diagnostics(law.pairs, None if gate is None else gate.var, sensor.rig,
-                                            sensor.p2_offset_m)
     series = {"t": np.array(rec["t"]), "q": np.array(rec["q"]), "dq": np.array(rec["dq"]),
               "tau": np.full((len(rec["t"]), robot.nv), np.nan), "s_meas": np.array(rec["s_meas"]),
               "dx": np.array(rec["dx"]), "us": np.array(rec["us"]), "J": np.array(rec["J"]).reshape(-1, 5, 5),
               "seen_s": tracker.seen_s}
-    if hasattr(law, "pairs"):
-        series["estimator"] = diagnostics
+    if hasattr(law, "pairs"):  # an estimating law: what it was fed, against the truth (metadata)
+        gate = getattr(law, "gate", None)
+        series["estimator"] = estimator_diagnostics(law.pairs, None if gate is None else gate.var, sensor.rig,
+                                                    sensor.p2_offset_m)
     return series, status, message
 
 
