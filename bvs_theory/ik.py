@@ -8,7 +8,7 @@ of returning a wrong configuration. Units SI; frames as in :mod:`bvs_theory.robo
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pinocchio as pin
@@ -113,6 +113,29 @@ def _equivalents(robot: Robot, q: Array) -> list[Array]:
     return [q, flipped]
 
 
+class _Starts:
+    """The starts of :func:`_solve` in order: ``fixed`` ones, then ``n_random`` seeded random configurations
+    (:meth:`Robot.random_configuration`'s draws, in the same order), drawn only when an iteration reaches
+    them: most poses are solved from the first start."""
+
+    def __init__(self, fixed: list[Array], n_random: int, robot: Robot, rng: np.random.Generator) -> None:
+        self.items, self.total, self.robot, self.rng = list(fixed), len(fixed) + n_random, robot, rng
+        self.range = robot.angle_range()
+
+    @property
+    def first(self) -> Array:
+        return next(iter(self))
+
+    def __len__(self) -> int:
+        return self.total
+
+    def __iter__(self) -> Iterator[Array]:
+        for i in range(self.total):
+            if i == len(self.items):
+                self.items.append(self.robot.configuration(self.rng.uniform(*self.range)))
+            yield self.items[i]
+
+
 def _solve(robot: Robot, residual: Residual, q0: ArrayLike | None, restarts: int, seed: int,
            max_iter: int, tol_m: float, tol_rad: float) -> Array:
     rng = np.random.default_rng(seed)
@@ -120,9 +143,8 @@ def _solve(robot: Robot, residual: Residual, q0: ArrayLike | None, restarts: int
     for q in ([] if q0 is None else [_f(q0)]) + list(robot.named_poses.values()):
         if not any(np.array_equal(q, s) for s in starts):
             starts.append(q)
-    starts += [robot.random_configuration(rng) for _ in range(max(0, restarts - len(starts)))]
-    starts = starts[:max(restarts, 1)]
-    total, best, outside = 0, (np.inf, np.inf, starts[0]), None
+    starts = _Starts(starts[:max(restarts, 1)], max(0, restarts - len(starts)), robot, rng)
+    total, best, outside = 0, (np.inf, np.inf, starts.first), None
     for clamp in (False, True):
         if clamp and outside is None:  # no start reached the pose even ignoring the limits
             break

@@ -21,6 +21,7 @@ not move the tool.
 
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +31,11 @@ from numpy.typing import NDArray
 from .geometry import cross3, skew
 from .robot import Robot
 
-__all__ = ["BatchKinematics", "ToolKinematics", "kinetic_energy", "tool_kinematics"]
+__all__ = ["ArmKinematics", "BatchKinematics", "ToolKinematics", "kinematics_of", "kinetic_energy", "tool_kinematics"]
+
+#: Joints whose configuration is a plain vector (``pin.integrate`` is ``q + v``, ``pin.difference`` ``q1 - q0``).
+_EUCLIDEAN_JOINTS = ("JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+                     "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned")
 
 Array = NDArray[np.float64]
 #: Configurations per block of :class:`BatchKinematics` (its temporaries stay in cache: 256 is
@@ -167,17 +172,54 @@ class BatchKinematics:
         return ToolKinematics(np.ascontiguousarray(p), np.ascontiguousarray(R), J)
 
 
+class ArmKinematics:
+    """Tool kinematics of M configurations (M, nq): Pinocchio one configuration at a time for a few
+    (about 5 us each, against tens of NumPy calls for :class:`BatchKinematics`), the batched NumPy
+    kinematics for more (about 1.3 us each at 256), and Pinocchio always for an arm it does not support.
+    The two agree to round-off (tests/test_robot.py). One per arm: :func:`kinematics_of`."""
+
+    #: Up to this many configurations, Pinocchio's serial calls are the faster.
+    SMALL = 8
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+        try:
+            self.batch: BatchKinematics | None = BatchKinematics(robot)
+        except ValueError:
+            self.batch = None
+        model = robot.model
+        #: The configuration is a plain vector: ``pin.integrate`` is ``q + v``, ``pin.difference`` ``q1 - q0``.
+        self.euclidean = model.nq == model.nv and all(jm.shortname() in _EUCLIDEAN_JOINTS for jm in model.joints[1:])
+
+    def __call__(self, q: Array) -> ToolKinematics:
+        q = np.atleast_2d(np.asarray(q, dtype=float))
+        if self.batch is not None and q.shape[0] > self.SMALL:
+            return self.batch(q)
+        robot = self.robot
+        model, data, fid, lwa = robot.model, robot.data, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
+        m = q.shape[0]
+        p, R, J = np.empty((m, 3)), np.empty((m, 3, 3)), np.empty((m, 6, robot.nv))
+        for i in range(m):
+            J[i] = pin.computeFrameJacobian(model, data, q[i], fid, lwa)  # forward kinematics included
+            placement = pin.updateFramePlacement(model, data, fid)
+            p[i], R[i] = placement.translation, placement.rotation
+        return ToolKinematics(p, R, J)
+
+
+_KINEMATICS: weakref.WeakKeyDictionary[Robot, ArmKinematics] = weakref.WeakKeyDictionary()
+
+
+def kinematics_of(robot: Robot) -> ArmKinematics:
+    """The tool kinematics of ``robot``'s configurations (M, nq) -> :class:`ToolKinematics` (one per arm, cached)."""
+    kin = _KINEMATICS.get(robot)
+    if kin is None:
+        kin = _KINEMATICS[robot] = ArmKinematics(robot)
+    return kin
+
+
 def tool_kinematics(robot: Robot, q: Array) -> ToolKinematics:
-    """:class:`BatchKinematics` of ``q`` (N, nq), or Pinocchio one configuration at a time for an
-    arm with joints it does not support (slower, same numbers)."""
-    try:
-        return BatchKinematics(robot)(q)
-    except ValueError:
-        q = np.asarray(q, dtype=float).reshape(-1, robot.nq)
-        poses = [robot.tool_pose(qk) for qk in q]
-        return ToolKinematics(np.array([p for p, _ in poses]).reshape(-1, 3),
-                              np.array([R for _, R in poses]).reshape(-1, 3, 3),
-                              np.array([robot.tool_jacobian(qk) for qk in q]).reshape(-1, 6, robot.nv))
+    """Tool pose and Jacobian of configurations ``q`` (N, nq) (:func:`kinematics_of` the arm)."""
+    return kinematics_of(robot)(np.asarray(q, dtype=float).reshape(-1, robot.nq))
 
 
 def kinetic_energy(robot: Robot, q: Array, dq: Array) -> Array:

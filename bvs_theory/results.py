@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -19,15 +20,27 @@ from numpy.typing import NDArray
 from . import __version__
 from .geometry import direction_error_rad, pose_mm_deg_to_position_rotation, rotation_error_rad
 
-__all__ = ["STATUSES", "PAPER_BOUNDS", "SimResult", "to_jsonable"]
+__all__ = ["STATUSES", "PAPER_BOUNDS", "SimResult", "Status", "to_jsonable"]
 
 #: The paper's headline accuracy bounds (THEORY §8, §10): each controlled image error |e| <= 1 px or
 #: 1 deg, position error < 1 mm per axis, line-direction error < 1 deg (the table's verdict and a
 #: sweep's ``success`` both judge by these).
 PAPER_BOUNDS = {"image_px": 1.0, "image_deg": 1.0, "position_mm": 1.0, "line_direction_deg": 1.0}
 
+
+class Status(StrEnum):
+    """How a run ended: one typed set (plain strings in CSV and JSON)."""
+
+    CONVERGED = "converged"  #: every error under tolerance for the hold time
+    FEATURE_LOST = "feature_lost"  #: a marker left an image or the line degenerated
+    IK_FAILED = "ik_failed"  #: the start, or a Cartesian command, could not be solved by the arm
+    JOINT_LIMIT = "joint_limit"  #: a command or the dynamics left the joint limits
+    DIVERGED = "diverged"  #: the dynamics blew up (non-finite or runaway state)
+    TIMEOUT = "timeout"  #: not converged within the scenario's duration
+
+
 #: Every status a run can end with.
-STATUSES = ("converged", "feature_lost", "ik_failed", "joint_limit", "diverged", "timeout")
+STATUSES = tuple(str(s) for s in Status)
 
 _ARRAYS = ("t_s", "q", "dq", "tau_Nm", "pose_mm_deg", "s_true", "s_measured", "e", "e_measured", "dx_cmd",
            "V", "vdot_measured", "vdot_paper", "vdot_theory", "controller_us", "J_hat", "s_star", "desired_pose_mm_deg",
@@ -70,6 +83,7 @@ class SimResult:
     s_star : (6,) desired features.   desired_pose_mm_deg : (6,).
     signs : (5,) S found by probing.   J0 : (5, 5) probed Jacobian (px or deg per mm or deg).
     status : one of :data:`STATUSES`.   message : detail.
+    failed_at_start : the run ended in its start-up (IK of the start, probing): no samples.
     time_to_converge_s : first time after which all errors stayed under tolerance (None if never).
     metadata : method, level, tolerance, config table, version, wall time, warnings.
     """
@@ -97,11 +111,13 @@ class SimResult:
     status: str
     message: str
     time_to_converge_s: float | None
+    failed_at_start: bool = False
     metadata: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         if self.status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {self.status!r}")
+        object.__setattr__(self, "status", str(self.status))  # a Status member: its plain string
 
     # --- errors at the end of the run ------------------------------------------------------
     def position_error_mm(self) -> NDArray[np.float64]:
@@ -154,7 +170,8 @@ class SimResult:
         npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
         np.savez_compressed(npz, **{name: getattr(self, name) for name in _ARRAYS})
         meta = {"bvs_theory_version": __version__, "status": self.status, "message": self.message,
-                "time_to_converge_s": self.time_to_converge_s, "summary": self.summary(),
+                "time_to_converge_s": self.time_to_converge_s, "failed_at_start": self.failed_at_start,
+                "summary": self.summary(),
                 "metadata": self.metadata}
         js.write_text(json.dumps(to_jsonable(meta), indent=2))
         return npz, js
@@ -168,7 +185,8 @@ class SimResult:
         with np.load(npz) as data:
             arrays = {name: data[name] for name in _ARRAYS}
         return cls(**arrays, status=meta["status"], message=meta["message"],
-                   time_to_converge_s=meta["time_to_converge_s"], metadata=meta["metadata"])
+                   time_to_converge_s=meta["time_to_converge_s"], failed_at_start=meta.get("failed_at_start", False),
+                   metadata=meta["metadata"])
 
     def replace(self, **changes: Any) -> SimResult:
         return dataclasses.replace(self, **changes)

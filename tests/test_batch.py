@@ -20,14 +20,14 @@ from bvs_theory.closedloop import simulate
 from bvs_theory.config import ConfigError, parse_config
 from bvs_theory.features import features
 from bvs_theory.integrate import pd_gravity_controller, simulate_dynamics
-from bvs_theory.kinematics import BatchKinematics, kinetic_energy, tool_kinematics
+from bvs_theory.kinematics import BatchKinematics, kinetic_energy
 from bvs_theory.results import SimResult
 from bvs_theory.robot import load_robot
 
 TORQUE = {"level": "torque", "rate_hz": 1000.0}
 #: Series that must agree (controller_us is wall time).
 SERIES = [f.name for f in dataclasses.fields(SimResult)
-          if f.name not in ("status", "message", "time_to_converge_s", "metadata", "controller_us")]
+          if f.name not in ("status", "message", "time_to_converge_s", "failed_at_start", "metadata", "controller_us")]
 
 
 @pytest.fixture(scope="module")
@@ -68,7 +68,8 @@ def mixed_batch(exp):
 
 
 def assert_same_run(a: SimResult, b: SimResult) -> None:
-    assert (a.status, a.message, a.time_to_converge_s) == (b.status, b.message, b.time_to_converge_s)
+    assert (a.status, a.message, a.time_to_converge_s, a.failed_at_start) == (b.status, b.message, b.time_to_converge_s,
+                                                                              b.failed_at_start)
     assert a.metadata["warnings"] == b.metadata["warnings"]
     # controller_us is wall time: only where it is NaN (no controller call: the last sample) must agree.
     np.testing.assert_array_equal(np.isnan(a.controller_us), np.isnan(b.controller_us))
@@ -103,38 +104,47 @@ def test_batch_of_one_equals_serial(exp_config):
     assert_same_run(one, simulate(cfg))
 
 
-def test_a_batch_refuses_configs_that_do_not_share_arm_rate_or_step(exp_config, monkeypatch):
+def test_a_batch_of_mixed_keys_runs_in_groups_each_run_as_serial(exp_config):
+    """Configs that cannot share a lockstep (another tool, torque rate, RK4 step, level, integrator) are
+    grouped by the batch itself; every result is its serial run's."""
+    base = _scenario(exp_config.with_controller(**TORQUE), duration_s=0.1)
+    other_tool = dataclasses.replace(base, robot=dataclasses.replace(base.robot, tool_offset_mm=(0.0, 0.0, 10.0)))
+    others = [other_tool, base.with_controller(torque_rate_hz=500.0), base.with_controller(dt_s=5e-4),
+              _scenario(base.with_controller(level="cartesian"), duration_s=0.2),
+              base.with_controller(integrator="RK45")]
+    assert len({batch_module.batch_key(c) for c in [base, *others]}) == 6  # RK45 runs on its own (key None)
+    configs = [base, base, *others]
+    for a, b in zip(simulate_batch(configs), [simulate(c) for c in configs], strict=True):
+        assert_same_run(a, b)
+
+
+def test_a_batch_checks_every_config_before_any_work(exp_config, monkeypatch):
     def no_work(*args, **kwargs):
         raise AssertionError("work started before the batch was checked")
 
-    monkeypatch.setattr(batch_module, "_start", no_work)
+    monkeypatch.setattr(batch_module, "start_runs", no_work)
     base = _scenario(exp_config.with_controller(**TORQUE), duration_s=0.1)
-    other_tool = dataclasses.replace(base, robot=dataclasses.replace(base.robot, tool_offset_mm=(0.0, 0.0, 10.0)))
-    cases = [(other_tool, "tool_offset_mm"), (base.with_controller(torque_rate_hz=500.0), "torque_rate_hz"),
-             (base.with_controller(dt_s=5e-4), "dt_s"), (base.with_controller(level="cartesian"), "level"),
-             (base.with_controller(integrator="RK45"), "integrator")]
-    for bad, key in cases:
-        with pytest.raises(ValueError, match=key):
-            simulate_batch([base, base, bad])
     hidden_goal = _scenario(base, desired_pose=(3000.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     with pytest.raises(ConfigError, match=r"config 1 .*desired_pose"):
         simulate_batch([base, hidden_goal])
+    wrong_kd = base.with_controller(level="cartesian", torque_kd=(1.0,) * 5)  # a key the level does not read
+    with pytest.raises(ConfigError, match=r"config 1 .*torque_kd"):
+        simulate_batch([base, wrong_kd])
     assert simulate_batch([]) == []
 
 
-def test_a_batch_too_large_for_memory_is_refused_before_any_work(exp_config, monkeypatch):
-    def no_work(*args, **kwargs):
-        raise AssertionError("work started before the batch was checked")
-
-    cfg = _scenario(exp_config.with_controller(**TORQUE), duration_s=1.0)  # 1001 samples, 43 floats each
-    per_run = 8 * 43 * 1001
-    monkeypatch.setattr(batch_module, "_start", no_work)
+def test_a_batch_too_large_for_memory_runs_in_parts(exp_config, monkeypatch):
+    cfg = _scenario(exp_config.with_controller(**TORQUE), duration_s=0.01)  # 11 samples, 43 floats each
+    per_run = 8 * 43 * 11
     monkeypatch.setattr(batch_module, "_memory_limit_bytes", lambda: 3 * per_run)
-    with pytest.raises(ValueError, match="at most 3 runs"):
-        simulate_batch([cfg] * 4)
-    monkeypatch.undo()
-    monkeypatch.setattr(batch_module, "_memory_limit_bytes", lambda: 3 * per_run)
-    assert len(simulate_batch([_scenario(cfg, duration_s=0.01)] * 4)) == 4  # within the limit: runs
+    sizes = []
+    real = batch_module.run_group
+    monkeypatch.setattr(batch_module, "run_group", lambda configs, *a, **k: sizes.append(len(configs)) or
+                        real(configs, *a, **k))
+    assert len(simulate_batch([cfg] * 7)) == 7
+    assert sizes == [3, 3, 1]
+    with pytest.raises(ValueError, match="at most 3"):
+        simulate_batch([cfg] * 4, max_batch=4)
 
 
 def _bench_speed():
@@ -218,15 +228,17 @@ def test_batched_kinematics_leave_joints_off_the_tool_chain_at_zero():
 
 
 def test_tool_kinematics_falls_back_to_pinocchio_for_other_joints(monkeypatch):
-    """An arm whose joints the batched kinematics does not know gets Pinocchio's numbers."""
+    """An arm whose joints the batched kinematics does not know gets Pinocchio's numbers, at any batch size."""
     import bvs_theory.kinematics as kinematics
 
     robot = load_robot("ur5")
-    q = np.array([robot.random_configuration(np.random.default_rng(k)) for k in range(3)])
-    fast = tool_kinematics(robot, q)
+    q = np.array([robot.random_configuration(np.random.default_rng(k)) for k in range(20)])
+    fast = kinematics.ArmKinematics(robot)
+    assert fast.batch is not None
     monkeypatch.setattr(kinematics, "_REVOLUTE_AXES", {})
     with pytest.raises(ValueError, match="revolute"):
         BatchKinematics(robot)
-    slow = tool_kinematics(robot, q)
+    slow = kinematics.ArmKinematics(robot)
+    assert slow.batch is None
     for field in ("p_m", "R", "jacobian"):
-        np.testing.assert_allclose(getattr(slow, field), getattr(fast, field), atol=1e-12)
+        np.testing.assert_allclose(getattr(slow(q), field), getattr(fast(q), field), atol=1e-12)

@@ -1,11 +1,12 @@
 """The camera part of a lockstep batch (bvs_theory.batch, issue 11) against the serial sensing:
 the batched measurement (:func:`bvs_theory.sensing.measured_features`) against each run's own
 Sensor and the noise model written out by hand, row selection of a RigStack, and the batch's
-vectorised convergence rule against ``closedloop._Tracker``."""
+vectorised convergence rule (``closedloop.Trackers``) against the rule written out for one run."""
 
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from hypothesis import given, settings
@@ -15,7 +16,7 @@ from test_batch import TORQUE, _bench_speed, _scenario, _sensing, assert_same_ru
 
 from bvs_theory.batch import simulate_batch
 from bvs_theory.camera import RigStack
-from bvs_theory.closedloop import _Tracker, _Trackers, simulate
+from bvs_theory.closedloop import Trackers, simulate
 from bvs_theory.config import SensingConfig
 from bvs_theory.features import FeatureResult, features, features_from_pixels
 from bvs_theory.sensing import Sensor, measured_features
@@ -29,6 +30,27 @@ SENSING = (SensingConfig(frame_rate_hz=50.0, latency_frames=2, pixel_noise_px=0.
            SensingConfig(frame_rate_hz=50.0, latency_frames=3, seed=4),
            SensingConfig(frame_rate_hz=50.0, latency_frames=1, pixel_noise_px=2.0, round_to_pixel=True, seed=1))
 FIELDS = [f.name for f in dataclasses.fields(FeatureResult)]
+
+
+class ReferenceTracker:
+    """The convergence rule of one run, written out with scalars (the serial tracker before issue 16): the
+    hold starts no earlier than the first time the controller's latest frame was taken under tolerance."""
+
+    def __init__(self, tolerance: np.ndarray, hold_s: float) -> None:
+        self.tolerance, self.hold_s = tolerance, hold_s
+        self.since: float | None = None
+        self.seen_s = math.nan
+
+    def update(self, t: float, e: np.ndarray, e_seen: np.ndarray | None) -> bool:
+        if math.isnan(self.seen_s) and e_seen is not None and np.all(np.abs(e_seen) < self.tolerance):
+            self.seen_s = t
+            self.since = None
+        inside = bool(np.all(np.abs(e) < self.tolerance))
+        if not inside:
+            self.since = None
+        elif self.since is None:
+            self.since = t
+        return t >= self.seen_s and inside and t - self.since >= self.hold_s - 1e-12
 
 
 def stacked(results: list[FeatureResult]) -> FeatureResult:
@@ -108,13 +130,13 @@ def test_rows_taken_from_a_rig_stack_are_a_stack_of_those_rigs(rigs, data):
 @given(st.integers(2, 5), st.integers(0, 2**32 - 1))
 def test_batch_trackers_follow_the_serial_trackers_rule(n, seed):
     """Random true and seen errors around the tolerance (some NaN, some runs without a frame yet), a random
-    subset of runs judged at each 20 ms frame: the batch's trackers agree with one _Tracker per run on
+    subset of runs judged at each 20 ms frame: the batch's trackers agree with one ReferenceTracker per run on
     every verdict, on when the controller first saw the goal and on when the hold started."""
     rng = np.random.default_rng(seed)
     tolerance = rng.uniform(0.5, 2.0, (n, 5))
     hold_s = rng.choice([0.0, 0.04, 0.1], n)
-    serial = [_Tracker(tolerance[i], float(hold_s[i])) for i in range(n)]
-    batch = _Trackers(tolerance, hold_s)
+    serial = [ReferenceTracker(tolerance[i], float(hold_s[i])) for i in range(n)]
+    batch = Trackers(tolerance, hold_s)
     first_frame = rng.integers(0, 10, n)
     converged = np.zeros(n, dtype=bool)
     for k in range(70):

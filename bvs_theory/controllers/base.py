@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -13,7 +13,7 @@ from ..features import feature_error5
 from ..geometry import rotation_vector
 from ..sensing import Frame
 
-__all__ = ["CartesianLaw", "ProbeResult", "frame_increment", "odometry_increment", "saturate"]
+__all__ = ["CartesianLaw", "ProbeResult", "frame_increment", "frame_increments", "odometry_increment", "saturate"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,10 +41,20 @@ class ProbeResult:
 
 
 class CartesianLaw(Protocol):
-    """A law that returns a Cartesian increment per control period."""
+    """A law that returns a Cartesian increment per control period, for one run or many at once.
+
+    A law object holds one run's state. :meth:`step_many` steps several laws of the same class
+    together (a lockstep batch: the arithmetic on arrays over runs); :meth:`step` is the batch of one.
+    """
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        """Increment ``dx`` (mm, mm, mm, deg, deg) for error ``e`` measured in ``frame``."""
+        """Increment ``dx`` (5,) (mm, mm, mm, deg, deg) for error ``e`` (5,) measured in ``frame``."""
+        ...
+
+    @classmethod
+    def step_many(cls, laws: Sequence[CartesianLaw], e: NDArray[np.float64], frames: Sequence[Frame],
+                  period_s: float) -> NDArray[np.float64]:
+        """Increments (M, 5) of M laws of this class for their errors ``e`` (M, 5) and frames."""
         ...
 
 
@@ -52,22 +62,41 @@ def odometry_increment(p_prev_m: ArrayLike, R_prev: ArrayLike, p_m: ArrayLike, R
     """The robot's own Cartesian increment ``(dX, dY, dZ [mm], drotX, drotZ [deg])`` between two poses.
 
     Rotations are the world-frame rotation vector of ``R R_prev^T`` (x and z components).
+    Shapes (..., 3) and (..., 3, 3) -> (..., 5).
     """
-    w = np.degrees(rotation_vector(np.asarray(R) @ np.asarray(R_prev).T))
-    return np.concatenate([(np.asarray(p_m) - np.asarray(p_prev_m)) * 1e3, [w[0], w[2]]])
+    R, R_prev = np.asarray(R, dtype=float), np.asarray(R_prev, dtype=float)
+    w = np.degrees(rotation_vector(R @ np.swapaxes(R_prev, -1, -2)))
+    return np.concatenate([(np.asarray(p_m, dtype=float) - np.asarray(p_prev_m, dtype=float)) * 1e3,
+                           w[..., [0, 2]]], axis=-1)
 
 
 def frame_increment(prev: Frame, frame: Frame) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Feature change ``ds`` (px, deg; angles wrapped) and odometry change ``dr`` between two frames."""
-    ds = feature_error5(frame.s, prev.s)
-    return ds, odometry_increment(prev.pose_p_m, prev.pose_R, frame.pose_p_m, frame.pose_R)
+    ds, dr = frame_increments([prev], [frame])
+    return ds[0], dr[0]
 
 
-def saturate(dx: ArrayLike, period_s: float, max_speed_mm_s: float, max_rate_deg_s: float) -> NDArray[np.float64]:
-    """Scale the translation and rotation parts of ``dx`` so that neither exceeds its speed limit."""
+def frame_increments(prevs: Sequence[Frame], frames: Sequence[Frame]
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`frame_increment` of M pairs of frames at once: ``ds`` (M, 5) and ``dr`` (M, 5)."""
+    ds = feature_error5(np.array([f.s for f in frames]), np.array([f.s for f in prevs]))
+    dr = odometry_increment(np.array([f.pose_p_m for f in prevs]), np.array([f.pose_R for f in prevs]),
+                            np.array([f.pose_p_m for f in frames]), np.array([f.pose_R for f in frames]))
+    return ds, dr
+
+
+def saturate(dx: ArrayLike, period_s: ArrayLike, max_speed_mm_s: ArrayLike,
+             max_rate_deg_s: ArrayLike) -> NDArray[np.float64]:
+    """Scale the translation and rotation parts of ``dx`` so that neither exceeds its speed limit.
+
+    ``dx`` (..., 5) (mm, deg); the period (s) and limits (mm/s, deg/s) broadcast over its leading axes.
+    """
     dx = np.array(dx, dtype=float)
     for lo, hi, limit in ((0, 3, max_speed_mm_s), (3, 5, max_rate_deg_s)):
-        norm = math.sqrt(float(dx[lo:hi] @ dx[lo:hi]))
-        if norm > limit * period_s:
-            dx[lo:hi] *= limit * period_s / norm
+        part = dx[..., lo:hi]
+        norm = np.sqrt(np.sum(part * part, axis=-1))
+        cap = np.asarray(limit, dtype=float) * np.asarray(period_s, dtype=float)
+        over = norm > cap
+        if np.any(over):
+            part *= np.where(over, cap / np.where(over, norm, 1.0), 1.0)[..., None]
     return dx

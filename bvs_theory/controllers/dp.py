@@ -6,6 +6,7 @@ with the signs ``S`` found by probing and no image Jacobian.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,7 +36,14 @@ class DecoupledLaw:
     gain_per_s: NDArray[np.float64]
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        return -period_s * np.asarray(self.gain_per_s) * np.asarray(self.signs) * e
+        return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
+
+    @classmethod
+    def step_many(cls, laws: Sequence[DecoupledLaw], e: NDArray[np.float64], frames: Sequence[Frame],
+                  period_s: float) -> NDArray[np.float64]:
+        """``-T K S e`` of M runs at once: ``e`` (M, 5) -> ``dx`` (M, 5)."""
+        gain_signs = np.array([np.asarray(law.gain_per_s, dtype=float) * law.signs for law in laws])
+        return -period_s * gain_signs * e
 
 
 def dp_wrench(e: ArrayLike, signs: ArrayLike, kp: ArrayLike) -> NDArray[np.float64]:

@@ -24,16 +24,17 @@ The estimating laws come in two tunings (``[controller] kp_tuning``):
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..camera import Rig
-from ..estimators import BroydenJacobian, KalmanJacobian, damped_pinv
+from ..estimators import BroydenJacobian, KalmanJacobian, damped_pinv_apply
 from ..features import PER_MM_DEG, image_jacobian5
 from ..sensing import Frame
-from .base import frame_increment
+from .base import frame_increments
 
 __all__ = ["KalmanLaw", "BroydenLaw", "OracleLaw", "PairGate", "PairRecord", "frame_difference_variance"]
 
@@ -80,13 +81,28 @@ class PairGate:
     var: NDArray[np.float64]
     snr: float
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_noisy", bool(np.any(np.asarray(self.var) > 0)))  # constant: computed once
+
     def informative(self, dr: NDArray[np.float64]) -> bool:
-        noisy = self.var > 0
-        if not noisy.any():
-            return True
-        predicted = (self.J0 @ dr)[noisy]
-        with np.errstate(over="ignore"):  # a tiny variance: any change is informative (inf >= snr^2)
-            return float(np.sum(predicted * predicted / self.var[noisy])) >= self.snr**2
+        return bool(self.informative_many([self], np.asarray(dr, dtype=float)[None])[0])
+
+    @staticmethod
+    def informative_many(gates: Sequence[PairGate | None], dr: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """:meth:`informative` of M pairs (``dr`` (M, 5)), each weighed by its own gate (None: informative)."""
+        out = np.ones(len(gates), dtype=bool)
+        rows = [i for i, g in enumerate(gates) if g is not None and g._noisy]
+        if rows:
+            J0 = np.array([gates[i].J0 for i in rows])
+            var = np.array([gates[i].var for i in rows])
+            snr = np.array([gates[i].snr for i in rows])
+            predicted = (J0 @ dr[rows][..., None])[..., 0]
+            noisy = var > 0
+            with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+                # a tiny variance: any change is informative (inf >= snr^2)
+                terms = np.where(noisy, predicted * predicted / np.where(noisy, var, 1.0), 0.0)
+            out[rows] = np.sum(terms, axis=1) >= snr**2
+        return out
 
 
 @dataclass(frozen=True, eq=False, kw_only=True)
@@ -133,28 +149,57 @@ class _EstimatedLaw:
         self._last: Frame | None = None  # the newest frame seen
         self.updates = 0
         self.pairs: list[PairRecord] = []
+        #: Whether looked-at pairs are kept in :attr:`pairs` (a sweep, which reads no diagnostics, turns it off).
+        self.keep_pairs = True
 
     @property
     def J(self) -> NDArray[np.float64]:
         return self.estimator.J
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        if self._ref is None:
-            self._ref = frame
-        elif frame is not self._last:
-            ds, dr = frame_increment(self._ref, frame)
-            innovation = ds - self.estimator.J @ dr
-            used = False
-            if self.gate is None or self.gate.informative(dr):
-                new = self.estimator.update(ds, dr)
-                used = new is not self.estimator
-                self.updates += used
-                self.estimator = new
-            self.pairs.append(PairRecord(ref=self._ref, frame=frame, ds=ds, dr=dr, innovation=innovation, used=used))
-            if used or self.gate is None:
-                self._ref = frame
-        self._last = frame
-        return -period_s * self.lambda_per_s * (damped_pinv(self.estimator.J, self.damping) @ e)
+        return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
+
+    @classmethod
+    def step_many(cls, laws: Sequence[_EstimatedLaw], e: NDArray[np.float64], frames: Sequence[Frame],
+                  period_s: float) -> NDArray[np.float64]:
+        """Update M laws of one class from their frames, then their increments (M, 5) for ``e`` (M, 5).
+
+        The laws' estimators are updated together (``update_many``: one stacked solve for all runs);
+        each law keeps its own state, so one run's pairs never reach another's estimate.
+        """
+        paired = []
+        for i, (law, frame) in enumerate(zip(laws, frames, strict=True)):
+            if law._ref is None:
+                law._ref = frame
+            elif frame is not law._last:
+                paired.append(i)
+        if paired:
+            pl = [laws[i] for i in paired]
+            ds, dr = frame_increments([law._ref for law in pl], [frames[i] for i in paired])
+            J = np.array([law.estimator.J for law in pl])
+            innovation = ds - (J @ dr[..., None])[..., 0]
+            gated = PairGate.informative_many([law.gate for law in pl], dr)
+            tried = np.flatnonzero(gated)
+            used = np.zeros(len(pl), dtype=bool)
+            if tried.size:
+                old = [pl[j].estimator for j in tried]
+                new = type(old[0]).update_many(old, ds[tried], dr[tried])
+                for j, before, after in zip(tried.tolist(), old, new, strict=True):
+                    used[j] = after is not before
+                    pl[j].estimator = after
+            for j, (law, i) in enumerate(zip(pl, paired, strict=True)):
+                law.updates += int(used[j])
+                if law.keep_pairs:
+                    law.pairs.append(PairRecord(ref=law._ref, frame=frames[i], ds=ds[j], dr=dr[j],
+                                                innovation=innovation[j], used=bool(used[j])))
+                if used[j] or law.gate is None:
+                    law._ref = frames[i]
+        for law, frame in zip(laws, frames, strict=True):
+            law._last = frame
+        J = np.array([law.estimator.J for law in laws])
+        gain = np.array([period_s * law.lambda_per_s for law in laws])
+        damping = np.array([law.damping for law in laws])
+        return -gain[:, None] * damped_pinv_apply(J, e, damping)
 
 
 class KalmanLaw(_EstimatedLaw):
@@ -185,5 +230,15 @@ class OracleLaw:
         self.J = np.full((5, 5), np.nan)
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        self.J = image_jacobian5(self.rig, frame.pose_p_m, frame.pose_R, self.p2_offset_m)[0] * PER_MM_DEG
-        return -period_s * self.lambda_per_s * (damped_pinv(self.J, self.damping) @ e)
+        return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
+
+    @classmethod
+    def step_many(cls, laws: Sequence[OracleLaw], e: NDArray[np.float64], frames: Sequence[Frame],
+                  period_s: float) -> NDArray[np.float64]:
+        """Increments (M, 5) of M runs, each with the Jacobian of its own cameras at its frame's odometry."""
+        for law, frame in zip(laws, frames, strict=True):
+            law.J = image_jacobian5(law.rig, frame.pose_p_m, frame.pose_R, law.p2_offset_m)[0] * PER_MM_DEG
+        J = np.array([law.J for law in laws])
+        gain = np.array([period_s * law.lambda_per_s for law in laws])
+        damping = np.array([law.damping for law in laws])
+        return -gain[:, None] * damped_pinv_apply(J, e, damping)
