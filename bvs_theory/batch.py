@@ -22,6 +22,7 @@ import dataclasses
 import os
 import time
 from collections.abc import Sequence
+from typing import Literal
 
 from .closedloop import Record, Started, check_config, finish_run, robot_from_config, simulate, start_runs
 from .config import Config, ConfigError
@@ -46,7 +47,8 @@ def batch_key(config: Config) -> tuple | None:
 
 
 def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record: Record = "series",
-                   max_batch: int | None = None) -> list[SimResult]:
+                   max_batch: int | None = None, on_error: Literal["raise", "return"] = "raise"
+                   ) -> list[SimResult | ConfigError]:
     """Run any configs, the ones that can run together in lockstep; one :class:`SimResult` per config, in order.
 
     Parameters
@@ -59,6 +61,9 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record:
         sample only, with the convergence time decided by the same rule.
     max_batch : int, optional
         The most runs in one lockstep group (a larger group is run in parts); default: as memory allows.
+    on_error : ``"raise"`` or ``"return"``
+        A config that fails its checks raises (before any work), or (a sweep) gets its
+        :class:`ConfigError` in place of a result while the others run.
 
     Raises
     ------
@@ -72,6 +77,7 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record:
     groups: dict[tuple, list[int]] = {}
     alone: list[int] = []
     robots: dict[tuple, Robot] = {}
+    refused: dict[int, ConfigError] = {}
     for i, cfg in enumerate(configs):  # every config checked before any work
         key = batch_key(cfg)
         arm = dataclasses.astuple(cfg.robot)
@@ -80,9 +86,12 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record:
                 robots[arm] = robot_from_config(cfg)
             check_config(cfg, robots[arm])
         except ConfigError as exc:
-            raise ConfigError(f"config {i} ({cfg.source}): {exc}") from None
+            if on_error == "raise":
+                raise ConfigError(f"config {i} ({cfg.source}): {exc}") from None
+            refused[i] = exc
+            continue
         (alone.append(i) if key is None else groups.setdefault(key, []).append(i))
-    results: list[SimResult | None] = [None] * len(configs)
+    results: list[SimResult | ConfigError | None] = [refused.get(i) for i in range(len(configs))]
     for i in alone:
         results[i] = simulate(configs[i], progress=progress, record=record)
     for key, members in groups.items():

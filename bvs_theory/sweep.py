@@ -147,11 +147,12 @@ def certificate_columns(config: Config) -> dict[str, Any]:
 
 
 def _simulate_serial(config: Config) -> tuple[SimResult | BaseException, float]:
+    """One run on its own (a config whose group the batch could not run): its result or its exception."""
     from .closedloop import simulate
 
     start = time.perf_counter()
     try:
-        result: SimResult | BaseException = simulate(config)
+        result: SimResult | BaseException = simulate(config, record="final")
     except Exception as exc:  # every failure becomes a row, the sweep goes on
         exc.add_note(traceback.format_exc(limit=-3))
         result = exc
@@ -162,37 +163,21 @@ def simulate_configs(configs: Sequence[Config]) -> list[tuple[SimResult | BaseEx
     """Simulate every config: ``(result, wall time in s)`` per config, in order; a run that raises
     gives its exception in place of a result.
 
-    The single place a chunk's configs become results. Torque-level configs that share the arm,
-    the control rate and the RK4 step run as one lockstep batch
-    (:func:`bvs_theory.batch.simulate_batch`: the same results as serial ``simulate``; the wall
-    time of each is the batch's per run); the others, and every run of a batch that raises, run
-    one by one.
+    The single place a chunk's configs become results: one :func:`bvs_theory.batch.simulate_batch`
+    of all of them (each lockstep group of the chunk advances together; the rows need only the
+    last sample and the convergence time, ``record="final"``), the wall time of each run its
+    chunk's per run. A config the batch refuses (a :class:`ConfigError` of its own) gets its error,
+    and if a batch raises anything else, each of its runs is run on its own, with its own error row.
     """
-    from .batch import batch_key, simulate_batch
+    from .batch import simulate_batch
 
-    out: list[tuple[SimResult | BaseException, float] | None] = [None] * len(configs)
-    groups: dict[tuple, list[int]] = {}
-    for i, config in enumerate(configs):
-        key = batch_key(config)
-        if key is None:
-            out[i] = _simulate_serial(config)
-        else:
-            groups.setdefault(key, []).append(i)
-    for members in groups.values():
-        if len(members) > 1:
-            start = time.perf_counter()
-            try:
-                results = simulate_batch([configs[i] for i in members])
-            except Exception:  # a config the batch refuses: each run on its own, with its own error row
-                results = None
-            if results is not None:
-                share = (time.perf_counter() - start) / len(members)
-                for i, result in zip(members, results, strict=True):
-                    out[i] = (result, share)
-                continue
-        for i in members:
-            out[i] = _simulate_serial(configs[i])
-    return [x for x in out if x is not None]
+    start = time.perf_counter()
+    try:
+        results = simulate_batch(configs, record="final", on_error="return")
+    except Exception:  # an unexpected failure inside a group: every run on its own, with its own row
+        return [_simulate_serial(config) for config in configs]
+    share = (time.perf_counter() - start) / max(len(configs), 1)
+    return [(result, share) for result in results]
 
 
 def _nan_row(status: str, message: str) -> dict[str, Any]:
@@ -206,9 +191,8 @@ def result_row(result: SimResult | BaseException) -> dict[str, Any]:
         return _nan_row("invalid_setup", str(result))
     if isinstance(result, BaseException):
         return _nan_row("error", f"{type(result).__name__}: {result}")
-    if result.t_s.size == 0:
-        status = "invalid_setup" if result.message.startswith("start-up") else result.status
-        return _nan_row(status, result.message)
+    if result.failed_at_start:  # the start cannot be reached or probed: the draw, not the method, is at fault
+        return _nan_row("invalid_setup", result.message)
     e = np.abs(result.e[-1])
     pos = float(np.max(np.abs(result.position_error_mm()[-1])))
     line = float(result.line_direction_error_deg()[-1])
@@ -372,9 +356,14 @@ def chunk_ids(ids: Sequence[int], chunk_size: int) -> list[list[int]]:
     return [ids[i:i + chunk_size] for i in range(0, len(ids), chunk_size)]
 
 
+#: Runs per chunk: a chunk is one lockstep batch per group of runs that can share one (64-256 runs
+#: amortise its per-tick calls); fewer when a sweep is small, so that every worker has a few chunks.
+CHUNK_RUNS = (64, 256)
+
+
 def _default_chunk_size(n: int, workers: int) -> int:
-    """Small enough to lose little when killed and to balance load, large enough to amortise a task."""
-    return int(np.clip(n // max(8 * workers, 1), 1, 16))
+    """As large as balancing allows (at least 3 chunks per worker), within :data:`CHUNK_RUNS`."""
+    return int(np.clip(n // max(3 * workers, 1), 1, CHUNK_RUNS[1]))
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
@@ -395,7 +384,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     client : dask.distributed.Client, optional
         An open client to use (and leave open), instead of ``workers`` / ``scheduler``.
     chunk_size : int, optional
-        Runs per task (default: up to 16, at least 8 tasks per worker).
+        Runs per task (default: up to 256, at least 3 tasks per worker).
     progress : bool
         tqdm bar: runs done, rate, ETA, counts per status.
 

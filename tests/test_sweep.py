@@ -75,7 +75,7 @@ def test_two_worker_dask_run_gives_the_serial_rows(serial, client, tmp_path):
 
 def test_resume_after_kill_equals_an_uninterrupted_sweep(serial, tmp_path):
     """SIGKILL a ``bvs sweep run`` half-way, run the same command again: same rows, none twice."""
-    spec = dict(copy.deepcopy(SPEC), sweep={**SPEC["sweep"], "samples": 6})  # 24 runs, chunks of 3
+    spec = dict(copy.deepcopy(SPEC), sweep={**SPEC["sweep"], "samples": 6})  # 24 runs, chunks of 8
     spec["fixed"]["scenario.duration_s"] = 4.0
     path = tmp_path / "spec.toml"
     path.write_text(to_toml(spec))
@@ -84,7 +84,7 @@ def test_resume_after_kill_equals_an_uninterrupted_sweep(serial, tmp_path):
            "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     deadline = time.monotonic() + 120
-    while len(list((out / "chunks").glob("rows-*.parquet"))) < 3 and time.monotonic() < deadline:
+    while not list((out / "chunks").glob("rows-*.parquet")) and time.monotonic() < deadline:
         assert proc.poll() is None, proc.stderr.read().decode()
         time.sleep(0.05)
     os.kill(proc.pid, signal.SIGKILL)
@@ -107,17 +107,16 @@ def test_resume_skips_stored_runs_and_refuses_another_spec(serial):
 
 
 def test_a_run_that_raises_becomes_an_error_row(monkeypatch):
-    import bvs_theory.closedloop as closedloop
+    """A law that raises inside the chunk's lockstep batch: the batch's runs are run on their own, and only
+    the runs of that law become error rows."""
+    from bvs_theory.controllers import kp
 
     spec = parse_spec(SPEC)
-    real = closedloop.simulate
 
-    def flaky(config, **kw):
-        if config.controller.method == "kp-broyden":
-            raise FloatingPointError("planted failure")
-        return real(config, **kw)
+    def planted(cls, *args, **kwargs):
+        raise FloatingPointError("planted failure")
 
-    monkeypatch.setattr(closedloop, "simulate", flaky)
+    monkeypatch.setattr(kp.BroydenLaw, "step_many", classmethod(planted))
     rows = run_chunk(spec, [0, 1, 2, 3])
     assert [r["status"] for r in rows][1::2] == ["error", "error"]
     assert rows[1]["message"].startswith("FloatingPointError: planted failure") and rows[1]["success"] is False
@@ -141,8 +140,10 @@ def test_show_prints_a_config_that_simulate_reproduces(serial, tmp_path, capsys)
     assert (cfg.controller.method, cfg.controller.level) == (row["method"], row["level"])
     again = result_row(simulate(cfg))
     assert again["status"] == row["status"]
+    # The row came from a lockstep batch (batched kinematics and solves: round-off apart from serial)
     for key in ("max_feature_error", "final_position_error_mm", "final_line_direction_error_deg"):
-        assert again[key] == row[key]
+        assert again[key] == pytest.approx(row[key], abs=1e-9)
+    assert again["time_to_converge_s"] == row["time_to_converge_s"] or np.isnan(row["time_to_converge_s"])
 
 
 def test_show_and_plot_errors_exit_2(serial, tmp_path, capsys):
