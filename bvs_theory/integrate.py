@@ -46,7 +46,7 @@ Controller = Callable[[float, Array, Array], ArrayLike]
 StopCondition = Callable[[float, Array, Array], "str | None"]
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class DynamicsResult:
     """Samples of a closed-loop run.
 
@@ -59,6 +59,8 @@ class DynamicsResult:
     status : ``"completed"``, ``"stopped:<reason>"``, ``"joint_limit"`` or ``"diverged"``.
     message : human-readable detail.   n_rhs : forward-dynamics evaluations.
     wall_time_s : wall-clock duration of the run.
+
+    Built by keyword only (``DynamicsResult(t=..., q=..., ...)``).
     """
 
     t: Array
@@ -191,8 +193,8 @@ def simulate_dynamics(robot: Robot, q0: ArrayLike, dq0: ArrayLike, controller: C
         if bar is not None:
             bar.close()
     U[k] = tau
-    return DynamicsResult(ts[:k + 1].copy(), Q[:k + 1].copy(), V[:k + 1].copy(), U[:k + 1].copy(),
-                          status, message, n_rhs, time.perf_counter() - wall)
+    return DynamicsResult(t=ts[:k + 1].copy(), q=Q[:k + 1].copy(), dq=V[:k + 1].copy(), tau=U[:k + 1].copy(),
+                          status=status, message=message, n_rhs=n_rhs, wall_time_s=time.perf_counter() - wall)
 
 
 Stepper = Callable[[float, Array, Array, Array], tuple[Array, Array, int]]

@@ -209,7 +209,7 @@ class Friction:
         return -self.viscous * dq - level * np.tanh(dq / self.smoothing_rad_s)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Robot:
     """A Pinocchio model with its scratch data, tool frame, joint limits and named poses.
 
@@ -221,6 +221,7 @@ class Robot:
     :meth:`forward_dynamics`, :meth:`inverse_dynamics` and the simulator, nowhere else.
     ``wrist_flip`` = DOF indices (i4, i5, i6) of a roll-pitch-roll wrist for which
     ``(q4 + pi, -q5, q6 + pi)`` gives the same tool pose (Puma: (3, 4, 5)), used by the IK.
+    Built by keyword only (``Robot(name=..., model=..., ...)``).
     """
 
     name: str
@@ -512,5 +513,5 @@ def load_robot(name: str, *, armature: bool | ArrayLike = True,
         a.flags.writeable = False  # a frozen Robot: limits and named poses are read-only
     fric = friction if isinstance(friction, Friction) else (fr if friction else None)
     flip = (3, 4, 5) if name.lower() in _DH_ARMS else None  # both have a Puma-like spherical wrist
-    return Robot(name.lower(), model, model.createData(), tool, flange, lower, upper, MappingProxyType(named),
-                 fric, flip)
+    return Robot(name=name.lower(), model=model, data=model.createData(), tool_frame_id=tool, flange_frame_id=flange,
+                 lower=lower, upper=upper, named_poses=MappingProxyType(named), friction=fric, wrist_flip=flip)

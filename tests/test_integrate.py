@@ -7,7 +7,7 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
-from bvs_theory.integrate import pd_gravity_controller, simulate_dynamics
+from bvs_theory.integrate import DynamicsResult, pd_gravity_controller, simulate_dynamics
 from bvs_theory.robot import load_robot
 
 PUMA = load_robot("puma560")
@@ -197,3 +197,11 @@ def test_bad_arguments_are_rejected():
     with pytest.raises(ValueError, match="controller returned shape"):
         simulate_dynamics(PUMA, QN, np.zeros(6), lambda t, q, dq: np.zeros(3), control_period_s=1e-3,
                           duration_s=0.01)
+
+
+def test_a_dynamics_result_is_built_by_keyword_only():
+    values = {"t": np.zeros(1), "q": np.zeros((1, 6)), "dq": np.zeros((1, 6)), "tau": np.zeros((1, 6)),
+              "status": "completed", "message": "", "n_rhs": 0, "wall_time_s": 0.0}
+    with pytest.raises(TypeError):
+        DynamicsResult(*values.values())
+    assert DynamicsResult(**values).ok
