@@ -135,10 +135,10 @@ def _run_features(args: argparse.Namespace) -> int:
 # --- bvs simulate -------------------------------------------------------------------------
 
 def _add_simulate(p: argparse.ArgumentParser) -> None:
-    from .config import LEVELS, METHODS
+    from .methods import LEVELS, method_names
 
     p.add_argument("config", help="TOML configuration with [scenario] (e.g. experiments/configs/paper_sim.toml)")
-    p.add_argument("--method", choices=METHODS, help="override [controller] method")
+    p.add_argument("--method", choices=method_names(), help="override [controller] method")
     p.add_argument("--level", choices=LEVELS, help="override [controller] level")
     p.add_argument("--rate", type=finite_float, metavar="HZ",
                    help="override the control rate of the run's level: [controller] rate_hz, or torque_rate_hz at the "

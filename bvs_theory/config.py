@@ -31,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import methods as _methods
 from .camera import Intrinsics, Rig, bi_axial_rig
+from .methods import LEVELS
 
 __all__ = [
     "ConfigError",
@@ -51,7 +53,7 @@ __all__ = [
     "ScenarioConfig",
     "ControllerConfig",
     "SensingConfig",
-    "METHODS",
+    "METHODS",  # noqa: F822 (module __getattr__: the registered methods, read when accessed)
     "LEVELS",
     "KP_TUNINGS",
     "DEFAULT_TORQUE_KD",
@@ -70,7 +72,7 @@ class ConfigError(ValueError):
 
 
 def spec(kind: str, *, length: int | str | None = None, sign: str | None = None,
-         choices: tuple[str, ...] | None = None, unit: str = "", doc: str = "",
+         choices: tuple[str, ...] | Callable[[], tuple[str, ...]] | None = None, unit: str = "", doc: str = "",
          default: Any = dataclasses.MISSING) -> Any:
     """A dataclass field with validation metadata.
 
@@ -82,7 +84,9 @@ def spec(kind: str, *, length: int | str | None = None, sign: str | None = None,
         The value is a list of exactly this many elements (stored as a tuple); ``"any"``: a
         non-empty list of any length (checked against the arm where it is used).
     sign : {"positive", "nonnegative"}, optional
-    choices : tuple of str, optional
+    choices : tuple of str or callable, optional
+        The allowed strings, or a function returning them when a value is checked (a registry's
+        names, e.g. :func:`bvs_theory.methods.method_names`).
     unit, doc : str
         For documentation and error messages.
     default
@@ -101,8 +105,9 @@ def _check_scalar(value: Any, meta: Mapping[str, Any], where: str) -> Any:
     if kind == "str":
         if not isinstance(value, str):
             raise ConfigError(f"{where} must be a string, got {value!r}")
-        if meta["choices"] and value not in meta["choices"]:
-            raise ConfigError(f"{where} must be one of {', '.join(meta['choices'])}; got {value!r}")
+        choices = _choices(meta)
+        if choices and value not in choices:
+            raise ConfigError(f"{where} must be one of {', '.join(choices)}; got {value!r}")
         return value
     ok_types = (int,) if kind == "int" else (int, float)
     if isinstance(value, bool) or not isinstance(value, ok_types):
@@ -114,6 +119,12 @@ def _check_scalar(value: Any, meta: Mapping[str, Any], where: str) -> Any:
     if meta["sign"] == "nonnegative" and value < 0:
         raise ConfigError(f"{where} must be >= 0, got {value!r}")
     return int(value) if kind == "int" else float(value)
+
+
+def _choices(meta: Mapping[str, Any]) -> tuple[str, ...] | None:
+    """The allowed strings of a field (calling a registry's function if the spec gave one)."""
+    choices = meta["choices"]
+    return tuple(choices()) if callable(choices) else choices
 
 
 def _check_value(value: Any, meta: Mapping[str, Any], where: str) -> Any:
@@ -240,15 +251,21 @@ class ScenarioConfig:
             check_position(getattr(self, name)[:3], name)
 
 
-METHODS = ("dp", "kp-kalman", "kp-broyden", "kp-oracle", "kp-nominal")
 #: Joint damping of the torque level for a 6-joint arm (Puma560 sized), N m s/rad.
 DEFAULT_TORQUE_KD = (20.0, 20.0, 10.0, 2.0, 2.0, 2.0)
 #: Largest tool position a pose may have, mm (1 km: beyond it the run is not a visual-servoing task and
 #: float64 projections overflow long before the numbers mean anything).
 MAX_POSITION_MM = 1e6
-LEVELS = ("cartesian", "torque")
 #: How the estimating KP laws are tuned (``[controller] kp_tuning``).
 KP_TUNINGS = ("noise-aware", "fixed")
+
+
+def __getattr__(name: str) -> Any:
+    """``METHODS``: the names of the registered methods (:func:`bvs_theory.methods.method_names`), read
+    when accessed so that a method registered after this import is included."""
+    if name == "METHODS":
+        return _methods.method_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def check_position(position_mm: Sequence[float], what: str) -> None:
@@ -266,7 +283,8 @@ class ControllerConfig:
     commands in (mm, mm, mm, deg, deg) for (X, Y, Z, rot X, rot Z).
     """
 
-    method: str = spec("str", choices=METHODS, default="dp")
+    method: str = spec("str", choices=_methods.method_names, doc="a registered method (bvs_theory.methods)",
+                       default="dp")
     level: str = spec("str", choices=LEVELS, default="cartesian")
     rate_hz: float = spec("float", sign="positive", unit="Hz",
                           doc="Cartesian level: the law's rate (a camera rate: one command per frame)", default=50.0)
@@ -350,8 +368,9 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         if self.broyden_alpha > 1:
             raise ValueError(f"broyden_alpha must be in (0, 1], got {self.broyden_alpha}")
-        if self.level == "torque" and self.method != "dp":
-            raise ValueError(f"level = 'torque' is implemented for method 'dp' only, got method {self.method!r}")
+        if self.level not in _methods.method(self.method).levels:
+            raise ValueError(f"level = {self.level!r} is {_methods.level_support(self.level)}, "
+                             f"got method {self.method!r}")
 
 
 @dataclass(frozen=True)
@@ -516,6 +535,6 @@ def schema() -> list[dict[str, Any]]:
             m = f.metadata
             default = None if f.default is dataclasses.MISSING else f.default
             rows.append({"section": section, "key": f.name, "kind": m["kind"], "length": m["length"],
-                         "unit": m["unit"], "sign": m["sign"], "choices": m["choices"],
+                         "unit": m["unit"], "sign": m["sign"], "choices": _choices(m),
                          "required": f.default is dataclasses.MISSING, "default": default, "doc": m["doc"]})
     return rows

@@ -28,6 +28,7 @@ from .experiments import fig12_pose_errors as _fig12
 from .experiments import fig13_path_3d as _fig13
 from .experiments import fig15_18_compare_features as _fig15
 from .experiments import fig19_compare_pose as _fig19
+from .methods import MethodField
 from .results import SimResult
 
 __all__ = [
@@ -53,17 +54,11 @@ __all__ = [
     "plot_design_history",
 ]
 
-#: Legend label of each method (DP is the paper's method; KP-Kalman is the paper's "KP").
-METHOD_LABELS: dict[str, str] = {
-    "dp": "DP (paper's method)",
-    "kp-kalman": "KP, Kalman estimator (paper's KP, ref. 9)",
-    "kp-broyden": "KP, Broyden estimator",
-    "kp-oracle": "KP, true Jacobian (oracle)",
-    "kp-nominal": "KP, calibrated Jacobian (nominal cameras)",
-}
-#: Colour of each method in comparison figures.
-METHOD_COLORS: dict[str, str] = {"dp": "tab:red", "kp-kalman": "tab:blue", "kp-broyden": "tab:green",
-                                 "kp-oracle": "tab:gray", "kp-nominal": "tab:purple"}
+#: Legend label of each registered method, name -> label (a live view of :data:`bvs_theory.methods.METHODS`:
+#: DP is the paper's method; KP-Kalman is the paper's "KP").
+METHOD_LABELS: Mapping[str, str] = MethodField("label")
+#: Colour of each registered method in comparison figures, name -> colour or None (a live view of the registry).
+METHOD_COLORS: Mapping[str, str | None] = MethodField("color")
 
 
 def method_label(name: str, result: SimResult | None = None) -> str:

@@ -4,7 +4,7 @@ A spec names a base configuration and what to vary (THEORY §10)::
 
     [sweep]
     base = "paper_exp.toml"        # a shipped config name, or a path relative to the spec
-    methods = ["dp", "kp-kalman"]  # any of bvs_theory.config.METHODS
+    methods = ["dp", "kp-kalman"]  # any of bvs_theory.methods.METHODS
     levels = ["cartesian"]         # cartesian | torque
     samples = 10                   # random draws per grid cell
     seed = 0
@@ -15,28 +15,10 @@ A spec names a base configuration and what to vary (THEORY §10)::
     [random]                       # one value per draw
     "sensing.pixel_noise_px" = { uniform = [0.0, 1.0] }
 
-Distributions (``lo, hi`` inclusive; angles in deg, lengths in mm):
+Distributions (``lo, hi`` inclusive; angles in deg, lengths in mm), one entry each of
+:data:`DISTRIBUTIONS` (add one with :func:`register_distribution`):
 
-==================  =================  ======================================================
-``uniform``         float scalar       uniform in [lo, hi]
-``choice``          any key            one of the listed values, equally likely
-``scale``           float (vector)     base value times ``exp(U(log lo, log hi))`` (log-uniform)
-``offset_mm``       3-vector (mm)      base value + uniform random direction x U(lo, hi)
-``direction``       3-vector (mm)      uniform on the sphere of that radius
-``misalignment``    misalignment_deg   rotation exp(a [n]x), n uniform on the sphere, a ~ U(lo, hi),
-                                       written as its xyz angles (Rx Ry Rz = exp(a [n]x))
-``around_desired``  initial_pose       start = desired pose moved by d ~ U(distance_mm) along a
-                                       random direction and rotated by r ~ U(rotation_deg) about
-                                       a random axis (world frame)
-``aim``             cameraN.           camera placement by aim (THEORY §3): the centre's two
-                    position_mm        coordinates off the aim plane = base + a random direction
-                                       in that plane x U(offset_mm); the in-plane coordinate and
-                                       the tilt aim the optical axis at the target; then an aim
-                                       error (angle ~ U(error_deg) about a random axis) and the
-                                       misalignment (~ U(misalignment_deg), optional), both in
-                                       the camera's own frame after the tilt; sets
-                                       position_mm, psi_deg and misalignment_deg
-==================  =================  ======================================================
+.. distributions-table
 
 **Aim.** ``"camera1.position_mm" = { aim = { offset_mm = [lo, hi], error_deg = [lo, hi],
 misalignment_deg = [lo, hi], target_mm = [x, y, z] } }`` (the last two optional; the target
@@ -70,16 +52,15 @@ import dataclasses
 import hashlib
 import json
 import math
-from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 import numpy as np
 
 from .config import (
-    LEVELS,
-    METHODS,
     CameraConfig,
     Config,
     ConfigError,
@@ -93,26 +74,16 @@ from .config import (
 )
 from .experiments import CONFIGS, SWEEPS
 from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
+from .methods import LEVELS, level_support, method, method_names, methods_for_level
 
-__all__ = ["DISTRIBUTIONS", "SHIPPED_CONFIGS", "SHIPPED_SWEEPS", "Distribution", "RunKey", "SweepSpec",
+__all__ = ["DISTRIBUTIONS", "SHIPPED_CONFIGS", "SHIPPED_SWEEPS", "Distribution", "DistributionKind", "ParseContext",
+           "DrawContext", "register_distribution", "unregister_distribution", "distribution", "RunKey", "SweepSpec",
            "load_spec", "parse_spec", "run_key", "draw_values", "run_table", "run_config", "shipped_sweeps",
            "to_toml", "aim_camera", "parse_range"]
 
 #: Where the shipped configurations and sweeps live (package data of bvs_theory.experiments).
 SHIPPED_CONFIGS, SHIPPED_SWEEPS = CONFIGS, SWEEPS
 
-#: Distribution name -> (what it applies to, description of its parameter).
-DISTRIBUTIONS: dict[str, str] = {
-    "uniform": "[lo, hi] for a float scalar",
-    "choice": "[value, ...] for any key",
-    "scale": "[lo, hi] > 0: base value times a log-uniform factor",
-    "offset_mm": "[lo, hi] >= 0: base 3-vector plus a random direction of uniform length (mm)",
-    "direction": "radius > 0: uniform on the sphere (mm)",
-    "misalignment": "[lo, hi] >= 0 deg: random-axis rotation, for camera1/2.misalignment_deg",
-    "around_desired": "{ distance_mm = [lo, hi], rotation_deg = [lo, hi] }, for scenario.initial_pose",
-    "aim": "{ offset_mm = [lo, hi], error_deg = [lo, hi], misalignment_deg = [lo, hi] (optional), "
-           "target_mm = [x, y, z] (optional, default p1 at the goal) }, for camera1/2.position_mm",
-}
 #: Keys of an ``aim`` table: required, and optional.
 _AIM_REQUIRED, _AIM_OPTIONAL = ("offset_mm", "error_deg"), ("misalignment_deg", "target_mm")
 _CAMERA_SECTIONS = ("camera1", "camera2")
@@ -129,6 +100,152 @@ class Distribution:
 
     kind: str
     param: Any
+
+
+@dataclass(frozen=True, eq=False)
+class ParseContext:
+    """What a distribution's ``parse`` sees of the ``[random]`` entry ``key = { KIND = param }``.
+
+    Attributes
+    ----------
+    key : str
+        ``section.key`` of the config.
+    where : str
+        Where errors point: ``[random] 'key' KIND``.
+    base_value : Any
+        The base config's value of ``key`` (after ``[fixed]``).
+    base : Config
+        The base config (after ``[fixed]``).
+    base_table : Mapping
+        Its table (as parsed TOML), for :meth:`validate`.
+    """
+
+    key: str
+    where: str
+    base_value: Any
+    base: Config
+    base_table: Mapping[str, Any]
+
+    @property
+    def name(self) -> str:
+        """The key's name inside its section (``misalignment_deg`` for ``camera1.misalignment_deg``)."""
+        return self.key.split(".")[1]
+
+    @property
+    def is_vector(self) -> bool:
+        """The base value is a list (stored as a tuple)."""
+        return isinstance(self.base_value, tuple)
+
+    def fail(self, message: str) -> ConfigError:
+        """A :class:`~bvs_theory.config.ConfigError` naming :attr:`where`."""
+        return _fail(self.where, message)
+
+    def validate(self, value: Any) -> None:
+        """Raise a :class:`~bvs_theory.config.ConfigError` unless ``key = value`` on the base config is valid."""
+        _validate_value(self.base_table, self.key, value, self.where)
+
+
+@dataclass(frozen=True, eq=False)
+class DrawContext:
+    """What a distribution's ``draw`` sees.
+
+    Attributes
+    ----------
+    key : str
+        ``section.key`` of the config.
+    base_value : Any
+        The base config's value of ``key`` (after ``[fixed]``).
+    base : Config
+        The base config (after ``[fixed]``).
+    drawn : Mapping
+        ``key -> value`` of the grid cell and of the distributions drawn before this one
+        (all the others, for a distribution with ``after_others``).
+    """
+
+    key: str
+    base_value: Any
+    base: Config
+    drawn: Mapping[str, Any]
+
+
+def _no_keys(key: str) -> tuple[str, ...]:
+    return ()
+
+
+@dataclass(frozen=True)
+class DistributionKind:
+    """One kind of ``[random]`` distribution: everything the sweep needs to know about it.
+
+    Attributes
+    ----------
+    name : str
+        What a spec writes: ``key = { NAME = parameter }``.
+    applies_to : str
+        Which keys it applies to (docs).
+    doc : str
+        What it draws (docs: the module's table).
+    parse : callable
+        ``parse(param, ctx: ParseContext) -> validated parameter``; raises a
+        :class:`~bvs_theory.config.ConfigError` naming ``ctx.where`` (``ctx.fail``).
+    draw : callable
+        ``draw(rng, param, ctx: DrawContext) -> (values, drivers)``: ``key -> config value`` (the
+        entry's key, and any of :attr:`also_sets`) and ``row column -> driving number``.
+    columns : callable
+        ``columns(key, param) -> row columns`` of the varied scalars it records (the key itself
+        for a drawn scalar, else the driving numbers of ``draw``, in order).
+    after_others : bool
+        Drawn after every other distribution (it may read their values in ``ctx.drawn``).
+    also_sets : callable
+        ``also_sets(key) -> keys`` it sets besides ``key``: a spec may not give those elsewhere.
+    also_sets_hint : str
+        Appended to that error.
+    """
+
+    name: str
+    applies_to: str
+    doc: str
+    parse: Callable[[Any, ParseContext], Any]
+    draw: Callable[[np.random.Generator, Any, DrawContext], tuple[dict[str, Any], dict[str, float]]]
+    columns: Callable[[str, Any], Sequence[str]]
+    after_others: bool = False
+    also_sets: Callable[[str], tuple[str, ...]] = field(default=_no_keys)
+    also_sets_hint: str = ""
+
+
+_DISTRIBUTIONS: dict[str, DistributionKind] = {}
+#: Every registered distribution by name, in registration order (a read-only view of the registry).
+DISTRIBUTIONS: Mapping[str, DistributionKind] = MappingProxyType(_DISTRIBUTIONS)
+
+
+def register_distribution(entry: DistributionKind, *, replace: bool = False) -> DistributionKind:
+    """Add ``entry`` to :data:`DISTRIBUTIONS` and return it.
+
+    Raises
+    ------
+    ValueError
+        A distribution of that name is registered and ``replace`` is false.
+    """
+    if not isinstance(entry, DistributionKind):
+        raise TypeError(f"register_distribution takes a DistributionKind, got {type(entry).__name__}")
+    if entry.name in _DISTRIBUTIONS and not replace:
+        raise ValueError(f"distribution {entry.name!r} is already registered (pass replace=True to replace it)")
+    _DISTRIBUTIONS[entry.name] = entry
+    return entry
+
+
+def unregister_distribution(name: str) -> DistributionKind:
+    """Remove the distribution ``name`` from :data:`DISTRIBUTIONS` and return its record."""
+    entry = distribution(name)
+    del _DISTRIBUTIONS[name]
+    return entry
+
+
+def distribution(name: str) -> DistributionKind:
+    """The registered distribution ``name``; ValueError listing the registered names otherwise."""
+    try:
+        return _DISTRIBUTIONS[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown distribution {name!r}; allowed: {', '.join(_DISTRIBUTIONS)}") from None
 
 
 @dataclass(frozen=True)
@@ -194,9 +311,7 @@ class SweepSpec:
     def varied(self) -> list[str]:
         """Row columns of the varied scalars, in spec order: grid keys, then each draw's driver."""
         scalar_grid = [key for key, values in self.grid if not isinstance(values[0], list | tuple)]
-        scalar_random = [column for key, d in self.random
-                         if not (d.kind == "choice" and isinstance(d.param[0], list | tuple))
-                         for column in (_driver(key, d), *_extra_columns(key, d))]
+        scalar_random = [column for key, d in self.random for column in distribution(d.kind).columns(key, d.param)]
         return scalar_grid + scalar_random
 
     def with_changes(self, *, samples: int | None = None, fixed: Mapping[str, Any] | None = None,
@@ -210,28 +325,6 @@ class SweepSpec:
         if fixed:
             table["fixed"] = {**table.get("fixed", {}), **fixed}
         return parse_spec(table, base_table=self.base_table, name=self.name)
-
-
-def _driver(key: str, d: Distribution) -> str:
-    """Row column of the (first) scalar that drives distribution ``d`` of ``key``.
-
-    ``around_desired`` also records ``KEY.rotation_deg``; ``direction`` records the polar angle
-    of the vector from the z axis of its frame (the tool's, for markers.p2_offset_mm).
-    """
-    return {"misalignment": f"{key}.angle_deg", "around_desired": f"{key}.distance_mm",
-            "scale": f"{key}.scale", "offset_mm": f"{key}.offset_mm", "direction": f"{key}.polar_deg",
-            "aim": f"{key}.offset_mm"}.get(d.kind, key)
-
-
-def _extra_columns(key: str, d: Distribution) -> list[str]:
-    """Row columns of the further scalars a distribution records (after :func:`_driver`'s)."""
-    if d.kind == "around_desired":
-        return [f"{key}.rotation_deg"]
-    if d.kind == "aim":
-        camera = key.split(".")[0]
-        return [f"{camera}.psi_deg", f"{camera}.aim_error_deg",
-                *([f"{camera}.misalignment_deg.angle_deg"] * (d.param["misalignment_deg"] is not None))]
-    return []
 
 
 def aim_camera(camera: str, target_mm: Sequence[float], position_mm: Sequence[float]) -> tuple[list[float], float]:
@@ -338,51 +431,72 @@ def _parse_distribution(key: str, entry: Any, base: Config, base_table: Mapping[
     (kind, param), = entry.items()
     if kind not in DISTRIBUTIONS:
         raise _fail(where, f"unknown distribution {kind!r}; allowed: {', '.join(DISTRIBUTIONS)}")
-    where = f"{where} {kind}"
-    value = _base_value(base, key)
-    is_vector = isinstance(value, tuple)
-    name = key.split(".")[1]
-    if kind == "choice":
-        if not isinstance(param, list) or not param:
-            raise _fail(where, f"expected a non-empty list of values, got {param!r}")
-        for v in param:
-            _validate_value(base_table, key, v, where)
-        return Distribution(kind, tuple(param))
-    if kind == "around_desired":
-        if key != "scenario.initial_pose":
-            raise _fail(where, "applies to scenario.initial_pose only")
-        if not isinstance(param, Mapping) or set(param) != {"distance_mm", "rotation_deg"}:
-            raise _fail(where, f"expected {{ distance_mm = [lo, hi], rotation_deg = [lo, hi] }}, got {param!r}")
-        return Distribution(kind, {k: parse_range(param[k], f"{where} {k}", nonnegative=True) for k in sorted(param)})
-    if kind == "aim":
-        return Distribution(kind, _parse_aim(key, param, where))
-    if kind == "direction":
-        if not (isinstance(param, int | float) and not isinstance(param, bool) and math.isfinite(param)
-                and param > 0):
-            raise _fail(where, f"expected a radius > 0 (mm), got {param!r}")
-        if not (is_vector and len(value) == 3 and name.endswith("_mm")):
-            raise _fail(where, f"applies to 3-vectors in mm (e.g. markers.p2_offset_mm), not {key}")
-        return Distribution(kind, float(param))
-    if kind == "misalignment":
-        if name != "misalignment_deg":
-            raise _fail(where, f"applies to camera1/camera2.misalignment_deg, not {key}")
-        return Distribution(kind, parse_range(param, where, nonnegative=True))
-    if kind == "offset_mm":
-        if not (is_vector and len(value) == 3 and name.endswith("_mm")):
-            raise _fail(where, f"applies to 3-vectors in mm (e.g. camera1.position_mm), not {key}")
-        return Distribution(kind, parse_range(param, where, nonnegative=True))
-    lo, hi = parse_range(param, where, positive=kind == "scale")
+    ctx = ParseContext(key=key, where=f"{where} {kind}", base_value=_base_value(base, key), base=base,
+                       base_table=base_table)
+    return Distribution(kind, DISTRIBUTIONS[kind].parse(param, ctx))
+
+
+def _parse_choice(param: Any, ctx: ParseContext) -> tuple[Any, ...]:
+    if not isinstance(param, list) or not param:
+        raise ctx.fail(f"expected a non-empty list of values, got {param!r}")
+    for v in param:
+        ctx.validate(v)
+    return tuple(param)
+
+
+def _parse_around_desired(param: Any, ctx: ParseContext) -> dict[str, tuple[float, float]]:
+    if ctx.key != "scenario.initial_pose":
+        raise ctx.fail("applies to scenario.initial_pose only")
+    if not isinstance(param, Mapping) or set(param) != {"distance_mm", "rotation_deg"}:
+        raise ctx.fail(f"expected {{ distance_mm = [lo, hi], rotation_deg = [lo, hi] }}, got {param!r}")
+    return {k: parse_range(param[k], f"{ctx.where} {k}", nonnegative=True) for k in sorted(param)}
+
+
+def _parse_direction(param: Any, ctx: ParseContext) -> float:
+    if not (isinstance(param, int | float) and not isinstance(param, bool) and math.isfinite(param) and param > 0):
+        raise ctx.fail(f"expected a radius > 0 (mm), got {param!r}")
+    if not (ctx.is_vector and len(ctx.base_value) == 3 and ctx.name.endswith("_mm")):
+        raise ctx.fail(f"applies to 3-vectors in mm (e.g. markers.p2_offset_mm), not {ctx.key}")
+    return float(param)
+
+
+def _parse_misalignment(param: Any, ctx: ParseContext) -> tuple[float, float]:
+    if ctx.name != "misalignment_deg":
+        raise ctx.fail(f"applies to camera1/camera2.misalignment_deg, not {ctx.key}")
+    return parse_range(param, ctx.where, nonnegative=True)
+
+
+def _parse_offset_mm(param: Any, ctx: ParseContext) -> tuple[float, float]:
+    if not (ctx.is_vector and len(ctx.base_value) == 3 and ctx.name.endswith("_mm")):
+        raise ctx.fail(f"applies to 3-vectors in mm (e.g. camera1.position_mm), not {ctx.key}")
+    return parse_range(param, ctx.where, nonnegative=True)
+
+
+def _parse_float_range(param: Any, ctx: ParseContext, *, scale: bool) -> tuple[float, float]:
+    """``[lo, hi]`` of ``uniform`` (a float scalar) or ``scale`` (a float or float vector: ``lo > 0``);
+    both ends must make a valid config."""
+    lo, hi = parse_range(param, ctx.where, positive=scale)
+    value, is_vector = ctx.base_value, ctx.is_vector
     if value is None or isinstance(value, bool | str) or (is_vector and not all(isinstance(v, float) for v in value)):
-        raise _fail(where, f"applies to float keys; {key} is {value!r} in the base config")
-    if kind == "uniform" and (is_vector or not isinstance(value, float)):
-        raise _fail(where, f"applies to float scalars; {key} is {value!r} (use choice for others)")
-    if kind == "scale":
-        ends = [[x * f for x in value] if is_vector else value * f for f in (lo, hi)]
-    else:
-        ends = [lo, hi]
-    for end in ends:  # both ends must make a valid config
-        _validate_value(base_table, key, end, where)
-    return Distribution(kind, (lo, hi))
+        raise ctx.fail(f"applies to float keys; {ctx.key} is {value!r} in the base config")
+    if not scale and (is_vector or not isinstance(value, float)):
+        raise ctx.fail(f"applies to float scalars; {ctx.key} is {value!r} (use choice for others)")
+    ends = [[x * f for x in value] if is_vector else value * f for f in (lo, hi)] if scale else [lo, hi]
+    for end in ends:
+        ctx.validate(end)
+    return lo, hi
+
+
+def _parse_uniform(param: Any, ctx: ParseContext) -> tuple[float, float]:
+    return _parse_float_range(param, ctx, scale=False)
+
+
+def _parse_scale(param: Any, ctx: ParseContext) -> tuple[float, float]:
+    return _parse_float_range(param, ctx, scale=True)
+
+
+def _parse_aim_entry(param: Any, ctx: ParseContext) -> dict[str, Any]:
+    return _parse_aim(ctx.key, param, ctx.where)
 
 
 def _parse_aim(key: str, param: Any, where: str) -> dict[str, Any]:
@@ -426,7 +540,7 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
         raise ConfigError(f"[sweep] unknown key {unknown[0]!r}; allowed: {', '.join(sorted(keys))}")
     if missing := sorted(keys - set(sw) - {"levels", "seed"}):
         raise ConfigError(f"[sweep] {missing[0]} is missing")
-    for key, choices in (("methods", METHODS), ("levels", LEVELS)):
+    for key, choices in (("methods", method_names()), ("levels", LEVELS)):
         values = sw.get(key, ["cartesian"])
         if not isinstance(values, list) or not values or len(set(values)) != len(values):
             raise ConfigError(f"[sweep] {key} must be a non-empty list without repeats, got {values!r}")
@@ -437,9 +551,12 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
         v = sw.get(key, 0)
         if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "samples" else 0):
             raise ConfigError(f"[sweep] {key} must be an integer >= {1 if key == 'samples' else 0}, got {v!r}")
-    if "torque" in sw.get("levels", []) and set(sw["methods"]) != {"dp"}:
-        raise ConfigError("[sweep] levels: 'torque' is implemented for method 'dp' only; give methods = ['dp'] "
-                          "or levels = ['cartesian']")
+    levels = sw.get("levels", ["cartesian"])
+    for level in levels:
+        if any(level not in method(m).levels for m in sw["methods"]):
+            others = [lv for lv in levels if lv != level] or [lv for lv in LEVELS if lv != level]
+            raise ConfigError(f"[sweep] levels: {level!r} is {level_support(level)}; give methods = "
+                              f"{list(methods_for_level(level))!r} or levels = {others!r}")
     if base_table is None:
         base_table = _load_base(sw["base"], spec_dir)
     base = parse_config(base_table, source=f"[sweep] base {sw['base']!r}")
@@ -471,13 +588,11 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
             raise ConfigError(f"sweep spec: key {key!r} is given twice (in [fixed], [grid] or [random])")
         seen.add(key)
     for key, d in random:
-        if d.kind == "aim":
-            camera = key.split(".")[0]
-            for covered in ("psi_deg", "misalignment_deg"):
-                if f"{camera}.{covered}" in seen:
-                    raise ConfigError(f"[random] {key!r} aim: sets {camera}.{covered} itself; remove "
-                                      f"'{camera}.{covered}' from [fixed], [grid] and [random] (give the misalignment "
-                                      f"as the aim's misalignment_deg)")
+        kind = DISTRIBUTIONS[d.kind]
+        for covered in kind.also_sets(key):
+            if covered in seen:
+                raise ConfigError(f"[random] {key!r} {d.kind}: sets {covered} itself; remove {covered!r} from "
+                                  f"[fixed], [grid] and [random]{kind.also_sets_hint}")
     return SweepSpec(name=name, table=copy.deepcopy(dict(table)), base_table=copy.deepcopy(dict(base_table)),
                      methods=tuple(sw["methods"]), levels=tuple(sw.get("levels", ["cartesian"])),
                      samples=sw["samples"], seed=sw.get("seed", 0), fixed=tuple(fixed), grid=tuple(grid),
@@ -565,23 +680,14 @@ def draw_values(spec: SweepSpec, draw: int) -> tuple[dict[str, Any], dict[str, f
     values: dict[str, Any] = dict(_cell_values(spec, cell))
     drivers: dict[str, float] = {}
     rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(sample,)))
-    aims = []
-    for key, d in spec.random:
-        if d.kind == "aim":  # after the others: the goal it aims at may be drawn
-            aims.append((key, d))
-            continue
+    # spec order, those drawn after the others last (aim: the goal it aims at may be drawn)
+    order = sorted(spec.random, key=lambda entry: DISTRIBUTIONS[entry[1].kind].after_others)
+    for key, d in order:
         # one child stream per key: adding a key to a spec leaves the other keys' draws unchanged
         sub = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(sample, _key_id(key))))
-        values[key], driver = _draw(sub, d, _base_value(base, key), base)
-        if driver is not None:
-            drivers[_driver(key, d)] = driver[0]
-            if d.kind == "around_desired":
-                drivers[f"{key}.rotation_deg"] = driver[1]
-    for key, d in aims:
-        sub = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(sample, _key_id(key))))
-        goal = values.get("scenario.desired_pose", base.scenario.desired_pose)
-        placed, driver = _draw_aim(sub, key, d.param, _base_value(base, key), goal)
-        values.update(placed)
+        ctx = DrawContext(key=key, base_value=_base_value(base, key), base=base, drawn=values)
+        drawn, driver = DISTRIBUTIONS[d.kind].draw(sub, d.param, ctx)
+        values.update(drawn)
         drivers.update(driver)
     if "sensing.seed" not in values and "sensing.seed" not in dict(spec.fixed):
         values["sensing.seed"] = int(rng.integers(0, 2**31 - 1))
@@ -599,34 +705,59 @@ def _key_id(key: str) -> int:
     return int.from_bytes(hashlib.sha256(key.encode()).digest()[:4], "little")
 
 
-def _draw(rng: np.random.Generator, d: Distribution, base_value: Any,
-          base: Config) -> tuple[Any, tuple[float, ...] | None]:
-    """One value of distribution ``d`` and its driving scalars (None if the value is one)."""
-    if d.kind == "choice":
-        return d.param[int(rng.integers(len(d.param)))], None
-    if d.kind == "uniform":
-        return float(rng.uniform(*d.param)), None
-    if d.kind == "scale":
-        factor = float(np.exp(rng.uniform(np.log(d.param[0]), np.log(d.param[1]))))
-        value = [v * factor for v in base_value] if isinstance(base_value, tuple) else base_value * factor
-        return value, (factor,)
-    if d.kind == "offset_mm":
-        length = float(rng.uniform(*d.param))
-        return (np.asarray(base_value) + length * _unit(rng)).tolist(), (length,)
-    if d.kind == "direction":
-        v = d.param * _unit(rng)
-        return v.tolist(), (float(np.degrees(np.arccos(np.clip(v[2] / d.param, -1.0, 1.0)))),)
-    if d.kind == "misalignment":
-        angle = float(rng.uniform(*d.param))
-        R = rotation_from_vector(np.radians(angle) * _unit(rng))
-        return np.degrees(matrix_to_euler_xyz(R)).tolist(), (angle,)
-    assert d.kind == "around_desired"
-    distance = float(rng.uniform(*d.param["distance_mm"]))
-    rotation = float(rng.uniform(*d.param["rotation_deg"]))
-    p, R = pose_mm_deg_to_position_rotation(base.scenario.desired_pose)
+def _draw_choice(rng: np.random.Generator, param: tuple[Any, ...],
+                 ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    return {ctx.key: param[int(rng.integers(len(param)))]}, {}
+
+
+def _draw_uniform(rng: np.random.Generator, param: tuple[float, float],
+                  ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    return {ctx.key: float(rng.uniform(*param))}, {}
+
+
+def _draw_scale(rng: np.random.Generator, param: tuple[float, float],
+                ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    factor = float(np.exp(rng.uniform(np.log(param[0]), np.log(param[1]))))
+    base_value = ctx.base_value
+    value = [v * factor for v in base_value] if isinstance(base_value, tuple) else base_value * factor
+    return {ctx.key: value}, {f"{ctx.key}.scale": factor}
+
+
+def _draw_offset_mm(rng: np.random.Generator, param: tuple[float, float],
+                    ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    length = float(rng.uniform(*param))
+    return {ctx.key: (np.asarray(ctx.base_value) + length * _unit(rng)).tolist()}, {f"{ctx.key}.offset_mm": length}
+
+
+def _draw_direction(rng: np.random.Generator, param: float,
+                    ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    v = param * _unit(rng)
+    polar = float(np.degrees(np.arccos(np.clip(v[2] / param, -1.0, 1.0))))
+    return {ctx.key: v.tolist()}, {f"{ctx.key}.polar_deg": polar}
+
+
+def _draw_misalignment(rng: np.random.Generator, param: tuple[float, float],
+                       ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    angle = float(rng.uniform(*param))
+    R = rotation_from_vector(np.radians(angle) * _unit(rng))
+    return {ctx.key: np.degrees(matrix_to_euler_xyz(R)).tolist()}, {f"{ctx.key}.angle_deg": angle}
+
+
+def _draw_around_desired(rng: np.random.Generator, param: Mapping[str, tuple[float, float]],
+                         ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    distance = float(rng.uniform(*param["distance_mm"]))
+    rotation = float(rng.uniform(*param["rotation_deg"]))
+    p, R = pose_mm_deg_to_position_rotation(ctx.base.scenario.desired_pose)
     p_start = p * 1e3 + distance * _unit(rng)
     R_start = rotation_from_vector(np.radians(rotation) * _unit(rng)) @ R
-    return [*p_start.tolist(), *np.degrees(matrix_to_euler_xyz(R_start)).tolist()], (distance, rotation)
+    return ({ctx.key: [*p_start.tolist(), *np.degrees(matrix_to_euler_xyz(R_start)).tolist()]},
+            {f"{ctx.key}.distance_mm": distance, f"{ctx.key}.rotation_deg": rotation})
+
+
+def _draw_aim_entry(rng: np.random.Generator, param: Mapping[str, Any],
+                    ctx: DrawContext) -> tuple[dict[str, Any], dict[str, float]]:
+    goal = ctx.drawn.get("scenario.desired_pose", ctx.base.scenario.desired_pose)
+    return _draw_aim(rng, ctx.key, param, ctx.base_value, goal)
 
 
 def _draw_aim(rng: np.random.Generator, key: str, param: Mapping[str, Any], base_position_mm: Sequence[float],
@@ -655,6 +786,73 @@ def _draw_aim(rng: np.random.Generator, key: str, param: Mapping[str, Any], base
         drivers[f"{camera}.misalignment_deg.angle_deg"] = angle
     return ({key: position, f"{camera}.psi_deg": psi,
              f"{camera}.misalignment_deg": np.degrees(matrix_to_euler_xyz(R)).tolist()}, drivers)
+
+
+# --- the shipped distributions ---------------------------------------------------------------
+
+def _key_column(key: str, param: Any) -> tuple[str, ...]:
+    return (key,)
+
+
+def _choice_columns(key: str, param: tuple[Any, ...]) -> tuple[str, ...]:
+    return () if isinstance(param[0], list | tuple) else (key,)  # a choice of vectors: no scalar
+
+
+def _suffix_columns(*suffixes: str) -> Callable[[str, Any], tuple[str, ...]]:
+    def columns(key: str, param: Any) -> tuple[str, ...]:
+        return tuple(f"{key}.{s}" for s in suffixes)
+    return columns
+
+
+def _aim_columns(key: str, param: Mapping[str, Any]) -> tuple[str, ...]:
+    camera = key.split(".")[0]
+    return (f"{key}.offset_mm", f"{camera}.psi_deg", f"{camera}.aim_error_deg",
+            *([f"{camera}.misalignment_deg.angle_deg"] * (param["misalignment_deg"] is not None)))
+
+
+def _aim_also_sets(key: str) -> tuple[str, ...]:
+    camera = key.split(".")[0]
+    return (f"{camera}.psi_deg", f"{camera}.misalignment_deg")
+
+
+for _entry in (
+    DistributionKind("uniform", "float scalar", "uniform in [lo, hi]", _parse_uniform, _draw_uniform, _key_column),
+    DistributionKind("choice", "any key", "one of the listed values, equally likely", _parse_choice, _draw_choice,
+                     _choice_columns),
+    DistributionKind("scale", "float (vector)", "base value times ``exp(U(log lo, log hi))`` (log-uniform), lo > 0",
+                     _parse_scale, _draw_scale, _suffix_columns("scale")),
+    DistributionKind("offset_mm", "3-vector (mm)", "base value + uniform random direction x U(lo, hi), lo >= 0",
+                     _parse_offset_mm, _draw_offset_mm, _suffix_columns("offset_mm")),
+    DistributionKind("direction", "3-vector (mm)", "uniform on the sphere of that radius (> 0); records the polar "
+                     "angle from the z axis of its frame", _parse_direction, _draw_direction,
+                     _suffix_columns("polar_deg")),
+    DistributionKind("misalignment", "misalignment_deg", "rotation exp(a [n]x), n uniform on the sphere, "
+                     "a ~ U(lo, hi) >= 0, written as its xyz angles (Rx Ry Rz = exp(a [n]x))",
+                     _parse_misalignment, _draw_misalignment, _suffix_columns("angle_deg")),
+    DistributionKind("around_desired", "initial_pose", "``{ distance_mm = [lo, hi], rotation_deg = [lo, hi] }``: "
+                     "start = desired pose moved by d ~ U(distance_mm) along a random direction and rotated by "
+                     "r ~ U(rotation_deg) about a random axis (world frame)", _parse_around_desired,
+                     _draw_around_desired, _suffix_columns("distance_mm", "rotation_deg")),
+    DistributionKind("aim", "cameraN.position_mm", "``{ offset_mm = [lo, hi], error_deg = [lo, hi], "
+                     "misalignment_deg = [lo, hi] (optional), target_mm = [x, y, z] (optional) }``: camera placement "
+                     "by aim (THEORY §3, see **Aim**); sets position_mm, psi_deg and misalignment_deg",
+                     _parse_aim_entry, _draw_aim_entry, _aim_columns, after_others=True, also_sets=_aim_also_sets,
+                     also_sets_hint=" (give the misalignment as the aim's misalignment_deg)"),
+):
+    register_distribution(_entry)
+del _entry
+
+
+def _distribution_table() -> str:
+    """The module docstring's table of :data:`DISTRIBUTIONS` (reStructuredText)."""
+    rows = [(f"``{d.name}``", d.applies_to, d.doc) for d in DISTRIBUTIONS.values()]
+    widths = [max(len(r[i]) for r in rows) for i in range(2)]
+    rule = f"{'=' * widths[0]}  {'=' * widths[1]}  {'=' * 40}"
+    return "\n".join([rule, *(f"{a:<{widths[0]}}  {b:<{widths[1]}}  {c}" for a, b, c in rows), rule])
+
+
+if __doc__:
+    __doc__ = __doc__.replace(".. distributions-table", _distribution_table())
 
 
 def _fixed_table(spec: SweepSpec) -> dict[str, Any]:

@@ -11,11 +11,18 @@ rotations about the world axes at the tool point.
 
 from __future__ import annotations
 
-import numpy as np
+from typing import TYPE_CHECKING, Any
 
+from ..methods import method as lookup_method
 from .base import CartesianLaw, ProbeResult, frame_increment, saturate
 from .dp import DecoupledLaw, dp_torque, dp_torque_from_wrench, dp_wrench
 from .kp import BroydenLaw, KalmanLaw, OracleLaw, PairGate, frame_difference_variance
+
+if TYPE_CHECKING:
+    from numpy.typing import NDArray
+
+    from ..camera import Rig
+    from ..config import ControllerConfig
 
 __all__ = [
     "CartesianLaw",
@@ -35,36 +42,35 @@ __all__ = [
 ]
 
 
-def make_law(method: str, probe: ProbeResult, controller_config, *, rig=None, p2_offset_m=None,
-             believed_rig=None, noise_px: float = 0.0) -> CartesianLaw:
-    """The Cartesian-level law named ``method`` (``dp``, ``kp-kalman``, ``kp-broyden``, ``kp-oracle``,
-    ``kp-nominal``).
+def make_law(method: str, probe: ProbeResult, controller_config: ControllerConfig, *, rig: Rig | None = None,
+             p2_offset_m: NDArray[Any] | None = None, believed_rig: Rig | None = None,
+             noise_px: float = 0.0) -> CartesianLaw:
+    """The Cartesian-level law of the registered method ``method`` (:data:`bvs_theory.methods.METHODS`:
+    ``dp``, ``kp-kalman``, ``kp-broyden``, ``kp-oracle``, ``kp-nominal`` and any registered later).
 
-    ``rig`` is the true camera rig (kp-oracle); ``believed_rig`` the calibrated one (kp-nominal:
-    the classical calibrated image-Jacobian law, the same formula on the cameras the user believes).
-    ``noise_px``: the pixel noise the noise-aware estimating laws assume
-    (:attr:`bvs_theory.config.Config.law_noise_px`); the fixed tuning ignores it.
+    Parameters
+    ----------
+    method : str
+        A registered method's name.
+    probe : ProbeResult
+        The start-up probing's result.
+    controller_config : ControllerConfig
+        ``[controller]``.
+    rig : Rig, optional
+        The true camera rig (kp-oracle).
+    p2_offset_m : (3,) array, optional
+        Marker p2 in the tool frame, m (kp-oracle, kp-nominal).
+    believed_rig : Rig, optional
+        The calibrated rig (kp-nominal: the classical calibrated image-Jacobian law, the same
+        formula on the cameras the user believes).
+    noise_px : float
+        The pixel noise the noise-aware estimating laws assume
+        (:attr:`bvs_theory.config.Config.law_noise_px`); the fixed tuning ignores it.
+
+    Raises
+    ------
+    bvs_theory.methods.UnknownMethodError
+        ``method`` is not registered (a ValueError listing the registered names).
     """
-    c = controller_config
-    if method == "dp":
-        return DecoupledLaw(probe.signs, c.gain_per_s)
-    if method in ("kp-kalman", "kp-broyden"):
-        gate, var = None, np.zeros(5)
-        if c.kp_tuning == "noise-aware" and noise_px > 0:  # no noise assumed: the fixed law exactly
-            var = frame_difference_variance(noise_px, probe.segment_px)
-            gate = PairGate(np.asarray(probe.J0, dtype=float), var, c.estimator_snr)
-        if method == "kp-kalman":
-            return KalmanLaw(probe.J0, c.kp_lambda_per_s, c.damping, p0=c.kalman_p0, q=c.kalman_q,
-                             r=c.kalman_r + var if gate is not None else c.kalman_r,
-                             min_step=c.estimator_min_step, gate=gate)
-        return BroydenLaw(probe.J0, c.kp_lambda_per_s, c.damping, alpha=c.broyden_alpha,
-                          min_step=c.estimator_min_step, gate=gate)
-    if method == "kp-oracle":
-        if rig is None or p2_offset_m is None:
-            raise ValueError("kp-oracle needs the true camera rig and marker offset")
-        return OracleLaw(rig, p2_offset_m, c.kp_lambda_per_s, c.damping)
-    if method == "kp-nominal":
-        if believed_rig is None or p2_offset_m is None:
-            raise ValueError("kp-nominal needs the calibrated (believed) camera rig and marker offset")
-        return OracleLaw(believed_rig, p2_offset_m, c.kp_lambda_per_s, c.damping)
-    raise ValueError(f"unknown method {method!r}; choose dp, kp-kalman, kp-broyden, kp-oracle or kp-nominal")
+    return lookup_method(method).law(probe, controller_config, rig=rig, p2_offset_m=p2_offset_m,
+                                     believed_rig=believed_rig, noise_px=noise_px)
