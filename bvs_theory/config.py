@@ -59,6 +59,7 @@ __all__ = [
     "DEFAULT_TORQUE_KD",
     "MAX_POSITION_MM",
     "check_position",
+    "check_arm",
     "Config",
     "parse_config",
     "load_config",
@@ -80,9 +81,10 @@ def spec(kind: str, *, length: int | str | None = None, sign: str | None = None,
     ----------
     kind : {"float", "int", "str", "bool"}
         Type of the value (or of each element when ``length`` is given).
-    length : int or "any", optional
-        The value is a list of exactly this many elements (stored as a tuple); ``"any"``: a
-        non-empty list of any length (checked against the arm where it is used).
+    length : int or "joints", optional
+        The value is a list of exactly this many elements (stored as a tuple); ``"joints"``: one
+        element per joint of the arm (``[robot] model``), checked by :func:`check_arm` for every
+        configuration whatever the level, as soon as the arm is known.
     sign : {"positive", "nonnegative"}, optional
     choices : tuple of str or callable, optional
         The allowed strings, or a function returning them when a value is checked (a registry's
@@ -132,9 +134,9 @@ def _check_value(value: Any, meta: Mapping[str, Any], where: str) -> Any:
     if length is None:
         return _check_scalar(value, meta, where)
     if not isinstance(value, list | tuple):
-        count = "values" if length == "any" else f"{length} values"
+        count = "values (one per joint of the arm)" if length == "joints" else f"{length} values"
         raise ConfigError(f"{where} must be a list of {count}, got {value!r}")
-    if length == "any":
+    if length == "joints":
         if not value:
             raise ConfigError(f"{where} must be a non-empty list")
     elif len(value) != length:
@@ -328,7 +330,7 @@ class ControllerConfig:
     torque_kp: tuple[float, ...] = spec("float", length=5, sign="nonnegative", unit="N/px, N m/deg",
                                         doc="DP torque-level Kp", default=(0.5, 0.5, 0.5, 0.2, 0.2))
     torque_kd: tuple[float, ...] | None = spec(
-        "float", length="any", sign="positive", unit="N m s/rad",
+        "float", length="joints", sign="positive", unit="N m s/rad",
         doc=f"joint damping Kd, one per joint of the arm (default {DEFAULT_TORQUE_KD} for 6-joint arms)",
         default=None)
     integrator: str = spec("str", choices=("rk4", "RK45", "DOP853"), default="rk4")
@@ -412,7 +414,7 @@ class Config:
         table = {**current, **changes}
         raw = {**self.raw, "controller": {**self.raw.get("controller", {}), **changes}}
         controller = parse_section(ControllerConfig, table, "controller")
-        return _check_timing(dataclasses.replace(self, controller=controller, raw=raw))
+        return _cross_checks(dataclasses.replace(self, controller=controller, raw=raw))
 
     def rig(self) -> Rig:
         """The two cameras of the bi-axial configuration."""
@@ -454,6 +456,64 @@ def _check_timing(config: Config) -> Config:
     return config
 
 
+def _cross_checks(config: Config) -> Config:
+    """The checks across sections, for every configuration: timing, then the arm-dependent keys."""
+    return check_arm(_check_timing(config))
+
+
+def _per_joint_keys(config: Config) -> list[tuple[str, str, tuple[Any, ...]]]:
+    """``(section, key, value)`` of every per-joint key (``length="joints"``) the configuration gives."""
+    keys = []
+    for section in _SECTIONS:
+        obj = getattr(config, section)
+        if obj is None:
+            continue
+        for f in dataclasses.fields(obj):
+            if f.metadata.get("length") == "joints" and getattr(obj, f.name) is not None:
+                keys.append((section, f.name, getattr(obj, f.name)))
+    return keys
+
+
+def check_arm(config: Config, nv: int | None = None) -> Config:
+    """Check the keys that depend on the arm against it, whatever the level; return ``config``.
+
+    Every per-joint key given (``length="joints"`` in its :func:`spec`: ``[controller] torque_kd``)
+    must have one value per joint of ``[robot] model``, even at a level that does not read it; at
+    the torque level the joint damping must also exist for the arm (:meth:`ControllerConfig.kd_for`:
+    the default is a 6-joint one). The arm is loaded only when one of these checks needs it
+    (:func:`bvs_theory.robot.joint_count`, once per model name).
+
+    Parameters
+    ----------
+    config : Config
+    nv : int, optional
+        The arm's joint count when the caller has loaded it (default: from ``[robot] model``).
+
+    Raises
+    ------
+    ConfigError
+        A per-joint key has the wrong length, the torque level has no Kd for the arm, or the arm
+        must be loaded and cannot be (the message names ``[section] key``).
+    """
+    given = _per_joint_keys(config)
+    if not given and config.controller.level != "torque":
+        return config
+    arm = config.robot.model
+    if nv is None:
+        from .robot import joint_count
+
+        try:
+            nv = joint_count(arm)
+        except (ValueError, KeyError, RuntimeError, OSError) as exc:
+            raise ConfigError(f"[robot] model {arm!r} cannot be loaded: {exc}") from None
+    for section, key, value in given:
+        if len(value) != nv:
+            raise ConfigError(f"[{section}] {key} has {len(value)} values, {arm} has {nv} joints")
+    if config.controller.level == "torque":
+        config.controller.kd_for(nv, arm)
+    return config
+
+
 def parse_config(table: Mapping[str, Any], source: str = "<dict>") -> Config:
     """Validate a configuration table (as parsed from TOML) into a :class:`Config`."""
     allowed = {"camera", "camera1", "camera2", "calibration", *_SECTIONS}
@@ -468,7 +528,7 @@ def parse_config(table: Mapping[str, Any], source: str = "<dict>") -> Config:
         cameras.append(_camera(defaults, table[name], name))
     sections = {key: parse_section(cls, table[key], key) for key, cls in _SECTIONS.items() if key in table}
     calibration = _parse_calibration(table["calibration"], defaults, cameras) if "calibration" in table else None
-    return _check_timing(Config(cameras[0], cameras[1], **sections, source=source, raw=dict(table),
+    return _cross_checks(Config(cameras[0], cameras[1], **sections, source=source, raw=dict(table),
                                 calibration=calibration))
 
 

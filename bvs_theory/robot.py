@@ -38,7 +38,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 from types import MappingProxyType
 from typing import Any
 
@@ -58,6 +58,7 @@ __all__ = [
     "DHLink",
     "Friction",
     "Robot",
+    "joint_count",
     "load_robot",
     "robot_info",
 ]
@@ -515,3 +516,18 @@ def load_robot(name: str, *, armature: bool | ArrayLike = True,
     flip = (3, 4, 5) if name.lower() in _DH_ARMS else None  # both have a Puma-like spherical wrist
     return Robot(name=name.lower(), model=model, data=model.createData(), tool_frame_id=tool, flange_frame_id=flange,
                  lower=lower, upper=upper, named_poses=MappingProxyType(named), friction=fric, wrist_flip=flip)
+
+
+@cache
+def joint_count(name: str) -> int:
+    """Joints (``nv``) of the arm :func:`load_robot` builds for ``name`` (loaded once per name).
+
+    What the arm-dependent configuration keys (one value per joint, e.g. ``[controller] torque_kd``)
+    are checked against; base placement, tool offset and armature do not change it.
+
+    Raises
+    ------
+    ValueError, KeyError, RuntimeError, OSError
+        As :func:`load_robot` does for a model it cannot load.
+    """
+    return load_robot(name).nv

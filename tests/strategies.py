@@ -9,10 +9,11 @@ from hypothesis import strategies as st
 
 from bvs_theory.camera import Intrinsics, bi_axial_rig
 from bvs_theory.geometry import rotation_from_vector
+from bvs_theory.methods import methods_for_level
 
 __all__ = ["finite", "euler_deg", "workspace_pose_mm_deg", "quaternion_to_matrix", "uniform_quaternion",
            "rotation_matrix", "misaligned_rig", "config_table", "near_shipped_table", "z_direction",
-           "PAPER_INTRINSICS"]
+           "PAPER_INTRINSICS", "ARM_DOF"]
 
 PAPER_INTRINSICS = Intrinsics.from_sensor((1024, 768), (4.8, 3.6), 12.0)
 
@@ -74,8 +75,9 @@ _CAMERA_CENTRES_MM = ((480.0, -2000.0, 1020.0), (-620.0, -310.0, 2230.0))
 _GOALS_MM_DEG = ((680.3, -114.1, 269.5, 46.9, 89.2, 52.2), (333.4, -275.7, 408.6, -91.8, 35.5, 175.0))
 
 
-#: Joints of the arms config_table draws (Kd has one gain per joint).
-_ARM_DOF = {"puma560": 6, "denso_vs6556": 6, "ur5": 6, "panda": 7}
+#: Joints of the arms config_table draws (Kd has one gain per joint; tests/test_config_property.py checks
+#: these against bvs_theory.robot.joint_count).
+ARM_DOF = {"puma560": 6, "denso_vs6556": 6, "ur5": 6, "panda": 7}
 
 
 @st.composite
@@ -86,11 +88,14 @@ def config_table(draw, methods: tuple[str, ...], levels: tuple[str, ...] = ("car
     Cameras (centre offsets up to 150 mm, tilts within 10 deg of the paper's, misalignment up to
     5 deg, focal length 8-16 mm: wider rigs lose the goal from view, which only exercises one
     refusal), markers (any direction, 10-200 mm), arm, start within 150 mm / 30 deg of one of the
-    paper's goals, method, level, rates, gains, latency, noise, rounding and seed. Runs are short
-    (a whole number of control periods, at most 1 s) so that a property test can run many.
+    paper's goals, method (one of ``methods`` that runs at the level drawn), level, rates, gains,
+    latency, noise, rounding and seed; ``torque_kd`` (one gain per joint of the arm) where the
+    torque level needs it and, at either level, half the time otherwise (the key is checked
+    against the arm whatever the level). Runs are short (a whole number of control periods, at
+    most 1 s) so that a property test can run many.
     """
     level = draw(st.sampled_from(levels))
-    method = "dp" if level == "torque" else draw(st.sampled_from(methods))
+    method = draw(st.sampled_from([m for m in methods if m in methods_for_level(level)]))
     rate = draw(st.sampled_from((200.0, 333.0, 500.0, 1000.0) if level == "torque" else (10.0, 30.0, 50.0, 100.0)))
     periods = draw(st.integers(1, int(rate)))
     goal = np.array(draw(st.sampled_from(_GOALS_MM_DEG)))
@@ -107,12 +112,15 @@ def config_table(draw, methods: tuple[str, ...], levels: tuple[str, ...] = ("car
             "focal_mm": draw(finite(8.0, 16.0)),
         }
     gains = [draw(finite(0.05, 10.0)) for _ in range(3)] + [draw(finite(0.05, 50.0)) for _ in range(2)]
-    controller = {"method": method, "level": level, "rate_hz": rate, "gain_per_s": gains,
+    # the drawn rate is the control rate of the level (torque_rate_hz at the torque level), so that the
+    # duration is a whole number of control periods
+    controller = {"method": method, "level": level, "torque_rate_hz" if level == "torque" else "rate_hz": rate,
+                  "gain_per_s": gains,
                   "hold_s": draw(finite(0.0, 0.5)), "kp_lambda_per_s": draw(finite(0.05, 10.0)),
                   "torque_kp": [draw(finite(0.0, 2.0)) for _ in range(5)]}
     arm = draw(st.sampled_from(arms))
-    if level == "torque" and (_ARM_DOF[arm] != 6 or draw(st.booleans())):  # the default Kd is a 6-joint one
-        controller["torque_kd"] = [draw(finite(0.5, 20.0)) for _ in range(_ARM_DOF[arm])]
+    if (level == "torque" and ARM_DOF[arm] != 6) or draw(st.booleans()):  # the default Kd is a 6-joint one
+        controller["torque_kd"] = [draw(finite(0.5, 20.0)) for _ in range(ARM_DOF[arm])]
     return {
         "camera": {"resolution_px": [1024, 768], "sensor_mm": [4.8, 3.6], "focal_mm": 12.0},
         **cameras,

@@ -5,6 +5,9 @@ misalignment, markers, poses, rates, latency, noise, gains, arms, levels, method
 must end in one of :data:`~bvs_theory.results.STATUSES` or raise :class:`ConfigError` with a
 one-line message, never another exception, and a converged run's summary has no NaN. Few
 examples by default; ``HYPOTHESIS_PROFILE=thorough`` draws many.
+
+The strategy's tables are valid configurations (parsed only, many examples), and a per-joint
+key of the wrong length for the arm is refused whatever the level (issue 16, item 8).
 """
 
 from __future__ import annotations
@@ -12,11 +15,14 @@ from __future__ import annotations
 import math
 import os
 
+import pytest
 from hypothesis import given, settings
-from strategies import config_table
+from hypothesis import strategies as st
+from strategies import ARM_DOF, config_table
 
 from bvs_theory.closedloop import simulate
 from bvs_theory.config import METHODS, ConfigError, parse_config
+from bvs_theory.robot import joint_count
 
 EXAMPLES = 300 if os.environ.get("HYPOTHESIS_PROFILE") == "thorough" else 12
 
@@ -42,3 +48,29 @@ def test_every_valid_config_ends_in_a_named_status_or_a_config_error(table):
         for key in ("final_feature_error", "final_position_error_mm", "final_line_direction_error_deg",
                     "final_pose_mm_deg", "time_to_converge_s"):
             assert summary[key] is not None and _finite_numbers(summary[key]), key
+
+
+def test_the_strategy_knows_the_joints_of_its_arms():
+    assert {arm: joint_count(arm) for arm in ARM_DOF} == ARM_DOF
+
+
+@settings(max_examples=5 * EXAMPLES, deadline=None)
+@given(config_table(METHODS))
+def test_every_drawn_table_is_a_valid_config(table):
+    config = parse_config(table)
+    if config.controller.torque_kd is not None:
+        assert len(config.controller.torque_kd) == ARM_DOF[config.robot.model]
+
+
+@settings(max_examples=5 * EXAMPLES, deadline=None)
+@given(config_table(METHODS), st.integers(1, 9), st.data())
+def test_a_per_joint_key_of_the_wrong_length_is_refused_whatever_the_level(table, n, data):
+    arm = table["robot"]["model"]
+    dof = ARM_DOF[arm]
+    if n == dof:
+        n = dof + data.draw(st.sampled_from((-1, 1)))
+    table["controller"]["torque_kd"] = [1.0] * n
+    with pytest.raises(ConfigError, match=rf"^\[controller\] torque_kd has {n} values, {arm} has {dof} joints$"):
+        parse_config(table)
+    table["controller"]["torque_kd"] = [1.0] * dof
+    assert parse_config(table).controller.torque_kd == (1.0,) * dof

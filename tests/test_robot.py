@@ -21,7 +21,7 @@ from bvs_theory.geometry import (
     rotation_error_rad,
 )
 from bvs_theory.ik import IKError, inverse_kinematics, inverse_kinematics5
-from bvs_theory.robot import PUMA560_DH, load_robot
+from bvs_theory.robot import PUMA560_DH, Robot, joint_count, load_robot
 from bvs_theory.urdf import robot_to_urdf, urdf_text
 
 REF = json.loads((Path(__file__).parent / "data" / "puma560_rtb_reference.json").read_text())
@@ -243,3 +243,11 @@ def test_within_limits_applies_the_margin_on_both_sides():
         assert PUMA.within_limits(q, margin=0.04), side
         assert not PUMA.within_limits(q, margin=0.06), side
     assert not PUMA.within_limits(lo - 1e-9) and not PUMA.within_limits(hi + 1e-9)
+
+
+def test_a_robot_is_built_by_keyword_only():
+    robot = load_robot("puma560")
+    values = {f.name: getattr(robot, f.name) for f in dataclasses.fields(Robot)}
+    with pytest.raises(TypeError):
+        Robot(*values.values())
+    assert Robot(**values).nv == robot.nv == joint_count("puma560") == 6

@@ -139,6 +139,44 @@ def test_torque_kd_is_sized_from_the_arm_and_checked_before_any_work(tmp_path, m
         closedloop.simulate(load_config(path))
 
 
+PUMA = CONFIGS / "paper_exp_puma.toml"  # the 6-joint Puma560 at the Cartesian level
+
+
+@pytest.mark.parametrize("command", ["config --check", "simulate"])
+def test_a_per_joint_key_of_the_wrong_length_is_refused_at_a_level_that_does_not_read_it(
+        capsys, tmp_path, monkeypatch, command):
+    """Issue 16 (8): torque_kd of 5 values for the 6-joint Puma560 at the Cartesian level is an error,
+    in ``bvs config --check`` as in ``bvs simulate``, before any work."""
+    path = edited(tmp_path, PUMA, "kd5.toml", ('level = "cartesian"', f'level = "cartesian"\ntorque_kd = {[1.0] * 5}'))
+    monkeypatch.setattr(closedloop, "inverse_kinematics", lambda *a, **k: pytest.fail("IK before validation"))
+    code, out, err = run_cli(capsys, *command.split(), path)
+    assert_one_line_error(code, err, "[controller] torque_kd has 5 values, puma560 has 6 joints")
+    assert out == ""
+
+
+def test_a_per_joint_key_of_the_right_length_is_valid_at_any_level(capsys, tmp_path):
+    path = edited(tmp_path, PUMA, "kd6.toml", ('level = "cartesian"', f'level = "cartesian"\ntorque_kd = {[1.0] * 6}'))
+    code, out, _ = run_cli(capsys, "config", "--check", path)
+    assert code == 0 and "valid" in out
+    cfg = load_config(path)
+    assert cfg.with_controller(level="torque").controller.kd_for(6, "puma560").tolist() == [1.0] * 6
+    with pytest.raises(ConfigError, match=r"torque_kd has 7 values, puma560 has 6 joints"):
+        cfg.with_controller(torque_kd=[1.0] * 7)  # a changed config is checked against its arm too
+
+
+def test_the_torque_level_needs_a_kd_for_the_arm_in_config_check(capsys, tmp_path):
+    """A 7-joint arm needs torque_kd at the torque level (the default is a 6-joint one): ``bvs config
+    --check`` says so; at the Cartesian level the key is not needed."""
+    arm = CONFIGS / "arms" / "panda.toml"
+    code, out, _ = run_cli(capsys, "config", "--check", arm)
+    assert code == 0 and "valid" in out
+    text = arm.read_text()
+    assert 'level = "cartesian"' in text and "torque_kd" not in text
+    path = edited(tmp_path, arm, "panda_torque.toml", ('level = "cartesian"', 'level = "torque"'))
+    assert_one_line_error(*run_cli(capsys, "config", "--check", path)[::2],
+                          "[controller] torque_kd is required for panda (7 joints)")
+
+
 def test_an_unreachable_start_is_a_run_with_status_ik_failed_in_text_and_json(capsys, tmp_path):
     path = edited(tmp_path, EXP, "far.toml",
                   ("initial_pose = [257.7, -190.3, 406.0,", "initial_pose = [2000.0, 0.0, 400.0,"))
