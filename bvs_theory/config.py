@@ -31,7 +31,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -39,7 +39,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from . import methods as _methods
 from .camera import Intrinsics, Rig, bi_axial_rig
+from .methods import LEVELS
 
 __all__ = [
     "ConfigError",
@@ -51,12 +53,13 @@ __all__ = [
     "ScenarioConfig",
     "ControllerConfig",
     "SensingConfig",
-    "METHODS",
+    "METHODS",  # noqa: F822 (module __getattr__: the registered methods, read when accessed)
     "LEVELS",
     "KP_TUNINGS",
     "DEFAULT_TORQUE_KD",
     "MAX_POSITION_MM",
     "check_position",
+    "check_arm",
     "Config",
     "parse_config",
     "load_config",
@@ -70,7 +73,7 @@ class ConfigError(ValueError):
 
 
 def spec(kind: str, *, length: int | str | None = None, sign: str | None = None,
-         choices: tuple[str, ...] | None = None, unit: str = "", doc: str = "",
+         choices: tuple[str, ...] | Callable[[], tuple[str, ...]] | None = None, unit: str = "", doc: str = "",
          default: Any = dataclasses.MISSING) -> Any:
     """A dataclass field with validation metadata.
 
@@ -78,11 +81,14 @@ def spec(kind: str, *, length: int | str | None = None, sign: str | None = None,
     ----------
     kind : {"float", "int", "str", "bool"}
         Type of the value (or of each element when ``length`` is given).
-    length : int or "any", optional
-        The value is a list of exactly this many elements (stored as a tuple); ``"any"``: a
-        non-empty list of any length (checked against the arm where it is used).
+    length : int or "joints", optional
+        The value is a list of exactly this many elements (stored as a tuple); ``"joints"``: one
+        element per joint of the arm (``[robot] model``), checked by :func:`check_arm` for every
+        configuration whatever the level, as soon as the arm is known.
     sign : {"positive", "nonnegative"}, optional
-    choices : tuple of str, optional
+    choices : tuple of str or callable, optional
+        The allowed strings, or a function returning them when a value is checked (a registry's
+        names, e.g. :func:`bvs_theory.methods.method_names`).
     unit, doc : str
         For documentation and error messages.
     default
@@ -101,8 +107,9 @@ def _check_scalar(value: Any, meta: Mapping[str, Any], where: str) -> Any:
     if kind == "str":
         if not isinstance(value, str):
             raise ConfigError(f"{where} must be a string, got {value!r}")
-        if meta["choices"] and value not in meta["choices"]:
-            raise ConfigError(f"{where} must be one of {', '.join(meta['choices'])}; got {value!r}")
+        choices = _choices(meta)
+        if choices and value not in choices:
+            raise ConfigError(f"{where} must be one of {', '.join(choices)}; got {value!r}")
         return value
     ok_types = (int,) if kind == "int" else (int, float)
     if isinstance(value, bool) or not isinstance(value, ok_types):
@@ -116,14 +123,20 @@ def _check_scalar(value: Any, meta: Mapping[str, Any], where: str) -> Any:
     return int(value) if kind == "int" else float(value)
 
 
+def _choices(meta: Mapping[str, Any]) -> tuple[str, ...] | None:
+    """The allowed strings of a field (calling a registry's function if the spec gave one)."""
+    choices = meta["choices"]
+    return tuple(choices()) if callable(choices) else choices
+
+
 def _check_value(value: Any, meta: Mapping[str, Any], where: str) -> Any:
     length = meta["length"]
     if length is None:
         return _check_scalar(value, meta, where)
     if not isinstance(value, list | tuple):
-        count = "values" if length == "any" else f"{length} values"
+        count = "values (one per joint of the arm)" if length == "joints" else f"{length} values"
         raise ConfigError(f"{where} must be a list of {count}, got {value!r}")
-    if length == "any":
+    if length == "joints":
         if not value:
             raise ConfigError(f"{where} must be a non-empty list")
     elif len(value) != length:
@@ -240,15 +253,21 @@ class ScenarioConfig:
             check_position(getattr(self, name)[:3], name)
 
 
-METHODS = ("dp", "kp-kalman", "kp-broyden", "kp-oracle", "kp-nominal")
 #: Joint damping of the torque level for a 6-joint arm (Puma560 sized), N m s/rad.
 DEFAULT_TORQUE_KD = (20.0, 20.0, 10.0, 2.0, 2.0, 2.0)
 #: Largest tool position a pose may have, mm (1 km: beyond it the run is not a visual-servoing task and
 #: float64 projections overflow long before the numbers mean anything).
 MAX_POSITION_MM = 1e6
-LEVELS = ("cartesian", "torque")
 #: How the estimating KP laws are tuned (``[controller] kp_tuning``).
 KP_TUNINGS = ("noise-aware", "fixed")
+
+
+def __getattr__(name: str) -> Any:
+    """``METHODS``: the names of the registered methods (:func:`bvs_theory.methods.method_names`), read
+    when accessed so that a method registered after this import is included."""
+    if name == "METHODS":
+        return _methods.method_names()
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def check_position(position_mm: Sequence[float], what: str) -> None:
@@ -266,7 +285,8 @@ class ControllerConfig:
     commands in (mm, mm, mm, deg, deg) for (X, Y, Z, rot X, rot Z).
     """
 
-    method: str = spec("str", choices=METHODS, default="dp")
+    method: str = spec("str", choices=_methods.method_names, doc="a registered method (bvs_theory.methods)",
+                       default="dp")
     level: str = spec("str", choices=LEVELS, default="cartesian")
     rate_hz: float = spec("float", sign="positive", unit="Hz",
                           doc="Cartesian level: the law's rate (a camera rate: one command per frame)", default=50.0)
@@ -310,7 +330,7 @@ class ControllerConfig:
     torque_kp: tuple[float, ...] = spec("float", length=5, sign="nonnegative", unit="N/px, N m/deg",
                                         doc="DP torque-level Kp", default=(0.5, 0.5, 0.5, 0.2, 0.2))
     torque_kd: tuple[float, ...] | None = spec(
-        "float", length="any", sign="positive", unit="N m s/rad",
+        "float", length="joints", sign="positive", unit="N m s/rad",
         doc=f"joint damping Kd, one per joint of the arm (default {DEFAULT_TORQUE_KD} for 6-joint arms)",
         default=None)
     integrator: str = spec("str", choices=("rk4", "RK45", "DOP853"), default="rk4")
@@ -350,8 +370,9 @@ class ControllerConfig:
     def __post_init__(self) -> None:
         if self.broyden_alpha > 1:
             raise ValueError(f"broyden_alpha must be in (0, 1], got {self.broyden_alpha}")
-        if self.level == "torque" and self.method != "dp":
-            raise ValueError(f"level = 'torque' is implemented for method 'dp' only, got method {self.method!r}")
+        if self.level not in _methods.method(self.method).levels:
+            raise ValueError(f"level = {self.level!r} is {_methods.level_support(self.level)}, "
+                             f"got method {self.method!r}")
 
 
 @dataclass(frozen=True)
@@ -393,7 +414,7 @@ class Config:
         table = {**current, **changes}
         raw = {**self.raw, "controller": {**self.raw.get("controller", {}), **changes}}
         controller = parse_section(ControllerConfig, table, "controller")
-        return _check_timing(dataclasses.replace(self, controller=controller, raw=raw))
+        return _cross_checks(dataclasses.replace(self, controller=controller, raw=raw))
 
     def rig(self) -> Rig:
         """The two cameras of the bi-axial configuration."""
@@ -435,6 +456,64 @@ def _check_timing(config: Config) -> Config:
     return config
 
 
+def _cross_checks(config: Config) -> Config:
+    """The checks across sections, for every configuration: timing, then the arm-dependent keys."""
+    return check_arm(_check_timing(config))
+
+
+def _per_joint_keys(config: Config) -> list[tuple[str, str, tuple[Any, ...]]]:
+    """``(section, key, value)`` of every per-joint key (``length="joints"``) the configuration gives."""
+    keys = []
+    for section in _SECTIONS:
+        obj = getattr(config, section)
+        if obj is None:
+            continue
+        for f in dataclasses.fields(obj):
+            if f.metadata.get("length") == "joints" and getattr(obj, f.name) is not None:
+                keys.append((section, f.name, getattr(obj, f.name)))
+    return keys
+
+
+def check_arm(config: Config, nv: int | None = None) -> Config:
+    """Check the keys that depend on the arm against it, whatever the level; return ``config``.
+
+    Every per-joint key given (``length="joints"`` in its :func:`spec`: ``[controller] torque_kd``)
+    must have one value per joint of ``[robot] model``, even at a level that does not read it; at
+    the torque level the joint damping must also exist for the arm (:meth:`ControllerConfig.kd_for`:
+    the default is a 6-joint one). The arm is loaded only when one of these checks needs it
+    (:func:`bvs_theory.robot.joint_count`, once per model name).
+
+    Parameters
+    ----------
+    config : Config
+    nv : int, optional
+        The arm's joint count when the caller has loaded it (default: from ``[robot] model``).
+
+    Raises
+    ------
+    ConfigError
+        A per-joint key has the wrong length, the torque level has no Kd for the arm, or the arm
+        must be loaded and cannot be (the message names ``[section] key``).
+    """
+    given = _per_joint_keys(config)
+    if not given and config.controller.level != "torque":
+        return config
+    arm = config.robot.model
+    if nv is None:
+        from .robot import joint_count
+
+        try:
+            nv = joint_count(arm)
+        except (ValueError, KeyError, RuntimeError, OSError) as exc:
+            raise ConfigError(f"[robot] model {arm!r} cannot be loaded: {exc}") from None
+    for section, key, value in given:
+        if len(value) != nv:
+            raise ConfigError(f"[{section}] {key} has {len(value)} values, {arm} has {nv} joints")
+    if config.controller.level == "torque":
+        config.controller.kd_for(nv, arm)
+    return config
+
+
 def parse_config(table: Mapping[str, Any], source: str = "<dict>") -> Config:
     """Validate a configuration table (as parsed from TOML) into a :class:`Config`."""
     allowed = {"camera", "camera1", "camera2", "calibration", *_SECTIONS}
@@ -449,7 +528,7 @@ def parse_config(table: Mapping[str, Any], source: str = "<dict>") -> Config:
         cameras.append(_camera(defaults, table[name], name))
     sections = {key: parse_section(cls, table[key], key) for key, cls in _SECTIONS.items() if key in table}
     calibration = _parse_calibration(table["calibration"], defaults, cameras) if "calibration" in table else None
-    return _check_timing(Config(cameras[0], cameras[1], **sections, source=source, raw=dict(table),
+    return _cross_checks(Config(cameras[0], cameras[1], **sections, source=source, raw=dict(table),
                                 calibration=calibration))
 
 
@@ -516,6 +595,6 @@ def schema() -> list[dict[str, Any]]:
             m = f.metadata
             default = None if f.default is dataclasses.MISSING else f.default
             rows.append({"section": section, "key": f.name, "kind": m["kind"], "length": m["length"],
-                         "unit": m["unit"], "sign": m["sign"], "choices": m["choices"],
+                         "unit": m["unit"], "sign": m["sign"], "choices": _choices(m),
                          "required": f.default is dataclasses.MISSING, "default": default, "doc": m["doc"]})
     return rows

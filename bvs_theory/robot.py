@@ -38,7 +38,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cached_property
+from functools import cache, cached_property
 from types import MappingProxyType
 from typing import Any
 
@@ -58,6 +58,7 @@ __all__ = [
     "DHLink",
     "Friction",
     "Robot",
+    "joint_count",
     "load_robot",
     "robot_info",
 ]
@@ -209,7 +210,7 @@ class Friction:
         return -self.viscous * dq - level * np.tanh(dq / self.smoothing_rad_s)
 
 
-@dataclass(frozen=True, eq=False)
+@dataclass(frozen=True, eq=False, kw_only=True)
 class Robot:
     """A Pinocchio model with its scratch data, tool frame, joint limits and named poses.
 
@@ -221,6 +222,7 @@ class Robot:
     :meth:`forward_dynamics`, :meth:`inverse_dynamics` and the simulator, nowhere else.
     ``wrist_flip`` = DOF indices (i4, i5, i6) of a roll-pitch-roll wrist for which
     ``(q4 + pi, -q5, q6 + pi)`` gives the same tool pose (Puma: (3, 4, 5)), used by the IK.
+    Built by keyword only (``Robot(name=..., model=..., ...)``).
     """
 
     name: str
@@ -512,5 +514,20 @@ def load_robot(name: str, *, armature: bool | ArrayLike = True,
         a.flags.writeable = False  # a frozen Robot: limits and named poses are read-only
     fric = friction if isinstance(friction, Friction) else (fr if friction else None)
     flip = (3, 4, 5) if name.lower() in _DH_ARMS else None  # both have a Puma-like spherical wrist
-    return Robot(name.lower(), model, model.createData(), tool, flange, lower, upper, MappingProxyType(named),
-                 fric, flip)
+    return Robot(name=name.lower(), model=model, data=model.createData(), tool_frame_id=tool, flange_frame_id=flange,
+                 lower=lower, upper=upper, named_poses=MappingProxyType(named), friction=fric, wrist_flip=flip)
+
+
+@cache
+def joint_count(name: str) -> int:
+    """Joints (``nv``) of the arm :func:`load_robot` builds for ``name`` (loaded once per name).
+
+    What the arm-dependent configuration keys (one value per joint, e.g. ``[controller] torque_kd``)
+    are checked against; base placement, tool offset and armature do not change it.
+
+    Raises
+    ------
+    ValueError, KeyError, RuntimeError, OSError
+        As :func:`load_robot` does for a model it cannot load.
+    """
+    return load_robot(name).nv
