@@ -28,11 +28,12 @@ METHODS = ("dp", "kp-kalman", "kp-broyden")
 
 
 def engine_configs(base: Config, n: int, seed: int = 0) -> list[Config]:
-    """``n`` experiment runs: methods in turn, noise 0.3-1 px (each its own seed), latency 1, starts near the paper's."""
+    """``n`` experiment runs: methods in turn, noise 0.3-1 px (own seeds), latency 1, starts near the paper's."""
     rng = np.random.default_rng(seed)
     out = []
     for i in range(n):
-        start = np.asarray(base.scenario.initial_pose) + np.concatenate([rng.uniform(-30, 30, 3), rng.uniform(-6, 6, 3)])
+        offset = np.concatenate([rng.uniform(-30, 30, 3), rng.uniform(-6, 6, 3)])
+        start = np.asarray(base.scenario.initial_pose) + offset
         cfg = base.with_controller(method=METHODS[i % len(METHODS)])
         cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, initial_pose=tuple(start.tolist())),
                                   sensing=dataclasses.replace(cfg.sensing, pixel_noise_px=float(rng.uniform(0.3, 1.0)),

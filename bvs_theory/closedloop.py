@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 
 from . import __version__
 from .camera import RigStack
-from .config import Config, ConfigError
+from .config import Config, ConfigError, check_arm
 from .controllers import ProbeResult, dp_torque_from_wrench, dp_wrench
 from .estimators import jacobian_from_probes
 from .execution import CartesianStepError, cartesian_step, cartesian_steps, command_targets, speed_limited_step
@@ -225,9 +225,7 @@ def check_config(config: Config, robot: Robot | None = None) -> Robot:
     if config.scenario is None:
         raise ConfigError(f"{config.source}: section [scenario] is missing (initial_pose, desired_pose)")
     robot = robot_from_config(config) if robot is None else robot
-    c = config.controller
-    if c.level == "torque" or c.torque_kd is not None:  # a key of the wrong shape for the arm, whatever the level
-        c.kd_for(robot.nv, robot.name)
+    check_arm(config, robot.nv)  # a key of the wrong shape for the arm, whatever the level
     star = features(config.rig(), *pose_mm_deg_to_position_rotation(config.scenario.desired_pose),
                     config.markers.p2_offset_m)
     if not star.valid[0]:

@@ -192,8 +192,12 @@ class CartesianLockstep:
         for cls, members in groups.items():
             idx = np.array(members)
             t0 = time.perf_counter()
-            step = cls.step_many([self.laws[r] for r in runs[idx].tolist()], e_meas[idx],
-                                 [frames[c] for c in cols[idx].tolist()], self.period)
+            laws, group_frames = [self.laws[r] for r in runs[idx].tolist()], [frames[c] for c in cols[idx].tolist()]
+            if hasattr(cls, "step_many"):
+                step = cls.step_many(laws, e_meas[idx], group_frames, self.period)
+            else:  # a law with only the one-run interface (a registered method's): one by one
+                step = np.array([law.step(e, f, self.period) for law, e, f in zip(laws, e_meas[idx], group_frames,
+                                                                                 strict=True)]).reshape(-1, 5)
             dx[cols[idx]] = saturate(step, self.period, self.max_speed[runs[idx]],
                                      self.max_rate[runs[idx]])
             us[cols[idx]] = (time.perf_counter() - t0) * 1e6 / idx.size

@@ -127,7 +127,9 @@ def test_a_batch_checks_every_config_before_any_work(exp_config, monkeypatch):
     hidden_goal = _scenario(base, desired_pose=(3000.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     with pytest.raises(ConfigError, match=r"config 1 .*desired_pose"):
         simulate_batch([base, hidden_goal])
-    wrong_kd = base.with_controller(level="cartesian", torque_kd=(1.0,) * 5)  # a key the level does not read
+    # A key the level does not read, of the wrong length (built around the parser, which refuses it too)
+    wrong_kd = dataclasses.replace(base, controller=dataclasses.replace(base.controller, level="cartesian",
+                                                                        torque_kd=(1.0,) * 5))
     with pytest.raises(ConfigError, match=r"config 1 .*torque_kd"):
         simulate_batch([base, wrong_kd])
     assert simulate_batch([]) == []
