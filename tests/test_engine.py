@@ -1,0 +1,237 @@
+"""The run engine at the Cartesian level (issue 16): a lockstep batch equals its runs one by one.
+
+``simulate`` is the batch of one; a batch of more than a few runs takes other paths (the NumPy
+batched kinematics instead of Pinocchio's serial calls, stacked solves instead of ``lstsq`` and the
+SVD), so batch against serial is a cross-check of two computations of the same runs: statuses,
+messages and convergence times exactly, states to round-off. Also: the batched arm execution
+against its definition (uniform speed scaling), the stacked estimators against their one-run
+updates, records on demand against full records.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from conftest import REPO
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from strategies import config_table
+
+from bvs_theory.batch import simulate_batch
+from bvs_theory.closedloop import execution_line, robot_from_config, simulate, start_run
+from bvs_theory.config import METHODS, ConfigError, load_config, parse_config
+from bvs_theory.estimators import BroydenJacobian, KalmanJacobian, damped_pinv, damped_pinv_apply
+from bvs_theory.execution import (
+    cartesian_steps,
+    command_targets,
+    joint_difference,
+    kinematics_of,
+    speed_limited_steps,
+)
+from bvs_theory.results import SimResult
+
+CONFIGS = REPO / "experiments" / "configs"
+#: Series compared between a batch and its serial runs (controller_us is wall time).
+SERIES = [f.name for f in dataclasses.fields(SimResult)
+          if f.name not in ("status", "message", "time_to_converge_s", "failed_at_start", "metadata", "controller_us")]
+
+
+def _scenario(cfg, **changes):
+    return dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, **changes))
+
+
+def _sensing(cfg, **changes):
+    return dataclasses.replace(cfg, sensing=dataclasses.replace(cfg.sensing, **changes))
+
+
+def assert_same_run(a: SimResult, b: SimResult) -> None:
+    """Same ending (status, message, convergence time, start-up failure) exactly; every series to 1e-9 relative."""
+    assert (a.status, a.message, a.time_to_converge_s, a.failed_at_start) == (
+        b.status, b.message, b.time_to_converge_s, b.failed_at_start)
+    assert a.metadata["warnings"] == b.metadata["warnings"]
+    for name in SERIES:
+        x, y = getattr(a, name), getattr(b, name)
+        assert x.shape == y.shape, name
+        scale = max(1.0, float(np.nanmax(np.abs(y)))) if np.isfinite(y).any() else 1.0
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-9 * scale, equal_nan=True, err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def exp():
+    return load_config(CONFIGS / "paper_exp.toml")
+
+
+def ways_of_ending(exp):
+    """Experiment runs that end every way a Cartesian run can, with every method, noise, latency and seeds."""
+    goal = np.array(exp.scenario.desired_pose)
+    short = _scenario(exp, duration_s=6.0)
+    converge = [_sensing(short.with_controller(method=m), pixel_noise_px=noise, latency_frames=lat, seed=seed)
+                for m, noise, lat, seed in (("dp", 0.3, 1, 1), ("kp-kalman", 0.5, 1, 2), ("kp-kalman", 0.8, 0, 3),
+                                            ("kp-broyden", 0.3, 1, 4), ("kp-broyden", 0.0, 2, 5),
+                                            ("kp-oracle", 0.3, 1, 6), ("kp-nominal", 0.3, 0, 7))]
+    pose_execution = _sensing(short.with_controller(method="kp-kalman", execution="pose"), seed=8)
+    times_out = _scenario(exp.with_controller(method="kp-broyden"), duration_s=0.5)
+    # Camera 1 moved right (test_closedloop's case): the fast Y loop drives p2 out of image 1.
+    raw = {**exp.raw, "camera1": {**exp.raw["camera1"], "position_mm": [50.0, -2000.0, 1020.0]},
+           "scenario": {"initial_pose": (goal + [60, 250, 0, 0, 0, 0]).tolist(), "desired_pose": goal.tolist(),
+                        "duration_s": 5.0}}
+    lost = parse_config(raw).with_controller(gain_per_s=(0.05, 20.0, 1.0, 5.0, 2.0), max_speed_mm_s=2000.0)
+    lost_probing = dataclasses.replace(lost, camera1=dataclasses.replace(lost.camera1, position_mm=(25.0, -2000.0,
+                                                                                                    1020.0)))
+    lost_probing = lost_probing.with_controller(probe_step=(40.0, 10.0, 10.0, 5.0, 5.0))
+    no_start = _scenario(exp, initial_pose=tuple(goal + [0, -1500, 0, 0, 0, 0]))
+    return [*converge, pose_execution, times_out, lost, lost_probing, no_start]
+
+
+def test_a_cartesian_batch_equals_its_runs_one_by_one(exp):
+    configs = ways_of_ending(exp)
+    serial = [simulate(cfg) for cfg in configs]
+    assert [r.status for r in serial] == ["converged"] * 2 + ["timeout"] + ["converged"] * 5 + [
+        "timeout", "feature_lost", "feature_lost", "ik_failed"]
+    assert [r.failed_at_start for r in serial] == [False] * 10 + [True, True]
+    batch = simulate_batch(configs)
+    assert all(r.metadata["batch_size"] == 10 for r in batch[:10])  # one lockstep group of the 10 that start
+    for a, b in zip(batch, serial, strict=True):
+        assert_same_run(a, b)
+
+
+def test_a_joint_limit_in_a_batch_of_another_arm():
+    """The Puma560 turned fast about world x and z: its wrist leaves the joint limits in the batch as alone."""
+    puma = load_config(CONFIGS / "paper_exp_puma.toml")
+    fast = _scenario(puma.with_controller(max_rate_deg_s=360.0, gain_per_s=(1.0, 1.0, 1.0, 60.0, 60.0)), duration_s=3.0)
+    configs = [fast] + [_sensing(_scenario(puma, duration_s=1.0), pixel_noise_px=0.5, seed=s) for s in range(8)]
+    serial = [simulate(cfg) for cfg in configs]
+    assert serial[0].status == "joint_limit" and "joint limits" in serial[0].message
+    for a, b in zip(simulate_batch(configs), serial, strict=True):
+        assert_same_run(a, b)
+
+
+@st.composite
+def cartesian_batch(draw, size: int = 10) -> list:
+    """``size`` drawn Cartesian configs (the shared strategy) on one arm at one control rate, each its own
+    method, cameras, markers, start, gains, latency, noise and duration."""
+    tables = [draw(config_table(METHODS, levels=("cartesian",))) for _ in range(size)]
+    first = tables[0]
+    rate = first["controller"]["rate_hz"]
+    for t in tables:
+        periods = min(max(1, round(t["scenario"]["duration_s"] * t["controller"]["rate_hz"])), int(rate))
+        t["robot"] = dict(first["robot"])
+        t["controller"]["rate_hz"] = rate
+        t["scenario"]["duration_s"] = periods / rate
+    return tables
+
+
+@settings(max_examples=4, deadline=None)
+@given(cartesian_batch())
+def test_batches_of_drawn_configs_equal_their_runs_one_by_one(tables):
+    configs = []
+    for table in tables:
+        try:
+            configs.append(parse_config(table))
+        except ConfigError:  # a drawn config the parser refuses is not a run
+            continue
+    serial, kept = [], []
+    for cfg in configs:
+        try:
+            serial.append(simulate(cfg))
+            kept.append(cfg)
+        except ConfigError:  # (goal not visible): refused by both paths alike
+            with pytest.raises(ConfigError):
+                simulate_batch([cfg])
+    for a, b in zip(simulate_batch(kept), serial, strict=True):
+        assert_same_run(a, b)
+
+
+def test_records_on_demand_keep_the_ending_and_the_last_sample(exp):
+    configs = ways_of_ending(exp)
+    full, final = simulate_batch(configs), simulate_batch(configs, record="final")
+    for a, b in zip(final, full, strict=True):
+        assert (a.status, a.message, a.time_to_converge_s) == (b.status, b.message, b.time_to_converge_s)
+        assert a.t_s.size == min(b.t_s.size, 1)
+        for name in ("t_s", "q", "e", "pose_mm_deg", "s_measured", "dx_cmd", "J_hat"):
+            np.testing.assert_allclose(getattr(a, name), getattr(b, name)[-1:], rtol=0, atol=1e-9, equal_nan=True,
+                                       err_msg=name)
+
+
+# --- the parts: batched against one at a time ----------------------------------------------------------
+
+def test_batched_execution_scales_every_command_uniformly(exp):
+    """Twelve commands from the experiment's start, some far beyond the joints' speeds: each executed
+    pose is the commanded one with the whole increment scaled by one factor (the tool point at
+    ``p + s dX``, the line turned by ``s`` times the rotation), no joint beyond its speed, the slowest
+    joint at it when slowed; and each row equals the one-command execution."""
+    robot = robot_from_config(exp)
+    start = start_run(exp, robot)
+    kin = kinematics_of(robot)
+    rng = np.random.default_rng(3)
+    n = 12
+    q = np.repeat(start.q0[None], n, axis=0) + rng.normal(0, 0.02, (n, robot.nq))
+    here = kin(q)
+    dx = rng.normal(0, 1, (n, 5)) * np.where(np.arange(n) % 2, 1.0, 12.0)[:, None]  # even rows: too fast
+    line = np.repeat(execution_line(exp)[None], n, axis=0)
+    line[::3] = np.nan  # every third row: the full pose
+    T = 1.0 / 30.0
+    q_next, R_next, scale, failures = speed_limited_steps(robot, kin, q, here.p_m, here.R, dx, line, T)
+    assert failures == [None] * n
+    ratio = np.max(np.abs(joint_difference(robot, q, q_next)) / (robot.max_joint_speed * T), axis=1)
+    assert np.all(ratio <= 1.0 + 1e-12)
+    slowed = scale < 1.0
+    unscaled, _ = cartesian_steps(robot, kin, q, *command_targets(here.p_m, here.R, dx), line)
+    too_fast = np.max(np.abs(joint_difference(robot, q, unscaled)) / (robot.max_joint_speed * T), axis=1) > 1.0
+    assert too_fast.sum() >= 3 and not too_fast[1::2].any()  # the premise: several commands to slow down
+    np.testing.assert_array_equal(slowed, too_fast)  # exactly those are slowed
+    assert np.all(ratio[slowed] > 0.8)  # slowed to near the limit (0.99 / ratio per try), not far below it
+    p_t, R_t = command_targets(here.p_m, here.R, scale[:, None] * dx)
+    got = kin(q_next)
+    np.testing.assert_allclose(got.p_m, p_t, atol=1e-7)
+    np.testing.assert_allclose(R_next, R_t, atol=1e-15)
+    for i in range(n):
+        one = speed_limited_steps(robot, kin, q[i:i + 1], here.p_m[i:i + 1], here.R[i:i + 1], dx[i:i + 1],
+                                  line[i:i + 1], T)
+        np.testing.assert_allclose(one[0][0], q_next[i], atol=1e-9)
+        assert one[2][0] == pytest.approx(scale[i], rel=1e-9)
+
+
+def test_a_command_not_executed_fails_alone():
+    """With one Newton step allowed, the commands that need more fail with their residual; the others pass."""
+    exp = load_config(CONFIGS / "paper_exp.toml")
+    robot = robot_from_config(exp)
+    q0 = start_run(exp, robot).q0
+    kin = kinematics_of(robot)
+    n = 10
+    q = np.repeat(q0[None], n, axis=0)
+    here = kin(q)
+    dx = np.zeros((n, 5))
+    dx[1::2, 0] = 5.0  # odd rows move 5 mm; even rows stay (executed at once)
+    p_t, R_t = command_targets(here.p_m, here.R, dx)
+    _, failures = cartesian_steps(robot, kin, q, p_t, R_t, np.full((n, 3), np.nan), max_iter=1)
+    assert [f is None for f in failures] == [True, False] * 5
+    assert all("Newton steps" in f for f in failures[1::2])
+
+
+def test_stacked_estimator_updates_equal_their_one_run_updates():
+    """Kalman and Broyden updates of eight estimates at once against each alone; one skipped (no motion)."""
+    rng = np.random.default_rng(9)
+    ds, dr = rng.normal(0, 3, (8, 5)), rng.normal(0, 2, (8, 5))
+    dr[3] = 0.0
+    kalman = [KalmanJacobian.start(np.eye(5) + rng.normal(0, 0.2, (5, 5)), 1.0, rng.uniform(1e-4, 1e-2),
+                                   rng.uniform(0.05, 2.0, 5), min_step=1e-6) for _ in range(8)]
+    broyden = [BroydenJacobian(np.eye(5) + rng.normal(0, 0.2, (5, 5)), rng.uniform(0.2, 1.0), 1e-6) for _ in range(8)]
+    for estimates in (kalman, broyden):
+        together = type(estimates[0]).update_many(estimates, ds, dr)
+        assert together[3] is estimates[3]
+        for i, est in enumerate(estimates):
+            alone = est.update(ds[i], dr[i])
+            np.testing.assert_allclose(together[i].J, alone.J, rtol=0, atol=1e-12)
+
+
+def test_stacked_damped_inverse_equals_the_svd_formula():
+    rng = np.random.default_rng(4)
+    J = rng.normal(0, 1, (16, 5, 5))
+    J[2, :, 4] = J[2, :, 3]  # a singular Jacobian: the damping bounds it
+    e = rng.normal(0, 5, (16, 5))
+    damping = rng.uniform(0.01, 0.3, 16)
+    expected = np.array([damped_pinv(J[i], damping[i]) @ e[i] for i in range(16)])
+    np.testing.assert_allclose(damped_pinv_apply(J, e, damping), expected, rtol=1e-9, atol=1e-12)
