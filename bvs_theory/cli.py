@@ -23,7 +23,7 @@ import numpy as np
 
 from . import __version__
 
-__all__ = ["main", "build_parser", "UserError", "finite_float", "output_dir", "workers_count"]
+__all__ = ["main", "build_parser", "UserError", "finite_float", "output_dir", "workers_count", "config_path"]
 
 
 class UserError(Exception):
@@ -81,6 +81,23 @@ def output_dir(path: str) -> Path:
     return out
 
 
+def config_path(text: str) -> str:
+    """A config file, or a shipped config's name, from any directory; an existing path wins.
+
+    ``paper_exp``, ``paper_exp.toml``, ``arms/ur5`` and ``arms/ur5.toml`` name the shipped
+    ``experiments/configs/...`` files (:func:`bvs_theory.shipped.locate`).
+
+    Raises
+    ------
+    ConfigError
+        Neither a file nor a shipped config; the message names the shipped configs.
+    """
+    from .shipped import locate
+
+    path = locate("config", text)
+    return text if path == Path(text) else str(path)
+
+
 def print_json(value: Any) -> None:
     """Print ``value`` as JSON on stdout (NaN and inf become null)."""
     from .results import to_jsonable
@@ -91,7 +108,8 @@ def print_json(value: Any) -> None:
 # --- bvs features -------------------------------------------------------------------------
 
 def _add_features(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--config", required=True, help="TOML configuration (cameras and markers)")
+    p.add_argument("--config", required=True, help="TOML configuration (cameras and markers), or a shipped config's "
+                                                   "name (e.g. paper_exp.toml)")
     p.add_argument("--pose", required=True, nargs=6, type=finite_float,
                    metavar=("X", "Y", "Z", "PSI", "THETA", "PHI"),
                    help="tool pose: position of p1 (mm) and xyz Euler angles R = Rx(psi) Ry(theta) Rz(phi) (deg)")
@@ -110,7 +128,7 @@ def _run_features(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     if args.margin < 0:
         raise UserError(f"--margin must be >= 0, got {args.margin:g}")
-    cfg = load_config(args.config)
+    cfg = load_config(config_path(args.config))
     res = features_of_pose(cfg.rig(), pose, cfg.markers.p2_offset_m, margin_px=args.margin)
     out = {
         "s": res.s[0],
@@ -137,7 +155,8 @@ def _run_features(args: argparse.Namespace) -> int:
 def _add_simulate(p: argparse.ArgumentParser) -> None:
     from .config import LEVELS, METHODS
 
-    p.add_argument("config", help="TOML configuration with [scenario] (e.g. experiments/configs/paper_sim.toml)")
+    p.add_argument("config", help="TOML configuration with [scenario], or a shipped config's name (e.g. "
+                                  "paper_sim.toml, arms/ur5.toml)")
     p.add_argument("--method", choices=METHODS, help="override [controller] method")
     p.add_argument("--level", choices=LEVELS, help="override [controller] level")
     p.add_argument("--rate", type=finite_float, metavar="HZ",
@@ -153,7 +172,7 @@ def _run_simulate(args: argparse.Namespace) -> int:
     from .config import load_config
 
     out = output_dir(args.out) if args.out else None
-    cfg = load_config(args.config)
+    cfg = load_config(config_path(args.config))
     if args.rate is not None:
         torque = (args.level or cfg.controller.level) == "torque"
         cfg = cfg.with_controller(**{"torque_rate_hz" if torque else "rate_hz": args.rate})
@@ -193,7 +212,8 @@ def _print_summary(summary: dict[str, Any]) -> None:
 # --- bvs config ------------------------------------------------------------------------------
 
 def _add_config(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--check", metavar="FILE", help="validate FILE and say what it holds (or name the bad key)")
+    p.add_argument("--check", metavar="FILE", help="validate FILE (or a shipped config's name, e.g. paper_exp.toml) "
+                                                   "and say what it holds (or name the bad key)")
     p.add_argument("--json", action="store_true", help="print the schema as JSON")
 
 
@@ -201,7 +221,7 @@ def _run_config(args: argparse.Namespace) -> int:
     from .config import load_config, schema
 
     if args.check:
-        cfg = load_config(args.check)
+        cfg = load_config(config_path(args.check))
         parts = ["camera1", "camera2", "markers", "robot", "controller", "sensing"]
         parts += ["scenario"] if cfg.scenario is not None else []
         print(f"{args.check}: valid ({', '.join(parts)})")
@@ -362,7 +382,8 @@ def _run_claims(args: argparse.Namespace) -> int:
 def _add_sweep(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="sweep_command", metavar="ACTION", required=True, parser_class=_Parser)
     run = sub.add_parser("run", help="run (or resume) a sweep into DIR on Dask")
-    run.add_argument("spec", help="sweep spec TOML (or a shipped sweep's name, see `bvs sweep list`)")
+    run.add_argument("spec", help="sweep spec TOML, or a shipped sweep's name (with or without .toml; see "
+                                  "`bvs sweep list`)")
     run.add_argument("--out", required=True, metavar="DIR", help="sweep directory (resumed if it holds this spec)")
     where = run.add_mutually_exclusive_group()
     where.add_argument("--workers", type=workers_count, metavar="N",
@@ -432,18 +453,9 @@ def positive_int(text: str) -> int:
     return _int_at_least(text, 1)
 
 
-def config_path(text: str) -> str:
-    """A config file, or the name of a shipped one (``paper_exp`` for experiments/configs/paper_exp.toml)."""
-    if Path(text).exists() or text.endswith(".toml") or "/" in text:
-        return text
-    from importlib.resources import files
-
-    shipped = files("bvs_theory.experiments") / "configs" / f"{text}.toml"
-    return str(shipped) if shipped.is_file() else text
-
-
 def _add_certify(p: argparse.ArgumentParser) -> None:
-    p.add_argument("config", help="TOML configuration with [scenario] (or a shipped config's name, e.g. paper_exp)")
+    p.add_argument("config", help="TOML configuration with [scenario], or a shipped config's name (e.g. paper_exp, "
+                                  "arms/ur5.toml)")
     p.add_argument("--json", action="store_true", help="print every key of the certificate as JSON")
     p.add_argument("--verified", action="store_true",
                    help="bound the image Jacobian over boxes covering the region (interval arithmetic; a lower "
@@ -518,7 +530,8 @@ def _print_certificate(c: dict[str, Any], cfg: Any, pose: Sequence[float] | None
 # --- bvs design ------------------------------------------------------------------------------
 
 def _add_design(p: argparse.ArgumentParser) -> None:
-    p.add_argument("spec", help="design spec TOML (or a shipped design's name: experiment, simulation)")
+    p.add_argument("spec", help="design spec TOML, or a shipped design's name (experiment, simulation; with or "
+                                "without .toml)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (design.toml, report.md/.json, "
                                                                "figures, validate/)")
     where = p.add_mutually_exclusive_group()

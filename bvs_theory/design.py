@@ -52,9 +52,9 @@ from numpy.typing import ArrayLike, NDArray
 from .certificate import MARGIN_PX, Certificate, certify, goal_state
 from .config import Config, ConfigError, parse_config
 from .design_spec import DesignSpec, base_parameters, candidate_table, task_sweep
-from .experiments import CONFIGS
 from .features import PER_MM_DEG, feature_error5, features, image_jacobian5
 from .geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
+from .shipped import directory
 from .sweep_spec import to_toml
 
 __all__ = ["StartCount", "Evaluation", "DesignResult", "count_starts", "evaluate_config", "Objective",
@@ -414,7 +414,7 @@ def _rounded_table(spec: DesignSpec, x: ArrayLike) -> tuple[dict[str, Any], dict
 def _base_reference(spec: DesignSpec) -> str:
     """The base config as a sweep spec's ``base``: its shipped name, or its absolute path."""
     path = Path(spec.base_path)
-    return path.name if path.parent == CONFIGS.resolve() else str(path)
+    return path.name if path.parent == directory("config").resolve() else str(path)
 
 
 def run_design(spec: DesignSpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,

@@ -64,14 +64,14 @@ from numpy.typing import NDArray
 
 from .certificate import MARGIN_PX
 from .config import ConfigError, parse_config, read_toml
-from .experiments import CONFIGS, DESIGNS
+from .shipped import directory, find, listing, locate, names
 from .sweep_spec import SweepSpec, aim_camera, draw_values, parse_range, parse_spec
 
 __all__ = ["SHIPPED_DESIGNS", "KEYS", "Parameter", "Constraints", "Robust", "DesignSpec", "parse_design",
            "load_design", "shipped_designs", "candidate_table", "base_parameters", "task_sweep"]
 
-#: Where the shipped design specs live (package data of bvs_theory.experiments).
-SHIPPED_DESIGNS = DESIGNS
+#: Where the shipped design specs live (package data, :mod:`bvs_theory.shipped`).
+SHIPPED_DESIGNS = directory("design")
 _CAMERAS = ("camera1", "camera2")
 #: Every key of a design spec: section -> key -> what it is (the module docstring says more).
 KEYS: dict[str, dict[str, str]] = {
@@ -231,14 +231,14 @@ def _section(table: Mapping[str, Any], name: str, keys: Mapping[str, str], requi
 def _load_base(base: Any, spec_dir: Path | None) -> tuple[dict[str, Any], str]:
     if not isinstance(base, str):
         raise ConfigError(f"[design] base must be a file name, got {base!r}")
-    for path in ((spec_dir or Path.cwd()) / base, CONFIGS / base, CONFIGS / f"{base}.toml"):
-        if path.is_file():
+    for path in ((spec_dir or Path.cwd()) / base, find("config", base)):
+        if path is not None and path.is_file():
             try:
                 return read_toml(path), str(path.resolve())
             except ConfigError as exc:
                 raise ConfigError(f"[design] base {base!r}: {exc}") from None
-    shipped = ", ".join(sorted(p.name for p in CONFIGS.glob("*.toml")))
-    raise ConfigError(f"[design] base {base!r}: no such file beside the spec nor among the shipped configs ({shipped})")
+    raise ConfigError(f"[design] base {base!r}: no such file beside the spec nor among the shipped configs "
+                      f"({', '.join(names('config'))})")
 
 
 def task_sweep(spec: DesignSpec, base: str | None = None, samples: int | None = None) -> SweepSpec:
@@ -406,16 +406,15 @@ def _misalignments(seed: int, largest_deg: float, n: int) -> tuple[tuple[tuple[f
 
 
 def load_design(path: str | Path) -> DesignSpec:
-    """Read and validate a design spec file (a shipped design's name, e.g. ``simulation``, also works)."""
-    path = Path(path)
-    if not path.is_file() and path.suffix == "" and (SHIPPED_DESIGNS / f"{path.name}.toml").is_file():
-        path = SHIPPED_DESIGNS / f"{path.name}.toml"
+    """Read and validate a design spec file (a shipped design's name, ``simulation`` or ``simulation.toml``,
+    also works from any directory; an existing path wins)."""
+    path = locate("design", path)
     return parse_design(read_toml(path), spec_dir=path.parent, name=path.stem)
 
 
 def shipped_designs() -> dict[str, Path]:
     """Name -> path of every shipped design spec (``experiments/designs/*.toml``)."""
-    return {p.stem: p for p in sorted(SHIPPED_DESIGNS.glob("*.toml"))}
+    return listing("design")
 
 
 def base_parameters(spec: DesignSpec) -> NDArray[np.float64]:

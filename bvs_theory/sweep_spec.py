@@ -91,15 +91,15 @@ from .config import (
     parse_config,
     read_toml,
 )
-from .experiments import CONFIGS, SWEEPS
 from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
+from .shipped import directory, find, listing, locate, names
 
 __all__ = ["DISTRIBUTIONS", "SHIPPED_CONFIGS", "SHIPPED_SWEEPS", "Distribution", "RunKey", "SweepSpec",
            "load_spec", "parse_spec", "run_key", "draw_values", "run_table", "run_config", "shipped_sweeps",
            "to_toml", "aim_camera", "parse_range"]
 
-#: Where the shipped configurations and sweeps live (package data of bvs_theory.experiments).
-SHIPPED_CONFIGS, SHIPPED_SWEEPS = CONFIGS, SWEEPS
+#: Where the shipped configurations and sweeps live (package data, :mod:`bvs_theory.shipped`).
+SHIPPED_CONFIGS, SHIPPED_SWEEPS = directory("config"), directory("sweep")
 
 #: Distribution name -> (what it applies to, description of its parameter).
 DISTRIBUTIONS: dict[str, str] = {
@@ -494,29 +494,26 @@ def _table_of(table: Mapping[str, Any], section: str) -> Mapping[str, Any]:
 def _load_base(base: Any, spec_dir: Path | None) -> dict[str, Any]:
     if not isinstance(base, str):
         raise ConfigError(f"[sweep] base must be a file name, got {base!r}")
-    candidates = [(spec_dir or Path.cwd()) / base, SHIPPED_CONFIGS / base]
-    for path in candidates:
-        if path.is_file():
+    for path in ((spec_dir or Path.cwd()) / base, find("config", base)):
+        if path is not None and path.is_file():
             try:
                 return read_toml(path)
             except ConfigError as exc:
                 raise ConfigError(f"[sweep] base {base!r}: {exc}") from None
-    shipped = ", ".join(sorted(p.name for p in SHIPPED_CONFIGS.glob("*.toml")))
     raise ConfigError(f"[sweep] base {base!r}: no such file beside the spec nor among the shipped configs "
-                      f"({shipped})")
+                      f"({', '.join(names('config'))})")
 
 
 def load_spec(path: str | Path) -> SweepSpec:
-    """Read and validate a sweep spec file (a shipped sweep's name, e.g. ``calibration``, also works)."""
-    path = Path(path)
-    if not path.is_file() and (SHIPPED_SWEEPS / f"{path.name}.toml").is_file() and path.suffix == "":
-        path = SHIPPED_SWEEPS / f"{path.name}.toml"
+    """Read and validate a sweep spec file (a shipped sweep's name, ``calibration`` or ``calibration.toml``,
+    also works from any directory; an existing path wins)."""
+    path = locate("sweep", path)
     return parse_spec(read_toml(path), spec_dir=path.parent, name=path.stem)
 
 
 def shipped_sweeps() -> dict[str, Path]:
     """Name -> path of every shipped sweep (``experiments/sweeps/*.toml``)."""
-    return {p.stem: p for p in sorted(SHIPPED_SWEEPS.glob("*.toml"))}
+    return listing("sweep")
 
 
 # --- run ids and draws -----------------------------------------------------------------------

@@ -115,3 +115,58 @@ def test_features_margin_option_is_applied(capsys):
     inside = json.loads(run(capsys, *argv, str(d - 1))[1])
     outside = json.loads(run(capsys, *argv, str(d + 1))[1])
     assert inside["visible"] == [True, True] and False in outside["visible"]
+
+
+# --- shipped configs, sweeps and designs by name, from any directory -------------------------
+
+@pytest.mark.parametrize("name", ["paper_exp.toml", "paper_exp", "arms/ur5.toml", "arms/panda"])
+def test_config_check_finds_a_shipped_config_from_any_directory(capsys, tmp_path, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run(capsys, "config", "--check", name)
+    assert code == 0 and err == "" and out.startswith(f"{name}: valid")
+
+
+def test_simulate_features_and_certify_take_a_shipped_name(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, out, _ = run(capsys, "simulate", "arms/ur5.toml", "--json", "--quiet")
+    assert code == 0 and json.loads(out)["method"] == "dp"
+    pose = ["242.8", "-439.6", "368.7", "46.9", "36.0", "0.0"]
+    code, out, _ = run(capsys, "features", "--config", "paper.toml", "--pose", *pose, "--json")
+    assert code == 0 and json.loads(out)["visible"] == [True, True]
+    code, out, _ = run(capsys, "certify", "paper_exp.toml", "--samples", "8", "--json")
+    assert code == 0 and json.loads(out)["samples"] == 8
+
+
+def test_an_existing_path_wins_over_a_shipped_name(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper_exp.toml").write_text("[camera1]\npsi_deg = 'x'\n")
+    code, _, err = run(capsys, "config", "--check", "paper_exp.toml")
+    assert code == 2 and "psi_deg" in err  # the local file, not the shipped one
+
+
+@pytest.mark.parametrize(
+    ("argv", "shipped"),
+    [
+        (["config", "--check", "nope.toml"], ["paper_exp.toml", "arms/ur5.toml"]),
+        (["simulate", "nope.toml"], ["paper_sim.toml", "arms/panda.toml"]),
+        (["certify", "nope"], ["paper_exp.toml"]),
+        (["features", "--config", "nope.toml", "--pose", "1", "2", "3", "4", "5", "6"], ["paper.toml"]),
+        (["sweep", "run", "nope.toml", "--out", "out"], ["calibration.toml", "basin.toml"]),
+        (["design", "nope", "--out", "out"], ["experiment.toml", "simulation.toml"]),
+    ],
+)
+def test_neither_a_file_nor_shipped_names_the_choices(capsys, tmp_path, monkeypatch, argv, shipped):
+    monkeypatch.chdir(tmp_path)
+    code, _, err = run(capsys, *argv)
+    assert code == 2 and err.count("\n") == 1 and "cannot read" in err
+    assert all(name in err for name in shipped), err
+    assert not (tmp_path / "out").exists()  # refused before any work
+
+
+def test_shipped_sweeps_and_designs_load_by_name_with_or_without_toml(tmp_path, monkeypatch):
+    from bvs_theory.design_spec import load_design
+    from bvs_theory.sweep_spec import load_spec
+
+    monkeypatch.chdir(tmp_path)
+    assert load_spec("calibration.toml").table == load_spec("calibration").table
+    assert load_design("experiment.toml").name == load_design("experiment").name == "experiment"
