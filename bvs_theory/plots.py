@@ -1,15 +1,17 @@
 """Figures of the paper (Figs. 11-13, 15-20), drawn with matplotlib.
 
 This is the only module of the package that imports matplotlib. It draws; it does not
-compute: every plotted array comes from the pure data function of the figure's module in
-:mod:`bvs_theory.experiments` (e.g. :func:`bvs_theory.experiments.fig11_feature_errors.data`),
-the same function whose output is written to the figure's CSV, so the PNG and the CSV show
-the same numbers. Every data line carries the CSV column of its y values as its ``gid``
-(``line.get_gid()``); 3-D lines carry the column of their X values.
+compute: every plotted array is handed in, as the columns that the figure's module in
+:mod:`bvs_theory.experiments` computes with its pure data function (e.g.
+:func:`bvs_theory.experiments.fig11_feature_errors.data`) and writes to the figure's CSV, so
+the PNG and the CSV show the same numbers. Every data line carries the CSV column of its y
+values as its ``gid`` (``line.get_gid()``); 3-D lines carry the column of their X values.
 
-Each function takes the run(s), optionally the Axes to draw into (``ax=`` for one panel,
-``axes=`` for two), creates a figure if none is given, and returns the Figure. Figures are
-created without pyplot (no global state; safe in any backend).
+Each function takes the columns, the legend labels and the paper's figure number as
+arguments (this module imports no figure module: the library does not import its
+applications), optionally the Axes to draw into (``ax=`` for one panel, ``axes=`` for
+several), creates a figure if none is given, and returns the Figure. Figures are created
+without pyplot (no global state; safe in any backend).
 """
 
 from __future__ import annotations
@@ -23,17 +25,15 @@ from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
 from .camera import Rig
-from .experiments import fig11_feature_errors as _fig11
-from .experiments import fig12_pose_errors as _fig12
-from .experiments import fig13_path_3d as _fig13
-from .experiments import fig15_18_compare_features as _fig15
-from .experiments import fig19_compare_pose as _fig19
+from .features import FEATURE_NAMES, FEATURE_UNITS
 from .results import SimResult
 
 __all__ = [
     "METHOD_LABELS",
     "METHOD_COLORS",
     "method_label",
+    "method_labels",
+    "run_status",
     "save_figure",
     "plot_feature_errors",
     "plot_pose_errors",
@@ -74,6 +74,16 @@ def method_label(name: str, result: SimResult | None = None) -> str:
     return label
 
 
+def method_labels(results: Mapping[str, SimResult]) -> dict[str, str]:
+    """:func:`method_label` of every run, keyed as ``results`` (the ``labels`` of the comparison figures)."""
+    return {name: method_label(name, r) for name, r in results.items()}
+
+
+def run_status(result: SimResult) -> str:
+    """``converged``, or ``<status>: <message>`` (the second title line of Figs. 11-12)."""
+    return "converged" if result.status == "converged" else f"{result.status}: {result.message}"
+
+
 def save_figure(fig: Figure, path: Path, dpi: int = 120) -> Path:
     """Save ``fig`` as ``path`` (PNG by suffix), creating the directory; return ``path``."""
     path = Path(path)
@@ -97,10 +107,6 @@ def _band(ax: Axes, bound: float, unit: str) -> None:
     ax.axhspan(-bound, bound, color="0.85", alpha=0.6, lw=0, zorder=0, label=f"paper's bound ±{bound:g} {unit}")
 
 
-def _status(result: SimResult) -> str:
-    return "converged" if result.status == "converged" else f"{result.status}: {result.message}"
-
-
 def _line(ax: Axes, x: np.ndarray, y: np.ndarray, gid: str, **kw: Any) -> None:
     (line,) = ax.plot(x, y, **kw)
     line.set_gid(gid)
@@ -117,75 +123,92 @@ def _finish_error_panels(axes: Sequence[Axes], units: Sequence[str], ylabels: Se
     axes[0].set_title(title, fontsize="medium")
 
 
-def plot_feature_errors(result: SimResult, axes: Sequence[Axes] | None = None) -> Figure:
+def plot_feature_errors(data: Mapping[str, np.ndarray], axes: Sequence[Axes] | None = None, *, figure: int,
+                        method: str = "dp", status: str = "converged",
+                        uncontrolled: Sequence[str] = ("v2_err_px",)) -> Figure:
     """Paper Fig. 11: image-feature errors vs time, point errors (px) and angle errors (deg).
 
     Parameters
     ----------
-    result : SimResult
-        Normally the simulation run with DP.
+    data : mapping of str to ndarray
+        ``t_s`` and the error columns ``<feature>_err_px`` (point panel) and ``<feature>_err_deg``
+        (angle panel), drawn in their order (:func:`bvs_theory.experiments.fig11_feature_errors.data`).
     axes : pair of Axes, optional
         (point panel, angle panel); a new figure if None.
+    figure : int
+        Paper figure number for the title.
+    method : str
+        The run's method, for the title.
+    status : str
+        The run's status line (:func:`run_status`).
+    uncontrolled : sequence of str
+        Columns the controller does not use (drawn dotted).
 
     Returns
     -------
     Figure
-        Lines (gid = CSV column of :func:`bvs_theory.experiments.fig11_feature_errors.data`):
-        ``u1, u2, v1`` and dotted ``v2`` (not controlled) in panel 1; ``th1, th2`` in panel 2.
+        Lines (gid = CSV column): ``u1, u2, v1`` and dotted ``v2`` (not controlled) in panel 1;
+        ``th1, th2`` in panel 2.
     """
-    d = _fig11.data(result)
     fig, (ax_p, ax_a) = _panels(axes, 2, (7.0, 6.0))
-    for col in _fig11.POINT_COLUMNS:
+    for col in (c for c in data if c.endswith("_err_px")):
         name = col.split("_")[0]
-        if name == "v2":
-            _line(ax_p, d["t_s"], d[col], col, ls=":", label=f"{name} - {name}* (not controlled)")
+        if col in uncontrolled:
+            _line(ax_p, data["t_s"], data[col], col, ls=":", label=f"{name} - {name}* (not controlled)")
         else:
-            _line(ax_p, d["t_s"], d[col], col, label=f"{name} - {name}*")
-    for col in _fig11.ANGLE_COLUMNS:
+            _line(ax_p, data["t_s"], data[col], col, label=f"{name} - {name}*")
+    for col in (c for c in data if c.endswith("_err_deg")):
         name = col.split("_")[0]
-        _line(ax_a, d["t_s"], d[col], col, label=f"{name} - {name}* (wrapped)")
+        _line(ax_a, data["t_s"], data[col], col, label=f"{name} - {name}* (wrapped)")
     _finish_error_panels((ax_p, ax_a), ("px", "deg"), ("point error (px)", "angle error (deg)"),
-                         f"Fig. {_fig11.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
-                         f"image-feature errors\n{_status(result)}")
+                         f"Fig. {figure} (simulation, {method.upper()}): image-feature errors\n{status}")
     return fig
 
 
-def plot_pose_errors(result: SimResult, axes: Sequence[Axes] | None = None) -> Figure:
+def plot_pose_errors(data: Mapping[str, np.ndarray], axes: Sequence[Axes] | None = None, *, figure: int,
+                     method: str = "dp", status: str = "converged") -> Figure:
     """Paper Fig. 12: position error X, Y, Z (mm) and orientation errors (deg) vs time.
 
     Parameters
     ----------
-    result : SimResult
+    data : mapping of str to ndarray
+        ``t_s``, the position columns ``X_err_mm, Y_err_mm, Z_err_mm`` (every ``*_err_mm``, in
+        order), ``line_direction_err_deg`` and ``rotation_err_deg``
+        (:func:`bvs_theory.experiments.fig12_pose_errors.data`).
     axes : pair of Axes, optional
         (position panel, orientation panel); a new figure if None.
+    figure : int
+        Paper figure number for the title.
+    method : str
+        The run's method, for the title.
+    status : str
+        The run's status line (:func:`run_status`).
 
     Returns
     -------
     Figure
         Lines ``X, Y, Z`` (mm) in panel 1; line direction and dashed full rotation (deg) in
-        panel 2 (gid = CSV column of :func:`bvs_theory.experiments.fig12_pose_errors.data`).
+        panel 2 (gid = CSV column).
     """
-    d = _fig12.data(result)
     fig, (ax_p, ax_o) = _panels(axes, 2, (7.0, 6.0))
-    for col in _fig12.POSITION_COLUMNS:
-        _line(ax_p, d["t_s"], d[col], col, label=f"{col[0]} - {col[0]}*")
-    _line(ax_o, d["t_s"], d["line_direction_err_deg"], "line_direction_err_deg",
+    for col in (c for c in data if c.endswith("_err_mm")):
+        _line(ax_p, data["t_s"], data[col], col, label=f"{col[0]} - {col[0]}*")
+    _line(ax_o, data["t_s"], data["line_direction_err_deg"], "line_direction_err_deg",
           label="line direction p1p2 (servoed)")
-    _line(ax_o, d["t_s"], d["rotation_err_deg"], "rotation_err_deg", ls="--",
+    _line(ax_o, data["t_s"], data["rotation_err_deg"], "rotation_err_deg", ls="--",
           label="full rotation (incl. unobserved rotation about the line)")
     _finish_error_panels((ax_p, ax_o), ("mm", "deg"), ("position error (mm)", "orientation error (deg)"),
-                         f"Fig. {_fig12.FIGURE} (simulation, {str(result.metadata.get('method', 'dp')).upper()}): "
-                         f"pose errors (on rotation matrices)\n{_status(result)}")
+                         f"Fig. {figure} (simulation, {method.upper()}): pose errors (on rotation matrices)\n{status}")
     return fig
 
 
-def _draw_paths(ax: Any, d: Mapping[str, np.ndarray], results: Mapping[str, SimResult], cameras: bool) -> None:
+def _draw_paths(ax: Any, d: Mapping[str, np.ndarray], labels: Mapping[str, str], cameras: bool) -> None:
     def line3(prefix: str, **kw: Any) -> None:
         (line,) = ax.plot(d[f"{prefix}_X_mm"], d[f"{prefix}_Y_mm"], d[f"{prefix}_Z_mm"], **kw)
         line.set_gid(f"{prefix}_X_mm")
 
-    for name, r in results.items():
-        line3(name, color=METHOD_COLORS.get(name), lw=2.0 if name == "dp" else 1.2, label=method_label(name, r))
+    for name, label in labels.items():
+        line3(name, color=METHOD_COLORS.get(name), lw=2.0 if name == "dp" else 1.2, label=label)
     line3("start", ls="", marker="o", color="k", label="start")
     line3("goal", ls="", marker="*", ms=12, color="gold", mec="k", label="goal")
     if cameras:
@@ -202,16 +225,19 @@ def _draw_paths(ax: Any, d: Mapping[str, np.ndarray], results: Mapping[str, SimR
     ax.legend(loc="upper left", fontsize="x-small")
 
 
-def plot_path_3d(results: Mapping[str, SimResult], rig: Rig, ax: Axes | None = None, *, figure: int = 13,
-                 scenario: str = "simulation", cameras: bool = True) -> Figure:
+def plot_path_3d(data: Mapping[str, np.ndarray], labels: Mapping[str, str], ax: Axes | None = None, *,
+                 figure: int, scenario: str = "simulation", cameras: bool = True) -> Figure:
     """Paper Figs. 13 and 20: 3-D path of the tool point, start, goal and both cameras (mm).
 
     Parameters
     ----------
-    results : mapping of str to SimResult
-        Runs keyed by method name (one for Fig. 13, several for Fig. 20).
-    rig : Rig
-        The cameras the runs used (optical centre and viewing frustum are drawn).
+    data : mapping of str to ndarray
+        :func:`bvs_theory.experiments.fig13_path_3d.path_data`: ``<name>_X_mm, _Y_mm, _Z_mm`` per run,
+        ``start_*``, ``goal_*``, and per camera ``c`` its centre ``camera<c>_*`` and frustum
+        ``camera<c>_frustum_*``.
+    labels : mapping of str to str
+        Run name (method) -> legend label (:func:`method_labels`); one run for Fig. 13, several for
+        Fig. 20, drawn in this order.
     ax : Axes3D, optional
         A 3-D axes (``projection="3d"``) to draw everything into. If None, a new figure with
         two 3-D panels: the whole scene with the cameras, and a close-up of the paths.
@@ -225,60 +251,59 @@ def plot_path_3d(results: Mapping[str, SimResult], rig: Rig, ax: Axes | None = N
     Returns
     -------
     Figure
-        3-D lines, each with gid = CSV column of its X values in
-        :func:`bvs_theory.experiments.fig13_path_3d.path_data`: one path per run, start, goal,
+        3-D lines, each with gid = CSV column of its X values: one path per run, start, goal,
         and (with ``cameras``) per camera its centre and frustum.
     """
-    d = _fig13.path_data(results, rig)
-    what = "tool-point path" if len(results) == 1 else "KP vs DP tool-point paths"
+    what = "tool-point path" if len(labels) == 1 else "KP vs DP tool-point paths"
     if ax is None:
         fig = Figure(figsize=(13.0, 6.5), layout="constrained")
         ax = fig.add_subplot(1, 2, 1, projection="3d")
         zoom = fig.add_subplot(1, 2, 2, projection="3d")
-        _draw_paths(zoom, d, results, cameras=False)
+        _draw_paths(zoom, data, labels, cameras=False)
         zoom.set_title("close-up of the path", fontsize="medium")
         fig.suptitle(f"Fig. {figure} ({scenario}): {what}, world frame")
-        _draw_paths(ax, d, results, cameras=cameras)
+        _draw_paths(ax, data, labels, cameras=cameras)
         ax.set_title("scene with both cameras", fontsize="medium")
         return fig
-    _draw_paths(ax, d, results, cameras=cameras)
+    _draw_paths(ax, data, labels, cameras=cameras)
     ax.set_title(f"Fig. {figure} ({scenario}): {what}", fontsize="medium")
     return ax.figure
 
 
-def plot_compare_errors(results: Mapping[str, SimResult], which: str, ax: Axes | None = None, *,
-                        figure: int | None = None) -> Figure:
+def plot_compare_errors(data: Mapping[str, np.ndarray], which: str, labels: Mapping[str, str],
+                        ax: Axes | None = None, *, figure: int) -> Figure:
     """Paper Figs. 15-18 (one panel): one feature's error vs time for several methods.
 
     Parameters
     ----------
-    results : mapping of str to SimResult
-        Runs keyed by method name (``dp``, ``kp-kalman``, ...).
+    data : mapping of str to ndarray
+        ``<method>_t_s`` and ``<method>_<which>_err_<unit>`` per run
+        (:func:`bvs_theory.experiments.fig15_18_compare_features.compare_data`).
     which : str
         Feature: ``u1, v1, th1, u2, v2, th2`` (true features ``s - s*``, angles wrapped).
+    labels : mapping of str to str
+        Method -> legend label (:func:`method_labels`), drawn in this order.
     ax : Axes, optional
         A new figure if None.
-    figure : int, optional
-        Paper figure number for the title (inferred from ``which`` if None).
+    figure : int
+        Paper figure number for the title.
 
     Returns
     -------
     Figure
-        One line per run, gid ``<method>_<which>_err_<unit>`` (the CSV column of
-        :func:`bvs_theory.experiments.fig15_18_compare_features.compare_data`).
+        One line per run, gid ``<method>_<which>_err_<unit>`` (the CSV column).
     """
-    d = _fig15.compare_data(results, which)
-    column = _fig15.feature_column(which)
-    unit = column.rsplit("_", 1)[1]
-    if figure is None:
-        figure = next(f for f, feats in _fig15.FIGURES.items() if which in feats)
+    if which not in FEATURE_NAMES:
+        raise ValueError(f"unknown feature {which!r}; known: {', '.join(FEATURE_NAMES)}")
+    unit = FEATURE_UNITS[FEATURE_NAMES.index(which)]
+    column = f"{which}_err_{unit}"
     if ax is None:
         fig = Figure(figsize=(7.0, 3.4), layout="constrained")
         ax = fig.add_subplot()
     fig = ax.figure
-    for method, r in results.items():
-        _line(ax, d[f"{method}_t_s"], d[f"{method}_{column}"], f"{method}_{column}",
-              color=METHOD_COLORS.get(method), lw=2.0 if method == "dp" else 1.2, label=method_label(method, r))
+    for method, label in labels.items():
+        _line(ax, data[f"{method}_t_s"], data[f"{method}_{column}"], f"{method}_{column}",
+              color=METHOD_COLORS.get(method), lw=2.0 if method == "dp" else 1.2, label=label)
     _band(ax, 1.0, unit)
     cam = which[-1]
     kind = "angle" if which.startswith("th") else "point"
@@ -290,27 +315,27 @@ def plot_compare_errors(results: Mapping[str, SimResult], which: str, ax: Axes |
     return fig
 
 
-def plot_compare_features(results: Mapping[str, SimResult], features: Sequence[str],
-                          axes: Sequence[Axes] | None = None, *, figure: int | None = None) -> Figure:
+def plot_compare_features(data: Mapping[str, np.ndarray], features: Sequence[str], labels: Mapping[str, str],
+                          axes: Sequence[Axes] | None = None, *, figure: int) -> Figure:
     """Paper Figs. 15-18: :func:`plot_compare_errors` of each feature, one panel each.
 
     Parameters
     ----------
-    results : mapping of str to SimResult
-        Runs keyed by method name.
+    data : mapping of str to ndarray
+        The columns of every feature (:func:`bvs_theory.experiments.fig15_18_compare_features.data`).
     features : sequence of str
         E.g. ``("u1", "v1")`` (Fig. 15) or ``("th2",)`` (Fig. 18).
+    labels : mapping of str to str
+        Method -> legend label (:func:`method_labels`).
     axes : sequence of Axes, optional
         One per feature; a new figure if None.
-    figure : int, optional
-        Paper figure number for the titles (inferred from the first feature if None).
+    figure : int
+        Paper figure number for the titles.
     """
     features = tuple(features)
-    if figure is None:
-        figure = next(f for f, feats in _fig15.FIGURES.items() if features[0] in feats)
     fig, panels = _panels(axes, len(features), (7.0, 2.8 * len(features) + 0.6))
     for ax, feature in zip(panels, features, strict=True):
-        plot_compare_errors(results, feature, ax=ax, figure=figure)
+        plot_compare_errors(data, feature, labels, ax=ax, figure=figure)
         if ax is not panels[-1]:
             ax.set_xlabel("")
     cams = sorted({f[-1] for f in features})
@@ -319,35 +344,42 @@ def plot_compare_features(results: Mapping[str, SimResult], features: Sequence[s
     return fig
 
 
-def plot_compare_pose(results: Mapping[str, SimResult], axes: Sequence[Axes] | None = None) -> Figure:
+def plot_compare_pose(data: Mapping[str, np.ndarray], labels: Mapping[str, str],
+                      axes: Sequence[Axes] | None = None, *, figure: int,
+                      columns: Sequence[str] = ("position_err_norm_mm", "line_direction_err_deg")) -> Figure:
     """Paper Fig. 19: position-error norm (mm) and line-direction error (deg) vs time, per method.
 
     Parameters
     ----------
-    results : mapping of str to SimResult
-        Runs keyed by method name.
+    data : mapping of str to ndarray
+        ``<method>_t_s`` and ``<method>_<column>`` per run and column
+        (:func:`bvs_theory.experiments.fig19_compare_pose.data`).
+    labels : mapping of str to str
+        Method -> legend label (:func:`method_labels`), drawn in this order.
     axes : pair of Axes, optional
         (position panel, direction panel); a new figure if None.
+    figure : int
+        Paper figure number for the title.
+    columns : pair of str
+        The per-run column of each panel.
 
     Returns
     -------
     Figure
-        One line per run and panel, gid = CSV column of
-        :func:`bvs_theory.experiments.fig19_compare_pose.data`.
+        One line per run and panel, gid = CSV column.
     """
-    d = _fig19.data(results)
     fig, panels = _panels(axes, 2, (7.0, 6.0))
-    for ax, col in zip(panels, _fig19.COLUMNS, strict=True):
-        for method, r in results.items():
-            _line(ax, d[f"{method}_t_s"], d[f"{method}_{col}"], f"{method}_{col}", color=METHOD_COLORS.get(method),
-                  lw=2.0 if method == "dp" else 1.2, label=method_label(method, r))
+    for ax, col in zip(panels, columns, strict=True):
+        for method, label in labels.items():
+            _line(ax, data[f"{method}_t_s"], data[f"{method}_{col}"], f"{method}_{col}",
+                  color=METHOD_COLORS.get(method), lw=2.0 if method == "dp" else 1.2, label=label)
         _band(ax, 1.0, "mm" if col.endswith("mm") else "deg")
         ax.legend(loc="best", fontsize="small")
         ax.grid(True, alpha=0.3)
     panels[0].set_ylabel("|position error| (mm)")
     panels[1].set_ylabel("line-direction error (deg)")
     panels[1].set_xlabel("time (s)")
-    panels[0].set_title(f"Fig. {_fig19.FIGURE} (experiment): KP vs DP pose errors", fontsize="medium")
+    panels[0].set_title(f"Fig. {figure} (experiment): KP vs DP pose errors", fontsize="medium")
     return fig
 
 
@@ -466,24 +498,22 @@ def plot_certified_region(data: Mapping[str, np.ndarray], axes: Sequence[Axes] |
     return fig
 
 
-def plot_feature_tracks(tracks: Mapping[str, np.ndarray], moves: Sequence[str], *, figure: int = 7,
-                        axes: Sequence[Axes] | None = None) -> Figure:
+def plot_feature_tracks(tracks: Mapping[str, np.ndarray], moves: Sequence[str], *, paired: Mapping[str, str],
+                        figure: int, axes: Sequence[Axes] | None = None) -> Figure:
     """Paper Figs. 7-8: every feature vs the offset of one move at a time (one panel per move).
 
-    ``tracks`` is :func:`bvs_theory.experiments.fig07_08_feature_tracks.data`; the paired feature
-    of each move is drawn bold.
+    ``tracks`` is :func:`bvs_theory.experiments.fig07_08_feature_tracks.data`; ``paired`` maps each
+    move to the feature that should follow it (drawn bold; the module's ``PAIRED``).
     """
-    from .experiments.fig07_08_feature_tracks import PAIRED
-
     fig, panels = _panels(axes, len(moves), (8.0, 2.8 * len(moves)))
     for ax, move in zip(panels, moves, strict=True):
         x = tracks[f"{move}_offset"]
         names = ("u1", "v1", "u2", "v2") if move in ("X", "Y", "Z") else ("th1", "th2")
         for name in names:
             y = tracks[f"{move}_{name}"]
-            paired = PAIRED[move] == name
-            _line(ax, x, y - y[y.size // 2], f"{move}_{name}", lw=2.5 if paired else 1.0,
-                  label=f"{name}{' (paired)' if paired else ''}")
+            bold = paired[move] == name
+            _line(ax, x, y - y[y.size // 2], f"{move}_{name}", lw=2.5 if bold else 1.0,
+                  label=f"{name}{' (paired)' if bold else ''}")
         ax.set_ylabel("change (px)" if move in ("X", "Y", "Z") else "change (deg)")
         ax.set_title(f"move {move}")
         ax.legend(loc="best", fontsize="small")

@@ -1,4 +1,9 @@
-"""Experiments: one module per paper figure or table, and the shipped TOML configurations."""
+"""Experiments: one module per paper figure or table, and the shipped TOML configurations.
+
+The folders below are package data; the library finds them with :mod:`bvs_theory.shipped`
+(``importlib.resources``), never by importing an experiment module, so this ``__init__`` holds
+paths only and imports nothing of the library.
+"""
 
 from pathlib import Path
 

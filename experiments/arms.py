@@ -34,7 +34,7 @@ from ..geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, r
 from ..ik import IKError, inverse_kinematics
 from ..robot import Robot, load_robot
 from .fig12_pose_errors import final_errors
-from .runs import ARM_SCENARIOS, RUNS, RunCache, figure_cli
+from .runs import ARM_SCENARIOS, RUNS, RunCache, figure_cli, figure_main
 from .table_accuracy import verdict
 
 __all__ = ["STEM", "joint_limit_margin_deg", "search_base", "data", "markdown", "main"]
@@ -148,11 +148,10 @@ def markdown(rows: Sequence[dict[str, Any]]) -> str:
     return "\n".join(out) + "\n"
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``table_arms.md`` and ``table_arms.csv`` into ``out_dir``; return both paths."""
-    out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     rows = data(cache)
     md = out_dir / f"{STEM}.md"
     md.write_text(markdown(rows), encoding="utf-8")

@@ -38,7 +38,7 @@ from ..config import Config, load_config
 from ..features import feature_error5, features
 from ..geometry import rotation_from_vector
 from . import CONFIGS
-from .runs import figure_cli, write_figure
+from .runs import RunCache, figure_cli, figure_main, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -140,14 +140,15 @@ def plot(columns: dict[str, NDArray[np.float64]], axes: Any = None) -> Figure:
     return plots.plot_certified_region(columns, axes=axes)
 
 
-def main(out_dir: Path, *, cache: Any = None, quick: bool = False) -> list[Path]:
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``certified_region.png`` and ``.csv`` into ``out_dir``; return the paths.
 
-    ``cache`` and ``quick`` are accepted for the common figure-module signature and unused: no run
-    is simulated (the certificate and the features only).
+    ``cache`` (and so ``quick``) is unused, kept for the common figure-module signature: no run is
+    simulated (the certificate and the features only).
     """
     columns = data()
-    return write_figure(Path(out_dir), STEM, columns, plot(columns))
+    return write_figure(out_dir, STEM, columns, plot(columns))
 
 
 if __name__ == "__main__":

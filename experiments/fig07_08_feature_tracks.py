@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from ..config import Config
 from ..features import FEATURE_NAMES, features
 from ..geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, wrap_deg
-from .runs import RunCache, figure_cli, write_figure
+from .runs import RunCache, figure_cli, figure_main, write_figure
 
 __all__ = ["TRANSLATIONS_MM", "ROTATIONS_DEG", "PAIRED", "data", "dominance", "plot", "main"]
 
@@ -82,13 +82,12 @@ def plot(tracks: dict[str, NDArray[np.float64]], figure: int) -> Any:
     from .. import plots
 
     moves = ("X", "Y", "Z") if figure == 7 else ("rotX", "rotZ")
-    return plots.plot_feature_tracks(tracks, moves, figure=figure)
+    return plots.plot_feature_tracks(tracks, moves, paired=PAIRED, figure=figure)
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig07_feature_tracks`` and ``fig08_feature_tracks`` (PNG + CSV) into ``out_dir``."""
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     tracks = data(cache.config("sim"))
     paths = []
     for figure, moves in ((7, ("X", "Y", "Z")), (8, ("rotX", "rotZ"))):

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from ..features import FEATURE_NAMES, FEATURE_UNITS, SELECT5
 from ..geometry import wrap_deg
 from ..results import SimResult
-from .runs import RunCache, figure_cli, write_figure
+from .runs import RunCache, figure_cli, figure_main, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -85,25 +85,17 @@ def data(result: SimResult) -> dict[str, NDArray[np.float64]]:
 
 
 def plot(result: SimResult, axes: Sequence[Any] | None = None) -> Figure:
-    """Draw Fig. 11 (see :func:`bvs_theory.plots.plot_feature_errors`)."""
+    """Draw Fig. 11 (see :func:`bvs_theory.plots.plot_feature_errors`): :func:`data`, the run's method and status."""
     from .. import plots
 
-    return plots.plot_feature_errors(result, axes=axes)
+    return plots.plot_feature_errors(data(result), axes=axes, figure=FIGURE,
+                                     method=str(result.metadata.get("method", "dp")), status=plots.run_status(result),
+                                     uncontrolled=("v2_err_px",))
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
-    """Write ``fig11_feature_errors.png`` and ``.csv`` into ``out_dir``; return the paths.
-
-    Parameters
-    ----------
-    out_dir : Path
-    cache : RunCache, optional
-        Shared runs (``reproduce`` passes its own); a new one saving into ``out_dir`` if None.
-    quick : bool
-        Shorter runs (only used when ``cache`` is None).
-    """
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Write ``fig11_feature_errors.png`` and ``.csv`` into ``out_dir``; return the paths."""
     result = cache.get(RUN)
     return write_figure(out_dir, STEM, data(result), plot(result))
 

@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..results import SimResult
-from .runs import RunCache, figure_cli, write_figure
+from .runs import RunCache, figure_cli, figure_main, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -86,10 +86,11 @@ def data(result: SimResult) -> dict[str, NDArray[np.float64]]:
 
 
 def plot(result: SimResult, axes: Sequence[Any] | None = None) -> Figure:
-    """Draw Fig. 12 (see :func:`bvs_theory.plots.plot_pose_errors`)."""
+    """Draw Fig. 12 (see :func:`bvs_theory.plots.plot_pose_errors`): :func:`data`, the run's method and status."""
     from .. import plots
 
-    return plots.plot_pose_errors(result, axes=axes)
+    return plots.plot_pose_errors(data(result), axes=axes, figure=FIGURE,
+                                  method=str(result.metadata.get("method", "dp")), status=plots.run_status(result))
 
 
 def final_errors(result: SimResult) -> Mapping[str, float]:
@@ -98,19 +99,9 @@ def final_errors(result: SimResult) -> Mapping[str, float]:
     return {k: float(v[-1]) if v.size else float("nan") for k, v in cols.items() if k != "t_s"}
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
-    """Write ``fig12_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths.
-
-    Parameters
-    ----------
-    out_dir : Path
-    cache : RunCache, optional
-        Shared runs; a new one saving into ``out_dir`` if None.
-    quick : bool
-        Shorter runs (only used when ``cache`` is None).
-    """
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Write ``fig12_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths."""
     result = cache.get(RUN)
     return write_figure(out_dir, STEM, data(result), plot(result))
 

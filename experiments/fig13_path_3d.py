@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 
 from ..camera import Camera, Rig
 from ..results import SimResult
-from .runs import RunCache, figure_cli, write_figure
+from .runs import RunCache, figure_cli, figure_main, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -122,22 +122,13 @@ def plot(result: SimResult, rig: Rig, ax: Any = None) -> Figure:
     """Draw Fig. 13 (see :func:`bvs_theory.plots.plot_path_3d`)."""
     from .. import plots
 
-    return plots.plot_path_3d({"dp": result}, rig, ax=ax, figure=FIGURE, scenario="simulation")
+    return plots.plot_path_3d(data(result, rig), plots.method_labels({"dp": result}), ax=ax, figure=FIGURE,
+                              scenario="simulation")
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
-    """Write ``fig13_path_3d.png`` and ``.csv`` into ``out_dir``; return the paths.
-
-    Parameters
-    ----------
-    out_dir : Path
-    cache : RunCache, optional
-        Shared runs; a new one saving into ``out_dir`` if None.
-    quick : bool
-        Shorter runs (only used when ``cache`` is None).
-    """
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Write ``fig13_path_3d.png`` and ``.csv`` into ``out_dir``; return the paths."""
     result = cache.get(RUN)
     rig = cache.config("sim").rig()
     return write_figure(out_dir, STEM, data(result, rig), plot(result, rig))

@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from ..features import FEATURE_NAMES, FEATURE_UNITS
 from ..results import SimResult
 from .fig11_feature_errors import feature_error_columns
-from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_figure
+from .runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -92,22 +92,13 @@ def plot(results: Mapping[str, SimResult], figure: int, axes: Sequence[Any] | No
 
     if figure not in FIGURES:
         raise ValueError(f"figure must be one of {sorted(FIGURES)}, got {figure}")
-    return plots.plot_compare_features(results, FIGURES[figure], axes=axes, figure=figure)
+    return plots.plot_compare_features(data(results, figure), FIGURES[figure], plots.method_labels(results), axes=axes,
+                                       figure=figure)
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
-    """Write the PNG and CSV of Figs. 15-18 into ``out_dir``; return the paths.
-
-    Parameters
-    ----------
-    out_dir : Path
-    cache : RunCache, optional
-        Shared runs; a new one saving into ``out_dir`` if None.
-    quick : bool
-        Shorter runs (only used when ``cache`` is None).
-    """
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Write the PNG and CSV of Figs. 15-18 into ``out_dir``; return the paths."""
     results = scenario_results(cache, SCENARIO, METHOD_ORDER)
     return [path for figure, stem in STEMS.items()
             for path in write_figure(out_dir, stem, data(results, figure), plot(results, figure))]

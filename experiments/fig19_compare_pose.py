@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from ..results import SimResult
 from .fig12_pose_errors import pose_error_columns
-from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_figure
+from .runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -66,22 +66,13 @@ def plot(results: Mapping[str, SimResult], axes: Sequence[Any] | None = None) ->
     """Draw Fig. 19 (see :func:`bvs_theory.plots.plot_compare_pose`)."""
     from .. import plots
 
-    return plots.plot_compare_pose(results, axes=axes)
+    return plots.plot_compare_pose(data(results), plots.method_labels(results), axes=axes, figure=FIGURE,
+                                   columns=COLUMNS)
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
-    """Write ``fig19_compare_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths.
-
-    Parameters
-    ----------
-    out_dir : Path
-    cache : RunCache, optional
-        Shared runs; a new one saving into ``out_dir`` if None.
-    quick : bool
-        Shorter runs (only used when ``cache`` is None).
-    """
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Write ``fig19_compare_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths."""
     results = scenario_results(cache, SCENARIO, METHOD_ORDER)
     return write_figure(out_dir, STEM, data(results), plot(results))
 

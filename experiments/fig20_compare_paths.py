@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from ..camera import Rig
 from ..results import SimResult
 from .fig13_path_3d import path_data
-from .runs import METHOD_ORDER, RunCache, figure_cli, scenario_results, write_figure
+from .runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
 
 if TYPE_CHECKING:
     from ..plots import Figure
@@ -62,22 +62,13 @@ def plot(results: Mapping[str, SimResult], rig: Rig, ax: Any = None) -> Figure:
     """Draw Fig. 20 (see :func:`bvs_theory.plots.plot_path_3d`)."""
     from .. import plots
 
-    return plots.plot_path_3d(results, rig, ax=ax, figure=FIGURE, scenario="experiment")
+    return plots.plot_path_3d(data(results, rig), plots.method_labels(results), ax=ax, figure=FIGURE,
+                              scenario="experiment")
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
-    """Write ``fig20_compare_paths_3d.png`` and ``.csv`` into ``out_dir``; return the paths.
-
-    Parameters
-    ----------
-    out_dir : Path
-    cache : RunCache, optional
-        Shared runs; a new one saving into ``out_dir`` if None.
-    quick : bool
-        Shorter runs (only used when ``cache`` is None).
-    """
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Write ``fig20_compare_paths_3d.png`` and ``.csv`` into ``out_dir``; return the paths."""
     results = scenario_results(cache, SCENARIO, METHOD_ORDER)
     rig = cache.config(SCENARIO).rig()
     return write_figure(out_dir, STEM, data(results, rig), plot(results, rig))

@@ -38,7 +38,7 @@ from ..features import PER_MM_DEG, image_jacobian5
 from ..geometry import pose_mm_deg_to_position_rotation
 from ..results import SimResult, to_jsonable
 from . import kp_noise
-from .runs import TORQUE_RATE_HZ, RunCache, figure_cli, write_figure
+from .runs import TORQUE_RATE_HZ, RunCache, figure_cli, figure_main, write_figure
 
 __all__ = ["TORQUE_GAIN_SCAN", "pairing_data", "lyapunov_data", "jacobian_error_data", "torque_gain_scan",
            "evidence", "markdown", "main"]
@@ -225,12 +225,11 @@ def markdown(ev: dict[str, Any], kalman_r: float = ControllerConfig.kalman_r) ->
     return "\n".join(lines)
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``findings.md`` and the two figures (PNG + CSV) into ``out_dir``; return the paths."""
     from .. import plots
 
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     sim = cache.config("sim")
     pairing = pairing_data(cache.get("sim_dp"), sim.rig(), sim.markers.p2_offset_m)
     lyap = lyapunov_data(cache.get("exp_dp_torque"))

@@ -24,7 +24,7 @@ from tqdm import tqdm
 from ..analysis import pairing_along_path
 from ..closedloop import simulate
 from ..config import Config, MarkersConfig
-from .runs import QUICK_DURATION_S, RunCache, figure_cli, write_csv
+from .runs import QUICK_DURATION_S, RunCache, figure_cli, figure_main, write_csv
 
 __all__ = ["OFFSETS_MM", "SWEEP_METHODS", "with_marker", "sweep", "markdown", "main"]
 
@@ -99,10 +99,9 @@ def markdown(rows: list[dict[str, Any]], duration_s: float) -> str:
     return "\n".join(out) + "\n"
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Run the sweep on the simulation scenario; write ``marker_sweep.md`` and ``.csv``."""
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
     config = cache.config("sim")
     offsets = OFFSETS_MM if not cache.quick else dict(list(OFFSETS_MM.items())[:2])
     rows = sweep(config, offsets=offsets)

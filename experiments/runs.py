@@ -24,10 +24,11 @@ from __future__ import annotations
 import argparse
 import csv
 import dataclasses
+import inspect
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -50,6 +51,8 @@ __all__ = [
     "write_csv",
     "read_csv",
     "write_figure",
+    "FigureMain",
+    "figure_main",
     "figure_cli",
 ]
 
@@ -202,6 +205,47 @@ def write_figure(out_dir: Path, stem: str, columns: Mapping[str, ArrayLike], fig
     return [plots.save_figure(figure, Path(out_dir) / f"{stem}.png"), csv_path]
 
 
+class FigureMain(Protocol):
+    """The ``main`` of a figure or table module: write its files into ``out_dir``, return their paths."""
+
+    def __call__(self, out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]: ...
+
+
+_MAIN_PARAMETERS = """Parameters
+----------
+out_dir : Path
+cache : RunCache, optional
+    Shared runs (``reproduce`` passes its own); a new one saving into ``out_dir`` if None.
+quick : bool
+    Shorter runs (only used when ``cache`` is None)."""
+
+
+def figure_main(write: Callable[[Path, RunCache], list[Path]]) -> FigureMain:
+    """Decorator: a module's ``main(out_dir, *, cache=None, quick=False)`` from its ``write(out_dir, cache)``.
+
+    The part every figure and table module shares: ``out_dir`` as a :class:`~pathlib.Path`, and the
+    shared :class:`RunCache` (``reproduce`` passes one), or a new one saving its runs into ``out_dir``
+    (:data:`QUICK_DURATION_S` runs with ``quick``). ``write`` draws and writes the module's own files
+    (:func:`write_figure`, :func:`write_csv`, Markdown) and returns their paths, in order. The
+    returned ``main`` keeps ``write``'s name and docstring, with the parameters appended.
+
+    Parameters
+    ----------
+    write : callable (out_dir: Path, cache: RunCache) -> list of Path
+
+    Returns
+    -------
+    FigureMain
+    """
+    def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
+        out_dir = Path(out_dir)
+        return write(out_dir, cache if cache is not None else RunCache(out_dir, quick=quick))
+
+    main.__module__, main.__name__, main.__qualname__ = write.__module__, write.__name__, write.__qualname__
+    main.__doc__ = inspect.cleandoc(write.__doc__ or "") + "\n\n" + _MAIN_PARAMETERS
+    return main
+
+
 def read_csv(path: Path) -> dict[str, NDArray[np.float64]]:
     """Read a file written by :func:`write_csv`: header name -> column (padding kept as NaN)."""
     with Path(path).open(newline="") as fh:
@@ -210,7 +254,7 @@ def read_csv(path: Path) -> dict[str, NDArray[np.float64]]:
     return {name: np.array([float(r[j]) for r in body]) for j, name in enumerate(header)}
 
 
-def figure_cli(main: Callable[..., Sequence[Path]], description: str, argv: Sequence[str] | None = None) -> int:
+def figure_cli(main: FigureMain, description: str, argv: Sequence[str] | None = None) -> int:
     """Command line of a figure module: ``python -m bvs_theory.experiments.<module> --out DIR [--quick]``."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("--out", type=Path, default=Path("results"), help="output directory (default: results)")

@@ -35,7 +35,7 @@ from ..features import FEATURE_NAMES, FEATURE_UNITS, SELECT5_NAMES
 from ..results import PAPER_BOUNDS, SimResult
 from .fig11_feature_errors import feature_error_columns
 from .fig12_pose_errors import final_errors
-from .runs import RUNS, RunCache, figure_cli
+from .runs import RUNS, RunCache, figure_cli, figure_main
 
 __all__ = ["STEM", "BOUNDS", "PAPER", "PAPER_NOTES", "Verdict", "verdict", "verdict_of_summary", "saved_number", "data",
            "markdown", "write_csv_table", "main"]
@@ -329,19 +329,9 @@ def write_csv_table(path: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     return path
 
 
-def main(out_dir: Path, *, cache: RunCache | None = None, quick: bool = False) -> list[Path]:
-    """Run every run of :data:`RUNS` (through ``cache``) and write ``table_accuracy.md`` and ``.csv``.
-
-    Parameters
-    ----------
-    out_dir : Path
-    cache : RunCache, optional
-        Shared runs; a new one saving into ``out_dir`` if None.
-    quick : bool
-        Shorter runs (only used when ``cache`` is None).
-    """
-    out_dir = Path(out_dir)
-    cache = cache if cache is not None else RunCache(out_dir, quick=quick)
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Run every run of :data:`RUNS` (through ``cache``) and write ``table_accuracy.md`` and ``.csv``."""
     rows = data({name: cache.get(name) for name in RUNS})
     md = out_dir / f"{STEM}.md"
     md.parent.mkdir(parents=True, exist_ok=True)

@@ -57,7 +57,7 @@ def _lines_by_gid(fig: Figure) -> dict:
 # --- figure structure ------------------------------------------------------------------------
 
 def test_feature_errors_figure(sim_dp):
-    fig = plots.plot_feature_errors(sim_dp)
+    fig = fig11_feature_errors.plot(sim_dp)
     assert isinstance(fig, Figure) and len(fig.axes) == 2
     assert [len(ax.lines) for ax in fig.axes] == [4, 2]
     assert "(px)" in fig.axes[0].get_ylabel() and "(deg)" in fig.axes[1].get_ylabel()
@@ -67,7 +67,7 @@ def test_feature_errors_figure(sim_dp):
 
 
 def test_pose_errors_figure(sim_dp):
-    fig = plots.plot_pose_errors(sim_dp)
+    fig = fig12_pose_errors.plot(sim_dp)
     assert len(fig.axes) == 2 and [len(ax.lines) for ax in fig.axes] == [3, 2]
     assert "(mm)" in fig.axes[0].get_ylabel() and "(deg)" in fig.axes[1].get_ylabel()
     assert "Fig. 12" in fig.axes[0].get_title()
@@ -78,26 +78,27 @@ def test_pose_errors_figure(sim_dp):
 def test_axes_passed_in_are_used(sim_dp, exp_runs, cache):
     host = Figure()
     pair = host.subplots(2, 1)
-    assert plots.plot_feature_errors(sim_dp, axes=pair) is host
-    assert plots.plot_pose_errors(sim_dp, axes=host.subplots(2, 1)) is pair[0].figure
+    assert fig11_feature_errors.plot(sim_dp, axes=pair) is host
+    assert fig12_pose_errors.plot(sim_dp, axes=host.subplots(2, 1)) is pair[0].figure
     one = Figure().add_subplot()
-    assert plots.plot_compare_errors(exp_runs, "th1", ax=one) is one.figure
+    th1 = fig15_18_compare_features.compare_data(exp_runs, "th1")
+    assert plots.plot_compare_errors(th1, "th1", plots.method_labels(exp_runs), ax=one, figure=16) is one.figure
     assert len(one.lines) == len(exp_runs)
     ax3 = Figure().add_subplot(projection="3d")
-    assert plots.plot_path_3d({"dp": sim_dp}, cache.config("sim").rig(), ax=ax3) is ax3.figure
+    assert fig13_path_3d.plot(sim_dp, cache.config("sim").rig(), ax=ax3) is ax3.figure
     with pytest.raises(ValueError, match="2 panels"):
-        plots.plot_pose_errors(sim_dp, axes=[one])
+        fig12_pose_errors.plot(sim_dp, axes=[one])
 
 
 def test_path_3d_figure(exp_runs, cache):
     rig = cache.config("exp").rig()
     ax = Figure().add_subplot(projection="3d")
-    fig = plots.plot_path_3d(exp_runs, rig, ax=ax, figure=20, scenario="experiment")
+    fig = fig20_compare_paths.plot(exp_runs, rig, ax=ax)
     # one path per run, start, goal, and per camera its centre and its frustum
     assert len(ax.lines) == len(exp_runs) + 2 + 4
     _labels_have_units(ax, z=True)
     assert "Fig. 20" in ax.get_title()
-    fig = plots.plot_path_3d(exp_runs, rig)
+    fig = fig20_compare_paths.plot(exp_runs, rig)
     assert len(fig.axes) == 2  # scene with cameras, close-up without
     assert [len(a.lines) for a in fig.axes] == [len(exp_runs) + 6, len(exp_runs) + 2]
 
@@ -113,18 +114,34 @@ def test_compare_figures(exp_runs):
         labels = fig.axes[0].get_legend_handles_labels()[1]
         assert any("DP (paper's method)" in label for label in labels)
         assert any("ref. 9" in label for label in labels)
-    fig = plots.plot_compare_pose(exp_runs)
+    fig = fig19_compare_pose.plot(exp_runs)
     assert [len(ax.lines) for ax in fig.axes] == [len(exp_runs)] * 2
     assert "(mm)" in fig.axes[0].get_ylabel() and "(deg)" in fig.axes[1].get_ylabel()
 
 
 def test_non_converged_run_is_labelled(exp_runs):
     # quick runs stop at 2 s: not converged, and the legend says so
-    fig = plots.plot_compare_errors(exp_runs, "u1")
+    u1 = fig15_18_compare_features.compare_data(exp_runs, "u1")
+    fig = plots.plot_compare_errors(u1, "u1", plots.method_labels(exp_runs), figure=15)
     labels = fig.axes[0].get_legend_handles_labels()[1]
     for method, r in exp_runs.items():
         if r.status != "converged":
             assert any(label.endswith(f"[{r.status}]") for label in labels), method
+
+
+def test_plots_draw_columns_alone():
+    # plots takes arrays, labels and the figure number: no run, no figure module
+    t = np.linspace(0.0, 1.0, 5)
+    cols = {"t_s": t, "u1_err_px": t, "v2_err_px": -t, "th1_err_deg": 2 * t}
+    fig = plots.plot_feature_errors(cols, figure=99, method="kp-oracle", status="timeout: stopped")
+    assert [[line.get_gid() for line in ax.lines] for ax in fig.axes] == [["u1_err_px", "v2_err_px"], ["th1_err_deg"]]
+    assert fig.axes[0].lines[1].get_linestyle() == ":"  # v2 is not controlled
+    assert fig.axes[0].get_title() == "Fig. 99 (simulation, KP-ORACLE): image-feature errors\ntimeout: stopped"
+    pose = {"t_s": t, "dp_t_s": t, "dp_position_err_norm_mm": t, "dp_line_direction_err_deg": t}
+    fig = plots.plot_compare_pose(pose, {"dp": "mine"}, figure=98)
+    assert fig.axes[0].get_legend_handles_labels()[1][0] == "mine" and "Fig. 98" in fig.axes[0].get_title()
+    with pytest.raises(ValueError, match="unknown feature"):
+        plots.plot_compare_errors(pose, "w1", {"dp": "mine"}, figure=15)
 
 
 # --- the numbers: data function == CSV == plotted lines -----------------------------------
