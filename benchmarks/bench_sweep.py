@@ -9,7 +9,10 @@ runs of a shipped sweep (default: ``calibration``, 400 runs) and times
   and warm-up, a few seconds, timed apart).
 
 Prints runs/s and the ratio of each to the yardstick (the machine's speed drifts, the ratio
-less). The issue's target: 10^4 calibration runs in < 10 min on 2 cores (>= 16.7 runs/s) and
+less). ``--end-to-end`` instead times the command a user runs, ``bvs sweep run SPEC --workers 2``
+(cluster start, every chunk, the merge and the maps included), on ``benchmarks/engine_sweep.toml``
+by default (issue 16's target: 1200 runs at >= 50 runs/s), and the same runs one by one.
+Issue 8's target: 10^4 calibration runs in < 10 min on 2 cores (>= 16.7 runs/s) and
 2 workers >= 1.6x the serial loop. Also prints the median time of one valid Cartesian run
 and the share of invalid setups (cheap rows) among the runs timed.
 """
@@ -18,6 +21,8 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -58,11 +63,37 @@ def warm_up() -> None:
     load_robot("puma560")
 
 
+def end_to_end(spec_path: str, workers: int, serial_runs: int) -> None:
+    """Wall time of ``bvs sweep run`` (a subprocess) against a serial loop over the spec's first runs."""
+    spec = load_spec(spec_path)
+    simulate(load_config(CONFIGS / spec.table["sweep"]["base"]))  # warm-up (imports, robot model)
+    loop_spec = first_runs(spec, serial_runs)
+    wall, _, _ = serial_loop(loop_spec)
+    out = Path(tempfile.mkdtemp(prefix="bench_sweep_")) / "s"
+    try:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "bvs_theory.cli", "sweep", "run", spec_path, "--out", str(out),
+                        "--workers", str(workers), "--quiet"], check=True, capture_output=True)
+        dt = time.perf_counter() - t0
+    finally:
+        shutil.rmtree(out.parent)
+    loop_rate = loop_spec.n_runs / wall
+    print(f"{spec.name}: {spec.n_runs} runs, `bvs sweep run --workers {workers}` end to end: {dt:.1f} s = "
+          f"{spec.n_runs / dt:.1f} runs/s (target >= 50); serial loop over {loop_spec.n_runs} runs: {loop_rate:.1f} "
+          f"runs/s; ratio {spec.n_runs / dt / loop_rate:.1f}x")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=400)
     parser.add_argument("--spec", default="calibration")
+    parser.add_argument("--end-to-end", action="store_true", help="time `bvs sweep run` itself (see above)")
+    parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
+    if args.end_to_end:
+        spec = args.spec if args.spec != "calibration" else str(Path(__file__).with_name("engine_sweep.toml"))
+        end_to_end(spec, args.workers, min(args.runs, 60))
+        return
     spec = first_runs(load_spec(args.spec), args.runs)
     n = spec.n_runs
     simulate(load_config(CONFIGS / spec.table["sweep"]["base"]))  # warm-up (imports, robot model)

@@ -180,11 +180,16 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     cache = RunCache(out_dir, quick=quick)
-    with tqdm(RUNS, desc="reproduce: runs", unit="run", disable=not progress) as bar:
-        for name in bar:
+    cartesian = [name for name, spec in RUNS.items() if spec.level == "cartesian"]
+    with tqdm(total=len(RUNS), desc="reproduce: runs", unit="run", disable=not progress) as bar:
+        bar.set_postfix_str(f"{len(cartesian)} Cartesian runs in lockstep")
+        cache.prefetch(cartesian)  # one batch per arm and rate
+        bar.update(len(cartesian))
+        for name in [name for name in RUNS if name not in cartesian]:
             bar.set_postfix_str(name)
             result = cache.get(name)
             bar.set_postfix_str(f"{name}: {result.status}")
+            bar.update()
     figures: list[Path] = []
     for writer in tqdm(FIGURE_MODULES.values(), desc="reproduce: figures", unit="fig", disable=not progress):
         figures += writer(out_dir, cache=cache)

@@ -33,6 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from ..batch import simulate_batch
 from ..closedloop import simulate
 from ..config import Config, load_config
 from ..results import SimResult
@@ -135,22 +136,32 @@ class RunCache:
     def __contains__(self, name: object) -> bool:
         return name in self._results
 
-    def get(self, name: str) -> SimResult:
-        """The run ``name`` (a key of :data:`RUNS`), simulated on first request."""
-        if name in self._results:
-            return self._results[name]
+    def _run_config(self, name: str) -> Config:
         if name not in RUNS:
             raise KeyError(f"unknown run {name!r}; known: {', '.join(RUNS)}")
         spec = RUNS[name]
-        cfg = self.config(spec.scenario)
-        if spec.level == "torque":
-            cfg = cfg.with_controller(torque_rate_hz=TORQUE_RATE_HZ)
-        result = simulate(cfg, method=spec.method, level=spec.level)
+        cfg = self.config(spec.scenario).with_controller(method=spec.method, level=spec.level)
+        return cfg.with_controller(torque_rate_hz=TORQUE_RATE_HZ) if spec.level == "torque" else cfg
+
+    def _keep(self, name: str, result: SimResult) -> SimResult:
         result = result.replace(metadata={**result.metadata, "run_name": name, "quick": self.quick})
         if self.out_dir is not None:
             self.saved.extend(result.save(self.out_dir / "runs" / name))
         self._results[name] = result
         return result
+
+    def get(self, name: str) -> SimResult:
+        """The run ``name`` (a key of :data:`RUNS`), simulated on first request."""
+        if name in self._results:
+            return self._results[name]
+        return self._keep(name, simulate(self._run_config(name)))
+
+    def prefetch(self, names: Iterable[str]) -> None:
+        """Simulate the runs ``names`` not yet simulated in one :func:`~bvs_theory.batch.simulate_batch`
+        (the runs of one arm and rate advance in lockstep; each equals its own ``simulate``)."""
+        todo = [name for name in dict.fromkeys(names) if name not in self._results]
+        for name, result in zip(todo, simulate_batch([self._run_config(name) for name in todo]), strict=True):
+            self._keep(name, result)
 
     def results(self) -> dict[str, SimResult]:
         """Every run simulated so far, by name."""
