@@ -108,7 +108,7 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record:
 def run_group(configs: list[Config], robot: Robot, *, progress: bool = False, record: Record = "series"
               ) -> list[SimResult]:
     """Run checked configs of one :func:`batch_key` in lockstep on ``robot`` (their arm)."""
-    starts = start_runs(configs, robot)
+    starts = start_runs(configs, robot, check_goal=record == "series")
     running = [i for i, s in enumerate(starts) if isinstance(s, Started)]
     results: list[SimResult | None] = [s if isinstance(s, SimResult) else None for s in starts]
     if not running:

@@ -252,9 +252,10 @@ def start_run(config: Config, robot: Robot) -> Started | SimResult:
     return start_runs([config], robot)[0]
 
 
-def start_runs(configs: Sequence[Config], robot: Robot) -> list[Started | SimResult]:
+def start_runs(configs: Sequence[Config], robot: Robot, *, check_goal: bool = True) -> list[Started | SimResult]:
     """:func:`start_run` of checked configs that share ``robot``: IK per run, the probing of all at once
-    (:func:`probe_many`)."""
+    (:func:`probe_many`). ``check_goal``: warn (metadata) when the goal is out of the arm's reach, an IK
+    per run that a sweep's rows do not read."""
     out: list[Started | SimResult | None] = [None] * len(configs)
     pending = []  # (index, sensor, q0, meta, s_star, wall)
     for i, config in enumerate(configs):
@@ -287,7 +288,8 @@ def start_runs(configs: Sequence[Config], robot: Robot) -> list[Started | SimRes
             continue
         probe, meta["warnings"] = probed
         try:  # a goal the arm cannot reach makes the run time out: say so up front
-            inverse_kinematics(robot, *pose_mm_deg_to_position_rotation(sc.desired_pose), q0)
+            if check_goal:
+                inverse_kinematics(robot, *pose_mm_deg_to_position_rotation(sc.desired_pose), q0)
         except IKError as exc:
             meta["warnings"].append(f"desired_pose is not reachable by {robot.name}: {exc}")
         kd = c.kd_for(robot.nv, robot.name) if c.level == "torque" else None

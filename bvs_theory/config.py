@@ -29,6 +29,7 @@ raise :class:`ConfigError` naming ``[section] key``. Nothing is half-loaded.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -435,7 +436,10 @@ class Config:
         return self.rig() if self.calibration is None else _rig(*self.calibration)
 
 
+@functools.lru_cache(maxsize=1024)
 def _rig(c1: CameraConfig, c2: CameraConfig) -> Rig:
+    """The rig of two camera sections (cached: a run asks for its rig at every stage, a sweep for thousands;
+    a Rig is immutable)."""
     return bi_axial_rig(
         (c1.intrinsics(), c2.intrinsics()),
         np.asarray(c1.position_mm) * 1e-3, np.asarray(c2.position_mm) * 1e-3,

@@ -27,7 +27,8 @@ Cartesian level (:mod:`bvs_theory.certificate`) made from the row's own config (
 markers, goal, gains, rates and latency as drawn) and assessed at its start: on DP rows only
 (every level: the certificate is of the Cartesian law whatever the row's level); other methods,
 ``invalid_setup`` rows and configs the certificate refuses (e.g. a control rate that is not a
-whole multiple of the frame rate) get False, NaN, NaN. One certificate per distinct
+whole multiple of the frame rate) get False, NaN, NaN, as every row of a spec with
+``[sweep] certificates = false`` (not computed: a certificate costs more than a run). One certificate per distinct
 :func:`~bvs_theory.certificate.certificate_key`, cached per worker process.
 ``status`` is one of :data:`SWEEP_STATUSES`: a closed-loop status,
 ``invalid_setup`` (start or goal not visible, start unreachable or not probeable: the draw,
@@ -212,26 +213,27 @@ def run_chunk(spec: SweepSpec, run_ids: Sequence[int]) -> list[dict[str, Any]]:
     for run_id in run_ids:
         key = run_key(spec, run_id)
         if key.draw not in drawn:
-            drawn[key.draw] = draw_values(spec, key.draw)[1]
+            drawn[key.draw] = draw_values(spec, key.draw)  # (config values, row columns), shared by the draw's runs
         head = {"run_id": int(run_id), "draw": key.draw, "method": key.method, "level": key.level}
         try:
-            config = run_config(spec, run_id)
+            config = run_config(spec, run_id, drawn[key.draw][0])
             problem = setup_problem(config)
             pairing = pairing_columns(config) if problem is None else {}
-            cert = certificate_columns(config) if problem is None and key.method == "dp" else dict(NOT_CERTIFIED)
+            certify = problem is None and key.method == "dp" and spec.certificates
+            cert = certificate_columns(config) if certify else dict(NOT_CERTIFIED)
         except Exception as exc:  # a drawn config that cannot be built or analysed
             row = _nan_row("invalid_setup" if isinstance(exc, ConfigError) else "error", f"{type(exc).__name__}: {exc}")
-            rows.append({**head, **row, "wall_s": 0.0, **NOT_CERTIFIED, **drawn[key.draw]})
+            rows.append({**head, **row, "wall_s": 0.0, **NOT_CERTIFIED, **drawn[key.draw][1]})
             continue
         if problem is not None:
             rows.append({**head, **_nan_row("invalid_setup", problem), "wall_s": 0.0, **NOT_CERTIFIED,
-                         **drawn[key.draw]})
+                         **drawn[key.draw][1]})
             continue
         rows.append(None)
         configs.append(config)
         slots.append((len(rows) - 1, {**head, **pairing}, key.draw, cert))
     for (slot, head, draw, cert), (result, wall) in zip(slots, simulate_configs(configs), strict=True):
-        row = {**head, **result_row(result), "wall_s": wall, **cert, **drawn[draw]}
+        row = {**head, **result_row(result), "wall_s": wall, **cert, **drawn[draw][1]}
         if row["status"] == "invalid_setup":  # the loop's own start-up refused the draw
             row.update(NOT_CERTIFIED)
         rows[slot] = row

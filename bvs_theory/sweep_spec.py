@@ -8,6 +8,7 @@ A spec names a base configuration and what to vary (THEORY §10)::
     levels = ["cartesian"]         # cartesian | torque
     samples = 10                   # random draws per grid cell
     seed = 0
+    certificates = true            # optional: DP rows get their certificate columns (default true)
     [fixed]                        # optional: set for every run ("section.key" = value)
     "scenario.duration_s" = 8.0
     [grid]                         # full factorial, in the order written
@@ -289,6 +290,9 @@ class SweepSpec:
     fixed: tuple[tuple[str, Any], ...]
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     random: tuple[tuple[str, Distribution], ...]
+    #: Whether the DP rows get their certificate columns (``[sweep] certificates``, default true; a sampled
+    #: certificate costs 60-110 ms per distinct rig, more than a run: false leaves them False / NaN).
+    certificates: bool = True
 
     @property
     def n_cells(self) -> int:
@@ -535,10 +539,10 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
     if "sweep" not in table or not isinstance(table["sweep"], Mapping):
         raise ConfigError("sweep spec: section [sweep] is missing (base, methods, levels, samples, seed)")
     sw = table["sweep"]
-    keys = {"base", "methods", "levels", "samples", "seed"}
+    keys = {"base", "methods", "levels", "samples", "seed", "certificates"}
     if unknown := sorted(set(sw) - keys):
         raise ConfigError(f"[sweep] unknown key {unknown[0]!r}; allowed: {', '.join(sorted(keys))}")
-    if missing := sorted(keys - set(sw) - {"levels", "seed"}):
+    if missing := sorted(keys - set(sw) - {"levels", "seed", "certificates"}):
         raise ConfigError(f"[sweep] {missing[0]} is missing")
     for key, choices in (("methods", method_names()), ("levels", LEVELS)):
         values = sw.get(key, ["cartesian"])
@@ -551,6 +555,8 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
         v = sw.get(key, 0)
         if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "samples" else 0):
             raise ConfigError(f"[sweep] {key} must be an integer >= {1 if key == 'samples' else 0}, got {v!r}")
+    if not isinstance(sw.get("certificates", True), bool):
+        raise ConfigError(f"[sweep] certificates must be true or false, got {sw['certificates']!r}")
     levels = sw.get("levels", ["cartesian"])
     for level in levels:
         if any(level not in method(m).levels for m in sw["methods"]):
@@ -596,7 +602,7 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
     return SweepSpec(name=name, table=copy.deepcopy(dict(table)), base_table=copy.deepcopy(dict(base_table)),
                      methods=tuple(sw["methods"]), levels=tuple(sw.get("levels", ["cartesian"])),
                      samples=sw["samples"], seed=sw.get("seed", 0), fixed=tuple(fixed), grid=tuple(grid),
-                     random=tuple(random))
+                     random=tuple(random), certificates=sw.get("certificates", True))
 
 
 def _table_of(table: Mapping[str, Any], section: str) -> Mapping[str, Any]:
@@ -673,7 +679,7 @@ def draw_values(spec: SweepSpec, draw: int) -> tuple[dict[str, Any], dict[str, f
     ``camera1.misalignment_deg.angle_deg``, ``scenario.initial_pose.distance_mm``).
     """
     cell, sample = divmod(draw, spec.samples)
-    base = parse_config(_fixed_table(spec))
+    base = _base_config(spec)
     values: dict[str, Any] = dict(_cell_values(spec, cell))
     drivers: dict[str, float] = {}
     rng = np.random.default_rng(np.random.SeedSequence(spec.seed, spawn_key=(sample,)))
@@ -852,6 +858,15 @@ if __doc__:
     __doc__ = __doc__.replace(".. distributions-table", _distribution_table())
 
 
+def _base_config(spec: SweepSpec) -> Config:
+    """The base config with ``[fixed]`` applied, parsed once per spec object (every draw reads it)."""
+    cached = spec.__dict__.get("_base_config")
+    if cached is None:
+        cached = parse_config(_fixed_table(spec))
+        object.__setattr__(spec, "_base_config", cached)  # a cache on a frozen record: not a field
+    return cached
+
+
 def _fixed_table(spec: SweepSpec) -> dict[str, Any]:
     table = copy.deepcopy(dict(spec.base_table))
     for key, value in spec.fixed:
@@ -859,14 +874,16 @@ def _fixed_table(spec: SweepSpec) -> dict[str, Any]:
     return table
 
 
-def run_table(spec: SweepSpec, run_id: int) -> dict[str, Any]:
-    """The complete config table of run ``run_id`` (method and level in ``[controller]``)."""
+def run_table(spec: SweepSpec, run_id: int, values: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The complete config table of run ``run_id`` (method and level in ``[controller]``); ``values``: its draw's
+    :func:`draw_values` (first item) if the caller has them (the runs of a draw share them)."""
     key = run_key(spec, run_id)
     table = _fixed_table(spec)
     if "calibration" not in table:  # a calibrated law believes the base cameras (THEORY §10)
         defaults = table.get("camera", {})
         table["calibration"] = {c: {**defaults, **copy.deepcopy(table[c])} for c in _CAMERA_SECTIONS}
-    values, _ = draw_values(spec, key.draw)
+    if values is None:
+        values = draw_values(spec, key.draw)[0]
     for name, value in values.items():
         _apply(table, name, _plain(value))
     _apply(table, "controller.method", key.method)
@@ -874,9 +891,9 @@ def run_table(spec: SweepSpec, run_id: int) -> dict[str, Any]:
     return table
 
 
-def run_config(spec: SweepSpec, run_id: int) -> Config:
-    """The validated :class:`~bvs_theory.config.Config` of run ``run_id``."""
-    return parse_config(run_table(spec, run_id), source=f"{spec.name} run {run_id}")
+def run_config(spec: SweepSpec, run_id: int, values: Mapping[str, Any] | None = None) -> Config:
+    """The validated :class:`~bvs_theory.config.Config` of run ``run_id`` (``values``: as :func:`run_table`)."""
+    return parse_config(run_table(spec, run_id, values), source=f"{spec.name} run {run_id}")
 
 
 # --- TOML out --------------------------------------------------------------------------------
