@@ -82,6 +82,28 @@ def batch_floor(robot, q, kd, n: int, *, n_steps: int = round(DURATION_S / STEP_
     return Q, V
 
 
+def bare_batch_floor(robot, q, kd, n: int, *, n_steps: int = round(DURATION_S / STEP_S), h: float = STEP_S):
+    """Issue 16's floor: the bare calls alone for ``n`` runs in lockstep, per step one ``rneaInParallel``
+    (gravity) and 4 ``abaInParallel`` on Fortran (nv, n) arrays with the RK4 arithmetic, nothing else
+    (no event checks, no bookkeeping); returns q, dq (nv, n)."""
+    pool, aba, rnea = pin.ModelPool(robot.model, 2), pin.abaInParallel, pin.rneaInParallel
+    Q = np.asfortranarray(np.repeat(np.asarray(q, dtype=float)[:, None], n, axis=1))
+    V, zeros, K = np.zeros_like(Q), np.zeros_like(Q), np.asarray(kd, dtype=float)[:, None]
+    h2, h6 = 0.5 * h, h / 6.0
+    for _ in range(n_steps):
+        tau = rnea(1, pool, Q, zeros, zeros) - K * V
+        a1 = aba(1, pool, Q, V, tau)
+        v2 = V + h2 * a1
+        a2 = aba(1, pool, Q + h2 * V, v2, tau)
+        v3 = V + h2 * a2
+        a3 = aba(1, pool, Q + h2 * v2, v3, tau)
+        v4 = V + h * a3
+        a4 = aba(1, pool, Q + h * v3, v4, tau)
+        Q = Q + h6 * (V + 2.0 * (v2 + v3) + v4)
+        V = V + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+    return Q, V
+
+
 def puma_experiment() -> Config:
     """The paper's experiment on the Puma560: paper_exp.toml, or paper_exp_puma.toml where the
     experiment's own file has moved to the Denso VS-6556 (issue 10)."""
@@ -135,7 +157,7 @@ def main() -> None:
 
     n = len(configs)
     header = ("bare s", "serial s", "batch/run s", "floor/run s", "serial/bare", "batch/bare", "floor/bare",
-              "wall: serial/bare", "batch/bare")
+              "wall: serial/bare", "batch/bare", "final/run s", "bare floor s", "batch/bfloor", "final/bfloor")
     print(" ".join(f"{h:>12}" for h in header))
     rows = []
     before = bare()
@@ -144,13 +166,16 @@ def main() -> None:
         middle = bare()
         batch_cpu, batch_wall, results = _timed(simulate_batch, configs)
         floor_cpu = _timed(batch_floor, robot, q0, kd, n)[0]
+        final_cpu = _timed(lambda c: simulate_batch(c, record="final"), configs)[0]
+        bare_floor_cpu = _timed(bare_batch_floor, robot, q0, kd, n)[0]
         after = bare()
         assert res.status == "timeout" and res.t_s.size == round(DURATION_S / STEP_S) + 1, res.status
         assert all(r.t_s.size == res.t_s.size for r in results), [r.status for r in results]
         bare_1, bare_2 = np.mean([before, middle], axis=0), np.mean([middle, after], axis=0)  # (CPU, wall)
         rows.append((bare_1[0], serial_cpu, batch_cpu / n, floor_cpu / n, serial_cpu / bare_1[0],
                      batch_cpu / n / bare_2[0], floor_cpu / n / bare_2[0], serial_wall / bare_1[1],
-                     batch_wall / n / bare_2[1]))
+                     batch_wall / n / bare_2[1], final_cpu / n, bare_floor_cpu / n, batch_cpu / bare_floor_cpu,
+                     final_cpu / bare_floor_cpu))
         print(" ".join(f"{x:12.3f}" for x in rows[-1]))
         before = after
     a = np.array(rows)
@@ -163,6 +188,9 @@ def main() -> None:
           f"ms per run; batch floor {a[:, 3].min() * 1e3:.0f}-{a[:, 3].max() * 1e3:.0f} ms per run")
     print(f"serial / bare {span(4)} (target <= 1.5; wall {span(7)}); batch per run / bare {span(5, 3)} (target "
           f"<= 0.5; wall {span(8, 3)}); batch floor / bare {span(6, 3)}")
+    print(f"issue 16: serial / bare {span(4)} (target <= 1.6); batch of {n} per run / the bare calls' floor "
+          f"{span(11)} (record='series'), {span(12)} (record='final') (target <= 1.5); bare floor "
+          f"{a[:, 10].min() * 1e3:.0f}-{a[:, 10].max() * 1e3:.0f} ms per run")
 
 
 if __name__ == "__main__":

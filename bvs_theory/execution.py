@@ -41,7 +41,7 @@ EXEC_TOL = (1e-7, 1e-7)
 #: Singular values at or below this fraction of the largest are dropped by the Newton step (``lstsq``'s rcond).
 _RCOND = 1e-10
 #: Up to this many systems (or rotations), NumPy's one-matrix routines in a loop are faster than stacked ones.
-_FEW = 4
+_FEW = 8
 
 
 class CartesianStepError(RuntimeError):

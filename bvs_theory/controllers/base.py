@@ -65,7 +65,11 @@ def odometry_increment(p_prev_m: ArrayLike, R_prev: ArrayLike, p_m: ArrayLike, R
     Shapes (..., 3) and (..., 3, 3) -> (..., 5).
     """
     R, R_prev = np.asarray(R, dtype=float), np.asarray(R_prev, dtype=float)
-    w = np.degrees(rotation_vector(R @ np.swapaxes(R_prev, -1, -2)))
+    turn = R @ np.swapaxes(R_prev, -1, -2)
+    if turn.ndim == 3 and turn.shape[0] <= 8:  # a few: the one-matrix formula (scalar arithmetic) row by row
+        w = np.degrees(np.array([rotation_vector(t) for t in turn]).reshape(-1, 3))
+    else:
+        w = np.degrees(rotation_vector(turn))
     return np.concatenate([(np.asarray(p_m, dtype=float) - np.asarray(p_prev_m, dtype=float)) * 1e3,
                            w[..., [0, 2]]], axis=-1)
 
