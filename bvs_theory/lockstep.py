@@ -84,7 +84,21 @@ def _take_frames(sensors: Sequence[Sensor], runs: np.ndarray, due: np.ndarray, t
     return taken, valid
 
 
-class CartesianLockstep:
+class _Runs:
+    """What the loops of both levels hold per run: its config, sensor and convergence rule, the stacked
+    cameras (a RigStack), marker offsets (R, 3) and desired features (R, 6)."""
+
+    def __init__(self, configs: list[Config], starts: list[Started]) -> None:
+        self.configs = configs
+        self.sensors = [s.sensor for s in starts]
+        self.trackers = Trackers(np.array([cfg.controller.tolerance for cfg in configs], dtype=float),
+                                 np.array([cfg.controller.hold_s for cfg in configs]))
+        self.rigs = RigStack(tuple(s.rig for s in self.sensors))
+        self.offsets = np.stack([s.p2_offset_m for s in self.sensors])
+        self.s_star = np.stack([s.s_star for s in starts])
+
+
+class CartesianLockstep(_Runs):
     """The Cartesian-level loop of runs that share the arm and the control rate (THEORY §6).
 
     Per run (index 0..R-1): its sensor, its law (from :func:`~bvs_theory.controllers.make_law`), its
@@ -93,24 +107,18 @@ class CartesianLockstep:
     """
 
     def __init__(self, configs: list[Config], starts: list[Started], robot: Robot, record: Record) -> None:
+        super().__init__(configs, starts)
         n = len(configs)
-        self.configs, self.starts, self.robot, self.record = configs, starts, robot, record
+        self.starts, self.robot, self.record = starts, robot, record
         self.kinematics = kinematics_of(robot)
-        c0 = configs[0].controller
-        self.period = 1.0 / c0.rate_hz
+        self.period = 1.0 / configs[0].controller.rate_hz
         self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.rate_hz) for cfg in configs])
-        self.sensors = [s.sensor for s in starts]
         self.laws = [make_law(cfg.controller.method, s.probe, cfg.controller, rig=s.sensor.rig,
                               p2_offset_m=s.sensor.p2_offset_m, believed_rig=cfg.believed_rig(),
                               noise_px=cfg.law_noise_px) for cfg, s in zip(configs, starts, strict=True)]
         for law in self.laws:
             if hasattr(law, "keep_pairs"):
                 law.keep_pairs = record == "series"
-        self.trackers = Trackers(np.array([cfg.controller.tolerance for cfg in configs], dtype=float),
-                                 np.array([cfg.controller.hold_s for cfg in configs]))
-        self.rigs = RigStack(tuple(s.rig for s in self.sensors))
-        self.offsets = np.stack([s.p2_offset_m for s in self.sensors])
-        self.s_star = np.stack([s.s_star for s in starts])
         self.max_speed = np.array([cfg.controller.max_speed_mm_s for cfg in configs])
         self.max_rate = np.array([cfg.controller.max_rate_deg_s for cfg in configs])
         lines = [execution_line(cfg) for cfg in configs]
@@ -245,7 +253,7 @@ class CartesianLockstep:
         return series, status, message
 
 
-class TorqueLockstep:
+class TorqueLockstep(_Runs):
     """The torque-level loop of runs that share the arm, the control rate and the RK4 step.
 
     Arrays over runs are indexed by run (0..R-1); the state ``q``, ``dq`` (nv, A) holds the A
@@ -257,16 +265,11 @@ class TorqueLockstep:
 
     def __init__(self, configs: list[Config], starts: list[Started], robot: Robot, kinematics: BatchKinematics,
                  rk4: BatchRK4, record: Record) -> None:
+        super().__init__(configs, starts)
         n, nv = len(configs), robot.nv
-        self.configs, self.kinematics, self.rk4, self.record = configs, kinematics, rk4, record
+        self.kinematics, self.rk4, self.record = kinematics, rk4, record
         self.period = 1.0 / configs[0].controller.torque_rate_hz
         self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.torque_rate_hz) for cfg in configs])
-        self.sensors = [s.sensor for s in starts]
-        self.trackers = Trackers(np.array([cfg.controller.tolerance for cfg in configs], dtype=float),
-                                 np.array([cfg.controller.hold_s for cfg in configs]))
-        self.rigs = RigStack(tuple(s.rig for s in self.sensors))
-        self.offsets = np.stack([s.p2_offset_m for s in self.sensors])
-        self.s_star = np.stack([s.s_star for s in starts])
         self.signs = np.stack([s.probe.signs for s in starts])
         self.kp = np.array([cfg.controller.torque_kp for cfg in configs], dtype=float)
         self.kd = np.stack([s.kd for s in starts])

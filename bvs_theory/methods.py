@@ -26,10 +26,11 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+
+from .registry import Registry
 
 if TYPE_CHECKING:
     from numpy.typing import NDArray
@@ -124,56 +125,36 @@ class Method:
             object.__setattr__(self, "label", self.name)
 
 
-_REGISTRY: dict[str, Method] = {}
+_REGISTRY: Registry[Method] = Registry(
+    "method", Method,
+    lambda name: UnknownMethodError(f"unknown method {name!r}; choose {_names_phrase(method_names())}"))
 #: Every registered method by name, in registration order (a read-only view of the registry).
-METHODS: Mapping[str, Method] = MappingProxyType(_REGISTRY)
+METHODS: Mapping[str, Method] = _REGISTRY.view
 
 
 def register_method(entry: Method, *, replace: bool = False) -> Method:
-    """Add ``entry`` to :data:`METHODS` and return it.
-
-    Raises
-    ------
-    ValueError
-        A method of that name is registered and ``replace`` is false.
-    """
-    if not isinstance(entry, Method):
-        raise TypeError(f"register_method takes a Method, got {type(entry).__name__}")
-    if entry.name in _REGISTRY and not replace:
-        raise ValueError(f"method {entry.name!r} is already registered (pass replace=True to replace it)")
-    _REGISTRY[entry.name] = entry
-    return entry
+    """Add ``entry`` to :data:`METHODS` and return it (ValueError if the name is taken and not ``replace``)."""
+    return _REGISTRY.register(entry, replace=replace)
 
 
 def unregister_method(name: str) -> Method:
     """Remove the method ``name`` from :data:`METHODS` and return its record (e.g. after a test)."""
-    entry = method(name)
-    del _REGISTRY[name]
-    return entry
+    return _REGISTRY.unregister(name)
 
 
 def method(name: str) -> Method:
-    """The registered method ``name``.
-
-    Raises
-    ------
-    UnknownMethodError
-        No such method; the message lists the registered names.
-    """
-    try:
-        return _REGISTRY[name]
-    except (KeyError, TypeError):
-        raise UnknownMethodError(f"unknown method {name!r}; choose {_names_phrase(method_names())}") from None
+    """The registered method ``name``; :class:`UnknownMethodError` (listing the registered names) otherwise."""
+    return _REGISTRY.get(name)
 
 
 def method_names() -> tuple[str, ...]:
     """The names of the registered methods, in registration order."""
-    return tuple(_REGISTRY)
+    return _REGISTRY.names()
 
 
 def methods_for_level(level: str) -> tuple[str, ...]:
     """The names of the registered methods that run at ``level``."""
-    return tuple(name for name, m in _REGISTRY.items() if level in m.levels)
+    return tuple(name for name, m in METHODS.items() if level in m.levels)
 
 
 def level_support(level: str) -> str:
@@ -201,15 +182,15 @@ class MethodField(Mapping[str, Any]):
 
     def __getitem__(self, name: str) -> Any:
         try:
-            return getattr(_REGISTRY[name], self._field)
+            return getattr(METHODS[name], self._field)
         except KeyError:
             raise KeyError(name) from None
 
     def __iter__(self) -> Iterator[str]:
-        return iter(tuple(_REGISTRY))
+        return iter(_REGISTRY.names())
 
     def __len__(self) -> int:
-        return len(_REGISTRY)
+        return len(METHODS)
 
     def __repr__(self) -> str:
         return f"MethodField({self._field!r}: {dict(self)!r})"

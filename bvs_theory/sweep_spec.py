@@ -56,7 +56,6 @@ import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -75,6 +74,7 @@ from .config import (
 )
 from .geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
 from .methods import LEVELS, level_support, method, method_names, methods_for_level
+from .registry import Registry
 from .shipped import directory, find, listing, locate, names
 
 __all__ = ["DISTRIBUTIONS", "SHIPPED_CONFIGS", "SHIPPED_SWEEPS", "Distribution", "DistributionKind", "ParseContext",
@@ -213,40 +213,26 @@ class DistributionKind:
     also_sets_hint: str = ""
 
 
-_DISTRIBUTIONS: dict[str, DistributionKind] = {}
+_DISTRIBUTIONS: Registry[DistributionKind] = Registry(
+    "distribution", DistributionKind,
+    lambda name: ValueError(f"unknown distribution {name!r}; allowed: {', '.join(_DISTRIBUTIONS.names())}"))
 #: Every registered distribution by name, in registration order (a read-only view of the registry).
-DISTRIBUTIONS: Mapping[str, DistributionKind] = MappingProxyType(_DISTRIBUTIONS)
+DISTRIBUTIONS: Mapping[str, DistributionKind] = _DISTRIBUTIONS.view
 
 
 def register_distribution(entry: DistributionKind, *, replace: bool = False) -> DistributionKind:
-    """Add ``entry`` to :data:`DISTRIBUTIONS` and return it.
-
-    Raises
-    ------
-    ValueError
-        A distribution of that name is registered and ``replace`` is false.
-    """
-    if not isinstance(entry, DistributionKind):
-        raise TypeError(f"register_distribution takes a DistributionKind, got {type(entry).__name__}")
-    if entry.name in _DISTRIBUTIONS and not replace:
-        raise ValueError(f"distribution {entry.name!r} is already registered (pass replace=True to replace it)")
-    _DISTRIBUTIONS[entry.name] = entry
-    return entry
+    """Add ``entry`` to :data:`DISTRIBUTIONS` and return it (ValueError if the name is taken and not ``replace``)."""
+    return _DISTRIBUTIONS.register(entry, replace=replace)
 
 
 def unregister_distribution(name: str) -> DistributionKind:
     """Remove the distribution ``name`` from :data:`DISTRIBUTIONS` and return its record."""
-    entry = distribution(name)
-    del _DISTRIBUTIONS[name]
-    return entry
+    return _DISTRIBUTIONS.unregister(name)
 
 
 def distribution(name: str) -> DistributionKind:
     """The registered distribution ``name``; ValueError listing the registered names otherwise."""
-    try:
-        return _DISTRIBUTIONS[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"unknown distribution {name!r}; allowed: {', '.join(_DISTRIBUTIONS)}") from None
+    return _DISTRIBUTIONS.get(name)
 
 
 @dataclass(frozen=True)

@@ -160,6 +160,8 @@ class RunCache:
         """Simulate the runs ``names`` not yet simulated in one :func:`~bvs_theory.batch.simulate_batch`
         (the runs of one arm and rate advance in lockstep; each equals its own ``simulate``)."""
         todo = [name for name in dict.fromkeys(names) if name not in self._results]
+        if not todo:
+            return
         for name, result in zip(todo, simulate_batch([self._run_config(name) for name in todo]), strict=True):
             self._keep(name, result)
 

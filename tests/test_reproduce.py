@@ -147,8 +147,8 @@ def test_paper_numbers_match_theory_table():
 def test_cache_simulates_each_run_once(tmp_path, monkeypatch):
     calls = []
 
-    def fake_simulate(config, method=None, level=None, progress=False):
-        calls.append((config.source, method, level))
+    def fake_simulate(config, **kwargs):
+        calls.append((config.source, config.controller.method, config.controller.level))
         return fake_result()
 
     monkeypatch.setattr(runs, "simulate", fake_simulate)
@@ -159,6 +159,22 @@ def test_cache_simulates_each_run_once(tmp_path, monkeypatch):
     assert (tmp_path / "runs" / "sim_dp.npz").is_file() and len(cache.saved) == 2
     with pytest.raises(KeyError, match="unknown run"):
         cache.get("sim_nope")
+
+
+def test_prefetch_runs_the_missing_runs_in_one_batch(tmp_path, monkeypatch):
+    batches = []
+
+    def fake_batch(configs, **kwargs):
+        batches.append([(c.controller.method, c.controller.level) for c in configs])
+        return [fake_result() for _ in configs]
+
+    monkeypatch.setattr(runs, "simulate_batch", fake_batch)
+    monkeypatch.setattr(runs, "simulate", lambda *a, **k: pytest.fail("a prefetched run simulated again"))
+    cache = RunCache(tmp_path)
+    cache.prefetch(["sim_dp", "exp_kp-kalman", "sim_dp"])
+    cache.prefetch(["sim_dp"])  # already there: no batch
+    assert batches == [[("dp", "cartesian"), ("kp-kalman", "cartesian")]]
+    assert cache.get("exp_kp-kalman").status == fake_result().status
 
 
 def test_quick_caps_the_duration():
