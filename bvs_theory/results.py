@@ -143,6 +143,7 @@ class SimResult:
         return {
             "status": self.status,
             "message": self.message,
+            "failed_at_start": self.failed_at_start,
             "method": self.metadata.get("method"),
             "level": self.metadata.get("level"),
             "time_to_converge_s": self.time_to_converge_s,
