@@ -147,8 +147,8 @@ class CartesianLockstep(_Runs):
         active = np.arange(n)
         ended: dict[int, tuple[Status, str]] = {}
         no_J, no_s = np.full((5, 5), np.nan), np.full(6, np.nan)
-        for k in tqdm(range(int(self.n_ticks.max()) + 1), disable=not progress, desc=f"cartesian batch of {n}",
-                      unit="tick", leave=False):
+        desc = f"{self.configs[0].controller.method} cartesian" if n == 1 else f"cartesian batch of {n}"
+        for k in tqdm(range(int(self.n_ticks.max()) + 1), disable=not progress, desc=desc, unit="tick", leave=False):
             if not active.size:
                 break
             t = k * self.period
