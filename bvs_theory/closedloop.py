@@ -46,7 +46,7 @@ from .robot import Robot, load_robot
 from .sensing import Sensor, measured_features
 
 __all__ = ["CartesianStepError", "ProbeLostError", "Record", "RunSeries", "Started", "Trackers", "cartesian_step",
-           "check_config", "converged_since", "execution_line", "finish_run", "probe_axes", "probe_many",
+           "check_config", "converged_since", "execution_line", "finish_run", "probe_many",
            "robot_from_config", "simulate", "speed_limited_step", "start_run", "start_runs"]
 
 _TWIST5 = np.array(TWIST5)
@@ -84,24 +84,13 @@ def execution_line(config: Config) -> NDArray | None:
     return config.markers.p2_offset_m / np.linalg.norm(config.markers.p2_offset_m)
 
 
-def probe_axes(robot: Robot, q0: NDArray, sensor: Sensor, steps: NDArray,
-               line: NDArray | None = None) -> tuple[ProbeResult, list[str]]:
-    """One probing move per axis (X, Y, Z, rot X, rot Z) from ``q0`` and back.
-
-    Only measured features are used: ``S_i = sign(ds_paired_i)``, ``J0[:, i] = ds / step_i``.
-    Returns the result and warnings (an axis whose paired feature did not respond). Raises
-    :class:`ProbeLostError` or :class:`~bvs_theory.execution.CartesianStepError`: :func:`probe_many` of one.
-    """
-    out = probe_many(robot, np.asarray(q0, dtype=float)[None], [sensor], np.asarray(steps, dtype=float)[None],
-                     np.full((1, 3), np.nan) if line is None else np.asarray(line, dtype=float)[None])[0]
-    if isinstance(out, Exception):
-        raise out
-    return out
-
-
 def probe_many(robot: Robot, q0: NDArray, sensors: Sequence[Sensor], steps: NDArray, line: NDArray
                ) -> list[tuple[ProbeResult, list[str]] | ProbeLostError | CartesianStepError]:
-    """:func:`probe_axes` of R runs at once: their 5 R moves executed together, their 6 R frames measured together.
+    """One probing move per axis (X, Y, Z, rot X, rot Z) from each run's start and back, for R runs at once:
+    their 5 R moves executed together, their 6 R frames measured together.
+
+    Only measured features are used: ``S_i = sign(ds_paired_i)``, ``J0[:, i] = ds / step_i``; the
+    warnings name an axis whose paired feature did not respond above the noise.
 
     ``q0`` (R, nq), ``steps`` (R, 5) (mm, deg), ``line`` (R, 3) as in
     :func:`~bvs_theory.execution.cartesian_steps`. Per run its result, or the error that ends its start-up:

@@ -109,7 +109,7 @@ class CartesianLockstep(_Runs):
     def __init__(self, configs: list[Config], starts: list[Started], robot: Robot, record: Record) -> None:
         super().__init__(configs, starts)
         n = len(configs)
-        self.starts, self.robot, self.record = starts, robot, record
+        self.robot, self.record = robot, record
         self.kinematics = kinematics_of(robot)
         self.period = 1.0 / configs[0].controller.rate_hz
         self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.rate_hz) for cfg in configs])
@@ -131,7 +131,9 @@ class CartesianLockstep(_Runs):
         self.R_reported = self.kinematics(self.q).R.copy()
         ticks = int(self.n_ticks.max()) + 1
         every = ticks if record == "series" else 1
-        shapes = {"dq": (robot.nv,), "s_meas": (6,), "dx": (5,), "us": (), "J": (5, 5)}
+        shapes = {"dq": (robot.nv,), "dx": (5,), "us": ()}
+        if record == "series":  # with "final", the last J and frame are read off the law and sensor at the end
+            shapes |= {"s_meas": (6,), "J": (5, 5)}
         self.rec = {"q": np.empty((n, ticks, robot.nq)), **{k: np.empty((n, every, *s)) for k, s in shapes.items()}}
         self.last = np.zeros(n, dtype=int)
 
@@ -403,8 +405,6 @@ class TorqueLockstep(_Runs):
         n = last + 2
         upto = n if self.record == "series" else 1
         rec = {key: value[run, :upto].copy() for key, value in self.rec.items() if key != "q"}
-        if self.record == "final":  # the last sample sits in slot 0
-            rec = {key: value[:1] for key, value in rec.items()}
         t = np.append(np.arange(n - 1) * self.period, self.t_last[run])
         series = RunSeries(t=t, q=self.rec["q"][run, :n].copy(), dx=np.full((upto, 5), np.nan),
                            J=np.full((upto, 5, 5), np.nan), seen_s=float(self.trackers.seen_s[run]), **rec)

@@ -358,14 +358,14 @@ def chunk_ids(ids: Sequence[int], chunk_size: int) -> list[list[int]]:
     return [ids[i:i + chunk_size] for i in range(0, len(ids), chunk_size)]
 
 
-#: Runs per chunk: a chunk is one lockstep batch per group of runs that can share one (64-256 runs
-#: amortise its per-tick calls); fewer when a sweep is small, so that every worker has a few chunks.
-CHUNK_RUNS = (64, 256)
+#: The most runs per chunk: a chunk is one lockstep batch per group of runs that can share one (64-256
+#: runs amortise its per-tick calls); fewer when a sweep is small, so that every worker has a few chunks.
+MAX_CHUNK_RUNS = 256
 
 
 def _default_chunk_size(n: int, workers: int) -> int:
-    """As large as balancing allows (at least 3 chunks per worker), within :data:`CHUNK_RUNS`."""
-    return int(np.clip(n // max(3 * workers, 1), 1, CHUNK_RUNS[1]))
+    """As large as balancing allows (at least 3 chunks per worker), at most :data:`MAX_CHUNK_RUNS`."""
+    return int(np.clip(n // max(3 * workers, 1), 1, MAX_CHUNK_RUNS))
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,

@@ -277,7 +277,7 @@ class SweepSpec:
     grid: tuple[tuple[str, tuple[Any, ...]], ...]
     random: tuple[tuple[str, Distribution], ...]
     #: Whether the DP rows get their certificate columns (``[sweep] certificates``, default true; a sampled
-    #: certificate costs 60-110 ms per distinct rig, more than a run: false leaves them False / NaN).
+    #: certificate costs 60-75 ms per distinct rig, more than a run: false leaves them False / NaN).
     certificates: bool = True
 
     @property
