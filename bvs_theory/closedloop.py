@@ -103,7 +103,7 @@ def probe_many(robot: Robot, q0: NDArray, sensors: Sequence[Sensor], steps: NDAr
     dx = np.zeros((n, 5, 5))
     dx[:, np.arange(5), np.arange(5)] = steps
     p_t, R_t = command_targets(np.repeat(base.p_m, 5, axis=0), np.repeat(base.R, 5, axis=0), dx.reshape(-1, 5))
-    q_moved, failures = cartesian_steps(robot, kin, np.repeat(q0, 5, axis=0), p_t, R_t, np.repeat(line, 5, axis=0))
+    q_moved, failures, _ = cartesian_steps(robot, kin, np.repeat(q0, 5, axis=0), p_t, R_t, np.repeat(line, 5, axis=0))
     moved = kin(q_moved)
     # Per run: the base frame then its five moves (rows 6 i .. 6 i + 5), measured in that order by its sensor.
     p_m = np.concatenate([base.p_m[:, None], moved.p_m.reshape(n, 5, 3)], axis=1).reshape(-1, 3)

@@ -18,7 +18,7 @@ Both are immutable: ``update`` returns a new estimator.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,7 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 #: Up to this many systems, the one-matrix SVD formula is used (the serial run's numbers).
 _FEW = 4
 
-__all__ = ["damped_pinv", "damped_pinv_apply", "KalmanJacobian", "BroydenJacobian", "jacobian_from_probes"]
+__all__ = ["damped_pinv", "damped_pinv_apply", "KalmanJacobian", "KalmanStack", "BroydenJacobian", "BroydenStack",
+           "jacobian_from_probes"]
 
 
 def damped_pinv(J: ArrayLike, damping: ArrayLike) -> NDArray[np.float64]:
@@ -106,31 +107,60 @@ class KalmanJacobian:
     def update_many(cls, filters: Sequence[KalmanJacobian], ds: NDArray[np.float64],
                     dr: NDArray[np.float64]) -> list[KalmanJacobian]:
         """:meth:`update` of M filters at once (``ds``, ``dr`` (M, 5)); a filter not updated is returned as is."""
-        ds, dr = np.asarray(ds, dtype=float), np.asarray(dr, dtype=float)
-        min_step = np.array([f.min_step for f in filters])
-        moved = (np.linalg.norm(dr, axis=1) > min_step) & np.all(np.isfinite(ds), axis=1)
-        out = list(filters)
-        idx = np.flatnonzero(moved)
-        if not idx.size:
-            return out
-        n, m = filters[0].J.shape
-        ds, dr = ds[idx], dr[idx]
+        return _update_many(KalmanStack, filters, ds, dr)
+
+    @staticmethod
+    def stack(filters: Sequence[KalmanJacobian]) -> KalmanStack:
+        """M filters as arrays, updated in place (:class:`KalmanStack`)."""
+        return KalmanStack(filters)
+
+
+class KalmanStack:
+    """The state of M :class:`KalmanJacobian` filters as arrays, updated in place (a lockstep batch's
+    estimators): ``J`` (M, n, m), ``P`` (M, nm, nm), ``q`` (M,), ``r`` (M, n), ``min_step`` (M,)."""
+
+    def __init__(self, filters: Sequence[KalmanJacobian]) -> None:
+        n = filters[0].J.shape[0]
+        self.J = np.array([f.J for f in filters], dtype=float)
+        self.P = np.array([f.P for f in filters], dtype=float)
+        self.q = np.array([f.q for f in filters], dtype=float)
+        self.r = np.array([np.broadcast_to(f.r, (n,)) for f in filters], dtype=float)
+        self.min_step = np.array([f.min_step for f in filters], dtype=float)
+        self._scalar_r = [np.ndim(f.r) == 0 for f in filters]
+
+    def update(self, rows: NDArray[np.intp], ds: NDArray[np.float64], dr: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """:meth:`KalmanJacobian.update` of the filters ``rows`` with ``ds``, ``dr`` (len(rows), 5), in place;
+        returns which were updated (a move of at least ``min_step`` and a finite ``ds``)."""
+        moved = (np.sqrt(np.sum(dr * dr, axis=1)) > self.min_step[rows]) & np.isfinite(ds).all(axis=1)
+        if not moved.any():
+            return moved
+        idx, ds, dr = rows[moved], ds[moved], dr[moved]
+        _, n, m = self.J.shape
         # H = dr^T kron I (n, n m): ds = H vec(J), vec column-major
         H = np.einsum("ki,ab->kaib", dr, np.eye(n)).reshape(idx.size, n, n * m)
-        x = np.array([filters[i].J.reshape(-1, order="F") for i in idx])
-        q = np.array([filters[i].q for i in idx])
-        r = np.array([np.broadcast_to(filters[i].r, (n,)) for i in idx])
-        P = np.array([filters[i].P for i in idx]) + q[:, None, None] * np.eye(n * m)
+        x = self.J[idx].transpose(0, 2, 1).reshape(idx.size, n * m)
+        P = self.P[idx] + self.q[idx, None, None] * np.eye(n * m)
         Ht = np.swapaxes(H, 1, 2)
         HP = H @ P
-        S = HP @ Ht + r[:, :, None] * np.eye(n)
+        S = HP @ Ht + self.r[idx, :, None] * np.eye(n)
         K = np.swapaxes(np.linalg.solve(S, HP), 1, 2)
         x = x + (K @ (ds - (H @ x[..., None])[..., 0])[..., None])[..., 0]
         P = P - K @ H @ P
-        P = 0.5 * (P + np.swapaxes(P, 1, 2))
-        for j, i in enumerate(idx.tolist()):
-            out[i] = replace(filters[i], J=x[j].reshape((n, m), order="F"), P=P[j])
-        return out
+        self.P[idx] = 0.5 * (P + np.swapaxes(P, 1, 2))
+        self.J[idx] = x.reshape(idx.size, m, n).transpose(0, 2, 1)
+        return moved
+
+    def estimator(self, i: int) -> KalmanJacobian:
+        """Filter ``i`` as a :class:`KalmanJacobian`."""
+        r = float(self.r[i, 0]) if self._scalar_r[i] else self.r[i].copy()
+        return KalmanJacobian(self.J[i].copy(), self.P[i].copy(), float(self.q[i]), r, float(self.min_step[i]))
+
+
+def _update_many(stack_cls, estimates: Sequence, ds: ArrayLike, dr: ArrayLike) -> list:
+    """``update_many`` of immutable estimators through their stack: the updated ones new, the rest as they were."""
+    stack = stack_cls(estimates)
+    used = stack.update(np.arange(len(estimates)), np.asarray(ds, dtype=float), np.asarray(dr, dtype=float))
+    return [stack.estimator(i) if u else est for i, (est, u) in enumerate(zip(estimates, used.tolist(), strict=True))]
 
 
 @dataclass(frozen=True, eq=False)
@@ -149,17 +179,35 @@ class BroydenJacobian:
     def update_many(cls, estimates: Sequence[BroydenJacobian], ds: NDArray[np.float64],
                     dr: NDArray[np.float64]) -> list[BroydenJacobian]:
         """:meth:`update` of M estimates at once (``ds``, ``dr`` (M, 5)); one not updated is returned as is."""
-        ds, dr = np.asarray(ds, dtype=float), np.asarray(dr, dtype=float)
+        return _update_many(BroydenStack, estimates, ds, dr)
+
+    @staticmethod
+    def stack(estimates: Sequence[BroydenJacobian]) -> BroydenStack:
+        """M estimates as arrays, updated in place (:class:`BroydenStack`)."""
+        return BroydenStack(estimates)
+
+
+class BroydenStack:
+    """The state of M :class:`BroydenJacobian` estimates as arrays, updated in place:
+    ``J`` (M, n, m), ``alpha`` (M,), ``min_step`` (M,)."""
+
+    def __init__(self, estimates: Sequence[BroydenJacobian]) -> None:
+        self.J = np.array([b.J for b in estimates], dtype=float)
+        self.alpha = np.array([b.alpha for b in estimates], dtype=float)
+        self.min_step = np.array([b.min_step for b in estimates], dtype=float)
+
+    def update(self, rows: NDArray[np.intp], ds: NDArray[np.float64], dr: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """:meth:`BroydenJacobian.update` of the estimates ``rows``, in place; returns which were updated."""
         norm2 = np.sum(dr * dr, axis=1)
-        min_step = np.array([b.min_step for b in estimates])
-        out = list(estimates)
-        idx = np.flatnonzero((norm2 > min_step**2) & np.all(np.isfinite(ds), axis=1))
-        if not idx.size:
-            return out
-        J = np.array([estimates[i].J for i in idx])
-        alpha = np.array([estimates[i].alpha for i in idx])
-        residual = ds[idx] - (J @ dr[idx][..., None])[..., 0]
-        J = J + alpha[:, None, None] * (residual[:, :, None] * dr[idx][:, None, :]) / norm2[idx][:, None, None]
-        for j, i in enumerate(idx.tolist()):
-            out[i] = replace(estimates[i], J=J[j])
-        return out
+        moved = (norm2 > self.min_step[rows] ** 2) & np.isfinite(ds).all(axis=1)
+        if moved.any():
+            idx, ds, dr, norm2 = rows[moved], ds[moved], dr[moved], norm2[moved]
+            J = self.J[idx]
+            residual = ds - (J @ dr[..., None])[..., 0]
+            outer = residual[:, :, None] * dr[:, None, :]
+            self.J[idx] = J + self.alpha[idx, None, None] * outer / norm2[:, None, None]
+        return moved
+
+    def estimator(self, i: int) -> BroydenJacobian:
+        """Estimate ``i`` as a :class:`BroydenJacobian`."""
+        return BroydenJacobian(self.J[i].copy(), float(self.alpha[i]), float(self.min_step[i]))

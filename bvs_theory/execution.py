@@ -129,7 +129,8 @@ def _rotation_vectors(R: Array) -> Array:
 
 
 def cartesian_steps(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Array, p_target: Array,
-                    R_target: Array, line: Array, max_iter: int = 8) -> tuple[Array, list[str | None]]:
+                    R_target: Array, line: Array, max_iter: int = 8, *, start: ToolKinematics | None = None
+                    ) -> tuple[Array, list[str | None], ToolKinematics]:
     """Configurations that execute M Cartesian commands, by Newton steps warm-started at ``q``.
 
     Parameters
@@ -144,6 +145,8 @@ def cartesian_steps(robot: Robot, kinematics: Callable[[Array], ToolKinematics],
         Commanded tool orientations.
     line : ndarray, shape (M, 3)
         Per run the unit direction of p1 -> p2 in the tool frame ("line" execution), or NaN ("pose").
+    start : ToolKinematics, optional
+        The kinematics of ``q``, if the caller has it (the first Newton step then computes none).
 
     Returns
     -------
@@ -151,29 +154,50 @@ def cartesian_steps(robot: Robot, kinematics: Callable[[Array], ToolKinematics],
     failures : list of M str or None
         Per run None, or why its command was not executed (the residual stays above 1e-7 m /
         1e-7 rad: singular configuration or out of reach); its row of ``q_next`` is then the last iterate.
+    reached : ToolKinematics
+        The kinematics of ``q_next`` (computed by the last Newton step; NaN in a failed run's rows).
     """
     by_line = np.isfinite(line[:, 0])
     if by_line.all() or not by_line.any():
-        return _newton(robot, kinematics, q, p_target, R_target, line if by_line.all() else None, max_iter)
+        return _newton(robot, kinematics, q, p_target, R_target, line if by_line.all() else None, max_iter, start)
     q_next, failures = np.array(q, dtype=float), [None] * q.shape[0]
+    reached = _nan_kinematics(q.shape[0], robot.nv)
     for rows, mode in ((np.flatnonzero(by_line), line), (np.flatnonzero(~by_line), None)):
-        q_rows, f_rows = _newton(robot, kinematics, q[rows], p_target[rows], R_target[rows],
-                                 None if mode is None else mode[rows], max_iter)
+        q_rows, f_rows, kin_rows = _newton(robot, kinematics, q[rows], p_target[rows], R_target[rows],
+                                           None if mode is None else mode[rows], max_iter,
+                                           None if start is None else _take(start, rows))
         q_next[rows] = q_rows
+        _put(reached, rows, kin_rows)
         for i, f in zip(rows.tolist(), f_rows, strict=True):
             failures[i] = f
-    return q_next, failures
+    return q_next, failures, reached
+
+
+def _nan_kinematics(m: int, nv: int) -> ToolKinematics:
+    return ToolKinematics(np.full((m, 3), np.nan), np.full((m, 3, 3), np.nan), np.full((m, 6, nv), np.nan))
+
+
+def _take(kin: ToolKinematics, rows: Array) -> ToolKinematics:
+    """The rows ``rows`` of ``kin``."""
+    return ToolKinematics(kin.p_m[rows], kin.R[rows], kin.jacobian[rows])
+
+
+def _put(kin: ToolKinematics, rows: Array, values: ToolKinematics) -> None:
+    """Write ``values`` into the rows ``rows`` of ``kin``."""
+    kin.p_m[rows], kin.R[rows], kin.jacobian[rows] = values.p_m, values.R, values.jacobian
 
 
 def _newton(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Array, p_target: Array,
-            R_target: Array, line: Array | None, max_iter: int) -> tuple[Array, list[str | None]]:
+            R_target: Array, line: Array | None, max_iter: int, start: ToolKinematics | None
+            ) -> tuple[Array, list[str | None], ToolKinematics]:
     """:func:`cartesian_steps` of commands executed the same way (``line`` (M, 3), or None: the pose)."""
     q = np.array(q, dtype=float)
     rows = np.arange(q.shape[0])  # the runs still iterating, and their data below
     q_it, p_t, R_t, ln = q, p_target, R_target, line
     failures: list[str | None] = [None] * q.shape[0]
-    for _ in range(max_iter):
-        kin = kinematics(q_it)
+    reached = _nan_kinematics(q.shape[0], robot.nv)
+    for it in range(max_iter):
+        kin = start if it == 0 and start is not None else kinematics(q_it)
         dp = p_t - kin.p_m
         if ln is None:
             w = _rotation_vectors(R_t @ np.swapaxes(kin.R, 1, 2))
@@ -188,13 +212,14 @@ def _newton(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Arra
         J = kin.jacobian
         if done.any():
             q[rows[done]] = q_it[done]
+            _put(reached, rows[done], _take(kin, done))
             go = ~done
             rows, q_it, p_t, R_t, dp, w, J = rows[go], q_it[go], p_t[go], R_t[go], dp[go], w[go], J[go]
             pos_err, rot_err = pos_err[go], rot_err[go]
             if ln is not None:
                 ln, d = ln[go], d[go]
             if not rows.size:
-                return q, failures
+                return q, failures, reached
         if ln is None:
             step = _min_norm_step(J, np.concatenate([dp, w], axis=1))
         elif q_it.shape[0] <= _FEW:  # the rotation about the line dropped: its rows projected normal to it
@@ -210,12 +235,13 @@ def _newton(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Arra
     for i, pos, rot in zip(rows.tolist(), pos_err.tolist(), rot_err.tolist(), strict=True):
         failures[i] = (f"Cartesian command not executed: residual {pos * 1e3:.3g} mm, {np.degrees(rot):.3g} deg after "
                        f"{max_iter} Newton steps (singular or unreachable)")
-    return q, failures
+    return q, failures, reached
 
 
 def speed_limited_steps(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Array, p_m: Array,
-                        R_reported: Array, dx: Array, line: Array, period_s: float,
-                        tries: int = 8) -> tuple[Array, Array, Array, list[str | None]]:
+                        R_reported: Array, dx: Array, line: Array, period_s: float, tries: int = 8, *,
+                        start: ToolKinematics | None = None
+                        ) -> tuple[Array, Array, Array, list[str | None], ToolKinematics]:
     """Execute M Cartesian increments ``dx`` (M, 5) within the joints' maximum speeds.
 
     A command whose joint motion over ``period_s`` would exceed some joint's
@@ -224,39 +250,43 @@ def speed_limited_steps(robot: Robot, kinematics: Callable[[Array], ToolKinemati
     step along it) and solved again, never clipped joint by joint.
 
     ``q`` (M, nq), ``p_m`` (M, 3) and ``R_reported`` (M, 3, 3) the current configuration and reported
-    tool pose, ``line`` as in :func:`cartesian_steps`. Returns the next configurations (M, nq), their
-    commanded tool rotations (M, 3, 3), the scale applied to each ``dx`` (M,) (1.0 when nothing was
-    slowed) and per run None or why its command failed (the row's other outputs are then meaningless).
+    tool pose, ``line`` and ``start`` (the kinematics of ``q``, optional) as in :func:`cartesian_steps`.
+    Returns the next configurations (M, nq), their commanded tool rotations (M, 3, 3), the scale
+    applied to each ``dx`` (M,) (1.0 when nothing was slowed), per run None or why its command failed
+    (the row's other outputs are then meaningless) and the kinematics of the next configurations.
     """
     m = q.shape[0]
     limit = robot.max_joint_speed * period_s
     scale = np.ones(m)
     q_next, R_next = np.array(q, dtype=float), np.array(R_reported, dtype=float)
     failures: list[str | None] = [None] * m
+    reached = _nan_kinematics(m, robot.nv)
     rows = np.arange(m)  # the commands still to execute, and their data below
-    q_r, p_r, R_r, dx_r, line_r = q, p_m, R_reported, dx, line
+    q_r, p_r, R_r, dx_r, line_r, start_r = q, p_m, R_reported, dx, line, start
     ratio = np.zeros(0)
     for _ in range(tries):
         p_t, R_t = command_targets(p_r, R_r, scale[rows, None] * dx_r)
-        solved, failed = cartesian_steps(robot, kinematics, q_r, p_t, R_t, line_r)
+        solved, failed, solved_kin = cartesian_steps(robot, kinematics, q_r, p_t, R_t, line_r, start=start_r)
         ratio = np.max(np.abs(joint_difference(robot, q_r, solved)) / limit, axis=1)
         ok = np.array([f is None for f in failed])
         fits = ok & (ratio <= 1.0)
         q_next[rows[fits]], R_next[rows[fits]] = solved[fits], R_t[fits]
+        _put(reached, rows[fits], _take(solved_kin, fits))
         if not ok.all():
             for i, f in zip(rows.tolist(), failed, strict=True):
                 if f is not None:
                     failures[i] = f
         slow = ok & ~fits
         if not slow.any():
-            return q_next, R_next, scale, failures
+            return q_next, R_next, scale, failures, reached
         rows, ratio = rows[slow], ratio[slow]
         q_r, p_r, R_r, dx_r, line_r = q_r[slow], p_r[slow], R_r[slow], dx_r[slow], line_r[slow]
+        start_r = None if start_r is None else _take(start_r, slow)
         scale[rows] *= 0.99 / ratio  # the joint step is ~linear in dx for a small step
     for i, r in zip(rows.tolist(), ratio.tolist(), strict=True):
         failures[i] = (f"Cartesian command not executed within the joint speed limits: still {r:.3g} times a "
                        f"joint's max speed after {tries} tries (near a singularity)")
-    return q_next, R_next, scale, failures
+    return q_next, R_next, scale, failures, reached
 
 
 def _line_row(line_tool: Array | None) -> Array:
@@ -273,7 +303,7 @@ def cartesian_step(robot: Robot, q: Array, p_target: Array, R_target: Array, lin
     CartesianStepError
         The residual stays above 1e-7 m / 1e-7 rad (singular configuration or out of reach).
     """
-    q_next, failures = cartesian_steps(robot, kinematics_of(robot), np.asarray(q, dtype=float)[None],
+    q_next, failures, _ = cartesian_steps(robot, kinematics_of(robot), np.asarray(q, dtype=float)[None],
                                        np.asarray(p_target, dtype=float)[None], np.asarray(R_target, dtype=float)[None],
                                        _line_row(line_tool), max_iter)
     if failures[0] is not None:
@@ -285,7 +315,7 @@ def speed_limited_step(robot: Robot, q: Array, p_m: Array, R_reported: Array, dx
                        period_s: float, tries: int = 8) -> tuple[Array, Array, float]:
     """:func:`speed_limited_steps` of one command: the next configuration (nq,), its commanded tool
     rotation (3, 3) and the scale applied to ``dx``. Raises :class:`CartesianStepError`."""
-    q_next, R_next, scale, failures = speed_limited_steps(
+    q_next, R_next, scale, failures, _ = speed_limited_steps(
         robot, kinematics_of(robot), np.asarray(q, dtype=float)[None], np.asarray(p_m, dtype=float)[None],
         np.asarray(R_reported, dtype=float)[None], np.asarray(dx, dtype=float)[None], _line_row(line_tool),
         period_s, tries)

@@ -46,6 +46,7 @@ from .closedloop import (
 )
 from .config import Config
 from .controllers import dp_torque_from_wrench, dp_wrench, make_law, saturate
+from .controllers.base import stack_laws
 from .execution import joint_difference, kinematics_of, speed_limited_steps, within_limits
 from .features import feature_error5, features
 from .integrate import BatchRK4
@@ -119,6 +120,15 @@ class CartesianLockstep(_Runs):
         for law in self.laws:
             if hasattr(law, "keep_pairs"):
                 law.keep_pairs = record == "series"
+        # The laws of each class as one stack (their state as arrays); run r is row row_of[r] of stack kind[r].
+        classes = list(dict.fromkeys(type(law) for law in self.laws))
+        self.kind = np.array([classes.index(type(law)) for law in self.laws])
+        self.row_of = np.zeros(n, dtype=int)
+        self.stacks = []
+        for c in range(len(classes)):
+            members = np.flatnonzero(self.kind == c)
+            self.row_of[members] = np.arange(members.size)
+            self.stacks.append(stack_laws([self.laws[r] for r in members.tolist()]))
         self.max_speed = np.array([cfg.controller.max_speed_mm_s for cfg in configs])
         self.max_rate = np.array([cfg.controller.max_rate_deg_s for cfg in configs])
         lines = [execution_line(cfg) for cfg in configs]
@@ -126,9 +136,12 @@ class CartesianLockstep(_Runs):
         self.by_line = np.isfinite(self.line[:, 0])
         self.q = np.stack([s.q0 for s in starts])
         self.dq = np.zeros((n, robot.nv))
+        # The tool kinematics of q, kept from the execution's last Newton step (which computed them).
+        here = self.kinematics(self.q)
+        self.p_m, self.R, self.J_tool = here.p_m.copy(), here.R.copy(), np.array(here.jacobian)
         # The orientation the arm reports: its setpoint. With "line" execution it differs from the true
         # one by the (unseen, uncommanded) rotation about the marker line.
-        self.R_reported = self.kinematics(self.q).R.copy()
+        self.R_reported = here.R.copy()
         ticks = int(self.n_ticks.max()) + 1
         every = ticks if record == "series" else 1
         shapes = {"dq": (robot.nv,), "dx": (5,), "us": ()}
@@ -148,14 +161,13 @@ class CartesianLockstep(_Runs):
         n = len(self.configs)
         active = np.arange(n)
         ended: dict[int, tuple[Status, str]] = {}
-        no_J, no_s = np.full((5, 5), np.nan), np.full(6, np.nan)
+        no_s = np.full(6, np.nan)
         desc = f"{self.configs[0].controller.method} cartesian" if n == 1 else f"cartesian batch of {n}"
         for k in tqdm(range(int(self.n_ticks.max()) + 1), disable=not progress, desc=desc, unit="tick", leave=False):
             if not active.size:
                 break
             t = k * self.period
-            kin = self.kinematics(self.q[active])
-            p_m, R = kin.p_m, kin.R
+            p_m, R = self.p_m[active], self.R[active]
             line_rows = self.by_line[active]
             R_rep = np.where(line_rows[:, None, None], self.R_reported[active], R)
             due = np.array([self.sensors[r].due(t) for r in active.tolist()])
@@ -167,17 +179,18 @@ class CartesianLockstep(_Runs):
                 self._step_laws(active, np.flatnonzero(have), frames, dx, us)
             values = {"dq": self.dq[active], "dx": dx, "us": us}
             if self.record == "series":  # else the last J and frame are read off the law and sensor at the end
-                values["J"] = np.array([getattr(self.laws[r], "J", no_J) for r in active.tolist()])
+                values["J"] = self._jacobians(active)
                 values["s_meas"] = np.array([no_s if f is None else f.s for f in frames])
             self._record(k, active, values)
             self.last[active] = k
             stop = self._judge(k, t, active, due, taken, valid, frames, ended)
             go = ~stop
-            active, dx, p_m, R_rep = active[go], dx[go], p_m[go], R_rep[go]
+            active, dx, p_m, R, R_rep = active[go], dx[go], p_m[go], R[go], R_rep[go]
             if not active.size:
                 continue
-            q_next, R_next, _, failures = speed_limited_steps(self.robot, self.kinematics, self.q[active], p_m, R_rep,
-                                                              dx, self.line[active], self.period)
+            q_next, R_next, _, failures, reached = speed_limited_steps(
+                self.robot, self.kinematics, self.q[active], p_m, R_rep, dx, self.line[active], self.period,
+                start=ToolKinematics(p_m, R, self.J_tool[active]))
             bad = np.array([f is not None for f in failures])
             for col in np.flatnonzero(bad).tolist():
                 ended[int(active[col])] = (Status.IK_FAILED, at_time(t, failures[col]))
@@ -189,27 +202,36 @@ class CartesianLockstep(_Runs):
             self.dq[active] = joint_difference(self.robot, self.q[active], q_next) / self.period
             self.q[active] = q_next
             self.R_reported[active] = R_next
+            self.p_m[active], self.R[active], self.J_tool[active] = (reached.p_m[keep], reached.R[keep],
+                                                                     reached.jacobian[keep])
+        for stack in self.stacks:
+            stack.finish()
         return [self._series(run, *ended[run]) for run in range(n)]
+
+    def _jacobians(self, runs: np.ndarray) -> np.ndarray:
+        """The laws' image Jacobians of ``runs`` (len(runs), 5, 5), NaN for a law without one."""
+        J = np.empty((runs.size, 5, 5))
+        kind = self.kind[runs]
+        for c, stack in enumerate(self.stacks):
+            at = kind == c
+            if at.any():
+                J[at] = stack.J[self.row_of[runs[at]]]
+        return J
 
     def _step_laws(self, active: np.ndarray, cols: np.ndarray, frames: list, dx: np.ndarray, us: np.ndarray) -> None:
         """The increments of the runs ``active[cols]`` (those with a frame), each method's laws stepped together."""
         runs = active[cols]
         s = np.array([frames[c].s for c in cols.tolist()])
         e_meas = feature_error5(s, self.s_star[runs])
-        groups: dict[type, list[int]] = {}
-        for j, r in enumerate(runs.tolist()):
-            groups.setdefault(type(self.laws[r]), []).append(j)
-        for cls, members in groups.items():
-            idx = np.array(members)
+        kind = self.kind[runs]
+        for c, stack in enumerate(self.stacks):
+            idx = np.flatnonzero(kind == c)
+            if not idx.size:
+                continue
             t0 = time.perf_counter()
-            laws, group_frames = [self.laws[r] for r in runs[idx].tolist()], [frames[c] for c in cols[idx].tolist()]
-            if hasattr(cls, "step_many"):
-                step = cls.step_many(laws, e_meas[idx], group_frames, self.period)
-            else:  # a law with only the one-run interface (a registered method's): one by one
-                step = np.array([law.step(e, f, self.period) for law, e, f in zip(laws, e_meas[idx], group_frames,
-                                                                                 strict=True)]).reshape(-1, 5)
-            dx[cols[idx]] = saturate(step, self.period, self.max_speed[runs[idx]],
-                                     self.max_rate[runs[idx]])
+            step = stack.step(self.row_of[runs[idx]], e_meas[idx], [frames[j] for j in cols[idx].tolist()],
+                              self.period)
+            dx[cols[idx]] = saturate(step, self.period, self.max_speed[runs[idx]], self.max_rate[runs[idx]])
             us[cols[idx]] = (time.perf_counter() - t0) * 1e6 / idx.size
 
     def _judge(self, k: int, t: float, active: np.ndarray, due: np.ndarray, taken: list, valid: np.ndarray,

@@ -173,12 +173,12 @@ def test_batched_execution_scales_every_command_uniformly(exp):
     line = np.repeat(execution_line(exp)[None], n, axis=0)
     line[::3] = np.nan  # every third row: the full pose
     T = 1.0 / 30.0
-    q_next, R_next, scale, failures = speed_limited_steps(robot, kin, q, here.p_m, here.R, dx, line, T)
+    q_next, R_next, scale, failures, reached = speed_limited_steps(robot, kin, q, here.p_m, here.R, dx, line, T)
     assert failures == [None] * n
     ratio = np.max(np.abs(joint_difference(robot, q, q_next)) / (robot.max_joint_speed * T), axis=1)
     assert np.all(ratio <= 1.0 + 1e-12)
     slowed = scale < 1.0
-    unscaled, _ = cartesian_steps(robot, kin, q, *command_targets(here.p_m, here.R, dx), line)
+    unscaled, _, _ = cartesian_steps(robot, kin, q, *command_targets(here.p_m, here.R, dx), line)
     too_fast = np.max(np.abs(joint_difference(robot, q, unscaled)) / (robot.max_joint_speed * T), axis=1) > 1.0
     assert too_fast.sum() >= 3 and not too_fast[1::2].any()  # the premise: several commands to slow down
     np.testing.assert_array_equal(slowed, too_fast)  # exactly those are slowed
@@ -187,6 +187,10 @@ def test_batched_execution_scales_every_command_uniformly(exp):
     got = kin(q_next)
     np.testing.assert_allclose(got.p_m, p_t, atol=1e-7)
     np.testing.assert_allclose(R_next, R_t, atol=1e-15)
+    for field in ("p_m", "R", "jacobian"):  # the kinematics handed back are those of q_next
+        np.testing.assert_allclose(getattr(reached, field), getattr(got, field), atol=1e-12)
+    warm = speed_limited_steps(robot, kin, q, here.p_m, here.R, dx, line, T, start=here)  # its own start given
+    np.testing.assert_allclose(warm[0], q_next, atol=1e-12)
     for i in range(n):
         one = speed_limited_steps(robot, kin, q[i:i + 1], here.p_m[i:i + 1], here.R[i:i + 1], dx[i:i + 1],
                                   line[i:i + 1], T)
@@ -206,7 +210,7 @@ def test_a_command_not_executed_fails_alone():
     dx = np.zeros((n, 5))
     dx[1::2, 0] = 5.0  # odd rows move 5 mm; even rows stay (executed at once)
     p_t, R_t = command_targets(here.p_m, here.R, dx)
-    _, failures = cartesian_steps(robot, kin, q, p_t, R_t, np.full((n, 3), np.nan), max_iter=1)
+    _, failures, _ = cartesian_steps(robot, kin, q, p_t, R_t, np.full((n, 3), np.nan), max_iter=1)
     assert [f is None for f in failures] == [True, False] * 5
     assert all("Newton steps" in f for f in failures[1::2])
 

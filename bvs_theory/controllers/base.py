@@ -13,7 +13,8 @@ from ..features import feature_error5
 from ..geometry import rotation_vector
 from ..sensing import Frame
 
-__all__ = ["CartesianLaw", "ProbeResult", "frame_increment", "frame_increments", "odometry_increment", "saturate"]
+__all__ = ["CartesianLaw", "LawStack", "ProbeResult", "frame_increment", "frame_increments", "increments",
+           "odometry_increment", "saturate", "stack_laws"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,6 +59,52 @@ class CartesianLaw(Protocol):
         ...
 
 
+class LawStack(Protocol):
+    """M laws of one class stepped together, their state as arrays (a lockstep batch's laws of one method)."""
+
+    #: The laws' image Jacobians (M, 5, 5), NaN for a law that has none.
+    J: NDArray[np.float64]
+
+    def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
+             period_s: float) -> NDArray[np.float64]:
+        """Increments (len(rows), 5) of the laws ``rows`` for their errors ``e`` and newest frames."""
+        ...
+
+    def finish(self) -> None:
+        """Write the stacked state back into the law objects."""
+        ...
+
+
+def stack_laws(laws: Sequence[CartesianLaw]) -> LawStack:
+    """The laws (all of one class) as a :class:`LawStack`: the class's own ``stack`` if it has one, else its
+    ``step_many`` on the rows asked for, else its ``step`` one by one (a registered method's law)."""
+    cls = type(laws[0])
+    if hasattr(cls, "stack"):
+        return cls.stack(laws)
+    return _StepEach(list(laws))
+
+
+class _StepEach:
+    """:class:`LawStack` of laws without array state: their ``step_many`` (or ``step``) on the rows asked for."""
+
+    def __init__(self, laws: list[CartesianLaw]) -> None:
+        self.laws = laws
+
+    @property
+    def J(self) -> NDArray[np.float64]:
+        return np.array([getattr(law, "J", np.full((5, 5), np.nan)) for law in self.laws], dtype=float)
+
+    def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
+             period_s: float) -> NDArray[np.float64]:
+        laws = [self.laws[i] for i in rows.tolist()]
+        if hasattr(type(laws[0]), "step_many"):
+            return type(laws[0]).step_many(laws, e, frames, period_s)
+        return np.array([law.step(ei, f, period_s) for law, ei, f in zip(laws, e, frames, strict=True)]).reshape(-1, 5)
+
+    def finish(self) -> None:
+        pass
+
+
 def odometry_increment(p_prev_m: ArrayLike, R_prev: ArrayLike, p_m: ArrayLike, R: ArrayLike) -> NDArray[np.float64]:
     """The robot's own Cartesian increment ``(dX, dY, dZ [mm], drotX, drotZ [deg])`` between two poses.
 
@@ -83,10 +130,17 @@ def frame_increment(prev: Frame, frame: Frame) -> tuple[NDArray[np.float64], NDA
 def frame_increments(prevs: Sequence[Frame], frames: Sequence[Frame]
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """:func:`frame_increment` of M pairs of frames at once: ``ds`` (M, 5) and ``dr`` (M, 5)."""
-    ds = feature_error5(np.array([f.s for f in frames]), np.array([f.s for f in prevs]))
-    dr = odometry_increment(np.array([f.pose_p_m for f in prevs]), np.array([f.pose_R for f in prevs]),
-                            np.array([f.pose_p_m for f in frames]), np.array([f.pose_R for f in frames]))
-    return ds, dr
+    return increments(np.array([f.s for f in prevs]), np.array([f.pose_p_m for f in prevs]),
+                      np.array([f.pose_R for f in prevs]), np.array([f.s for f in frames]),
+                      np.array([f.pose_p_m for f in frames]), np.array([f.pose_R for f in frames]))
+
+
+def increments(s_prev: NDArray[np.float64], p_prev_m: NDArray[np.float64], R_prev: NDArray[np.float64],
+               s: NDArray[np.float64], p_m: NDArray[np.float64], R: NDArray[np.float64]
+               ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """:func:`frame_increments` of frames given as arrays: features (M, 6), odometry positions (M, 3), m,
+    and orientations (M, 3, 3) of the older and the newer frames -> ``ds`` (M, 5), ``dr`` (M, 5)."""
+    return feature_error5(s, s_prev), odometry_increment(p_prev_m, R_prev, p_m, R)
 
 
 def saturate(dx: ArrayLike, period_s: ArrayLike, max_speed_mm_s: ArrayLike,

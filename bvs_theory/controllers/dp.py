@@ -42,8 +42,30 @@ class DecoupledLaw:
     def step_many(cls, laws: Sequence[DecoupledLaw], e: NDArray[np.float64], frames: Sequence[Frame],
                   period_s: float) -> NDArray[np.float64]:
         """``-T K S e`` of M runs at once: ``e`` (M, 5) -> ``dx`` (M, 5)."""
-        gain_signs = np.array([np.asarray(law.gain_per_s, dtype=float) * law.signs for law in laws])
-        return -period_s * gain_signs * e
+        return cls.stack(laws).step(np.arange(len(laws)), e, frames, period_s)
+
+    @classmethod
+    def stack(cls, laws: Sequence[DecoupledLaw]) -> _DecoupledStack:
+        """M laws' ``K S`` as one array (M, 5) (a lockstep batch's DP laws)."""
+        return _DecoupledStack(np.array([np.asarray(law.gain_per_s, dtype=float) * law.signs for law in laws]))
+
+
+@dataclass(frozen=True)
+class _DecoupledStack:
+    """``K S`` (M, 5) of M DP laws (no state: nothing to write back)."""
+
+    gain_signs: NDArray[np.float64]
+
+    @property
+    def J(self) -> NDArray[np.float64]:
+        return np.full((self.gain_signs.shape[0], 5, 5), np.nan)  # no image Jacobian
+
+    def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
+             period_s: float) -> NDArray[np.float64]:
+        return -period_s * self.gain_signs[rows] * e
+
+    def finish(self) -> None:
+        pass
 
 
 def dp_wrench(e: ArrayLike, signs: ArrayLike, kp: ArrayLike) -> NDArray[np.float64]:

@@ -34,9 +34,10 @@ from ..camera import Rig
 from ..estimators import BroydenJacobian, KalmanJacobian, damped_pinv_apply
 from ..features import PER_MM_DEG, image_jacobian5
 from ..sensing import Frame
-from .base import frame_increments
+from .base import increments
 
-__all__ = ["KalmanLaw", "BroydenLaw", "OracleLaw", "PairGate", "PairRecord", "frame_difference_variance"]
+__all__ = ["KalmanLaw", "BroydenLaw", "EstimatedStack", "OracleLaw", "PairGate", "PairRecord",
+           "frame_difference_variance"]
 
 def frame_difference_variance(noise_px: float, segment_px: ArrayLike) -> NDArray[np.float64]:
     """Noise variance of the feature change between two frames, per feature.
@@ -90,18 +91,32 @@ class PairGate:
     @staticmethod
     def informative_many(gates: Sequence[PairGate | None], dr: NDArray[np.float64]) -> NDArray[np.bool_]:
         """:meth:`informative` of M pairs (``dr`` (M, 5)), each weighed by its own gate (None: informative)."""
-        out = np.ones(len(gates), dtype=bool)
-        rows = [i for i, g in enumerate(gates) if g is not None and g._noisy]
-        if rows:
-            J0 = np.array([gates[i].J0 for i in rows])
-            var = np.array([gates[i].var for i in rows])
-            snr = np.array([gates[i].snr for i in rows])
-            predicted = (J0 @ dr[rows][..., None])[..., 0]
-            noisy = var > 0
+        return _GateArrays(gates).informative(np.arange(len(gates)), dr)
+
+
+class _GateArrays:
+    """M gates as arrays (``J0`` (M, 5, 5), ``var`` (M, 5), ``snr`` (M,)); a gate that is None or sees no
+    noise passes every pair."""
+
+    def __init__(self, gates: Sequence[PairGate | None]) -> None:
+        self.noisy = np.array([g is not None and g._noisy for g in gates], dtype=bool)
+        self.J0 = np.array([g.J0 if g is not None else np.zeros((5, 5)) for g in gates], dtype=float).reshape(-1, 5, 5)
+        self.var = np.array([g.var if g is not None else np.zeros(5) for g in gates], dtype=float).reshape(-1, 5)
+        self.snr = np.array([g.snr if g is not None else 0.0 for g in gates], dtype=float)
+
+    def informative(self, rows: NDArray[np.intp], dr: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Whether the pairs of the gates ``rows`` with odometry changes ``dr`` (len(rows), 5) are informative."""
+        out = np.ones(rows.size, dtype=bool)
+        noisy = self.noisy[rows]
+        if noisy.any():
+            at = rows[noisy]
+            predicted = (self.J0[at] @ dr[noisy][..., None])[..., 0]
+            var = self.var[at]
+            some = var > 0
             with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
                 # a tiny variance: any change is informative (inf >= snr^2)
-                terms = np.where(noisy, predicted * predicted / np.where(noisy, var, 1.0), 0.0)
-            out[rows] = np.sum(terms, axis=1) >= snr**2
+                terms = np.where(some, predicted * predicted / np.where(some, var, 1.0), 0.0)
+            out[noisy] = np.sum(terms, axis=1) >= self.snr[at] ** 2
         return out
 
 
@@ -162,44 +177,104 @@ class _EstimatedLaw:
     @classmethod
     def step_many(cls, laws: Sequence[_EstimatedLaw], e: NDArray[np.float64], frames: Sequence[Frame],
                   period_s: float) -> NDArray[np.float64]:
-        """Update M laws of one class from their frames, then their increments (M, 5) for ``e`` (M, 5).
+        """Update M laws of one class from their frames, then their increments (M, 5) for ``e`` (M, 5):
+        :meth:`stack`'s step of every law, written back."""
+        stack = cls.stack(laws)
+        dx = stack.step(np.arange(len(laws)), e, frames, period_s)
+        stack.finish()
+        return dx
 
-        The laws' estimators are updated together (``update_many``: one stacked solve for all runs);
-        each law keeps its own state, so one run's pairs never reach another's estimate.
+    @classmethod
+    def stack(cls, laws: Sequence[_EstimatedLaw]) -> EstimatedStack:
+        """The state of ``laws`` (of this class) as arrays, stepped together (:class:`EstimatedStack`)."""
+        return EstimatedStack(laws)
+
+
+class EstimatedStack:
+    """M estimating laws' state as arrays, stepped together: a lockstep batch's KP laws of one class.
+
+    Holds the estimators (:meth:`KalmanJacobian.stack` or :meth:`BroydenJacobian.stack`), the gates,
+    gains and dampings, and per law the frame its next pair starts from (also as arrays of features
+    and odometry) and the newest frame seen. Each law keeps its own rows, so one run's pairs never
+    reach another's estimate. :meth:`finish` writes the state back into the law objects.
+    """
+
+    def __init__(self, laws: Sequence[_EstimatedLaw]) -> None:
+        self.laws = list(laws)
+        m = len(self.laws)
+        self.estimators = type(self.laws[0].estimator).stack([law.estimator for law in self.laws])
+        self.gates = _GateArrays([law.gate for law in self.laws])
+        self.ungated = np.array([law.gate is None for law in self.laws], dtype=bool)
+        self.lambda_per_s = np.array([law.lambda_per_s for law in self.laws], dtype=float)
+        self.damping = np.array([law.damping for law in self.laws], dtype=float)
+        self.updates = np.array([law.updates for law in self.laws], dtype=int)
+        self.refs: list[Frame | None] = [law._ref for law in self.laws]
+        self.lasts: list[Frame | None] = [law._last for law in self.laws]
+        self.has_ref = np.array([f is not None for f in self.refs], dtype=bool)
+        self.ref_s, self.ref_p, self.ref_R = np.zeros((m, 6)), np.zeros((m, 3)), np.zeros((m, 3, 3))
+        for i in np.flatnonzero(self.has_ref).tolist():
+            self._set_ref(np.array([i]), [self.refs[i]])
+
+    def _set_ref(self, rows: NDArray[np.intp], frames: Sequence[Frame], s: NDArray | None = None,
+                 p: NDArray | None = None, R: NDArray | None = None) -> None:
+        self.ref_s[rows] = np.array([f.s for f in frames]) if s is None else s
+        self.ref_p[rows] = np.array([f.pose_p_m for f in frames]) if p is None else p
+        self.ref_R[rows] = np.array([f.pose_R for f in frames]) if R is None else R
+        for i, f in zip(rows.tolist(), frames, strict=True):
+            self.refs[i] = f
+        self.has_ref[rows] = True
+
+    @property
+    def J(self) -> NDArray[np.float64]:
+        """The estimates (M, 5, 5)."""
+        return self.estimators.J
+
+    def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
+             period_s: float) -> NDArray[np.float64]:
+        """Update the laws ``rows`` from their newest frames, then their increments (len(rows), 5) for ``e``.
+
+        A law's first frame starts its first pair; a frame seen before (no new one delivered) pairs nothing.
         """
-        paired = []
-        for i, (law, frame) in enumerate(zip(laws, frames, strict=True)):
-            if law._ref is None:
-                law._ref = frame
-            elif frame is not law._last:
-                paired.append(i)
-        if paired:
-            pl = [laws[i] for i in paired]
-            ds, dr = frame_increments([law._ref for law in pl], [frames[i] for i in paired])
-            J = np.array([law.estimator.J for law in pl])
-            innovation = ds - (J @ dr[..., None])[..., 0]
-            gated = PairGate.informative_many([law.gate for law in pl], dr)
-            tried = np.flatnonzero(gated)
-            used = np.zeros(len(pl), dtype=bool)
-            if tried.size:
-                old = [pl[j].estimator for j in tried]
-                new = type(old[0]).update_many(old, ds[tried], dr[tried])
-                for j, before, after in zip(tried.tolist(), old, new, strict=True):
-                    used[j] = after is not before
-                    pl[j].estimator = after
-            for j, (law, i) in enumerate(zip(pl, paired, strict=True)):
-                law.updates += int(used[j])
-                if law.keep_pairs:
-                    law.pairs.append(PairRecord(ref=law._ref, frame=frames[i], ds=ds[j], dr=dr[j],
-                                                innovation=innovation[j], used=bool(used[j])))
-                if used[j] or law.gate is None:
-                    law._ref = frames[i]
-        for law, frame in zip(laws, frames, strict=True):
-            law._last = frame
-        J = np.array([law.estimator.J for law in laws])
-        gain = np.array([period_s * law.lambda_per_s for law in laws])
-        damping = np.array([law.damping for law in laws])
-        return -gain[:, None] * damped_pinv_apply(J, e, damping)
+        first = ~self.has_ref[rows]
+        fresh = ~first & np.array([f is not self.lasts[i] for i, f in zip(rows.tolist(), frames, strict=True)])
+        if first.any():
+            at = np.flatnonzero(first)
+            self._set_ref(rows[at], [frames[j] for j in at.tolist()])
+        if fresh.any():
+            self._pair(rows, np.flatnonzero(fresh), frames)
+        for i, f in zip(rows.tolist(), frames, strict=True):
+            self.lasts[i] = f
+        gain = period_s * self.lambda_per_s[rows]
+        return -gain[:, None] * damped_pinv_apply(self.estimators.J[rows], e, self.damping[rows])
+
+    def _pair(self, rows: NDArray[np.intp], cols: NDArray[np.intp], frames: Sequence[Frame]) -> None:
+        """The pairs (reference frame, ``frames[cols]``) of the laws ``rows[cols]``: gated, then estimated."""
+        laws_at = rows[cols]
+        new = [frames[j] for j in cols.tolist()]
+        s, p, R = np.array([f.s for f in new]), np.array([f.pose_p_m for f in new]), np.array([f.pose_R for f in new])
+        ds, dr = increments(self.ref_s[laws_at], self.ref_p[laws_at], self.ref_R[laws_at], s, p, R)
+        keep = [self.laws[i].keep_pairs for i in laws_at.tolist()]
+        innovation = ds - (self.estimators.J[laws_at] @ dr[..., None])[..., 0] if any(keep) else None
+        used = np.zeros(cols.size, dtype=bool)
+        tried = np.flatnonzero(self.gates.informative(laws_at, dr))
+        if tried.size:
+            used[tried] = self.estimators.update(laws_at[tried], ds[tried], dr[tried])
+        self.updates[laws_at] += used
+        for j, i in enumerate(laws_at.tolist()):
+            if keep[j]:
+                self.laws[i].pairs.append(PairRecord(ref=self.refs[i], frame=new[j], ds=ds[j], dr=dr[j],
+                                                     innovation=innovation[j], used=bool(used[j])))
+        moved = used | self.ungated[laws_at]  # the next pair starts here
+        if moved.any():
+            at = np.flatnonzero(moved)
+            self._set_ref(laws_at[at], [new[j] for j in at.tolist()], s[at], p[at], R[at])
+
+    def finish(self) -> None:
+        """Write the state back into the law objects (their estimators, update counts and frames)."""
+        for i, law in enumerate(self.laws):
+            law.estimator = self.estimators.estimator(i)
+            law.updates = int(self.updates[i])
+            law._ref, law._last = self.refs[i], self.lasts[i]
 
 
 class KalmanLaw(_EstimatedLaw):
