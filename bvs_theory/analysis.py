@@ -23,7 +23,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
 
 from .camera import Camera, Intrinsics, camera1_rotation, camera2_rotation
 from .features import PER_MM_DEG, feature_error5, image_jacobian5
@@ -101,6 +100,8 @@ def fit_paper_extrinsics(scenario: str, camera: int, *, psi_deg: float | None = 
     def residual(t: NDArray) -> NDArray:
         uv, _ = Camera(k, R_wc, t).project(points)
         return (uv - target).ravel()
+
+    from scipy.optimize import least_squares  # here, not at import: a sweep worker never fits a camera
 
     rng = np.random.default_rng(seed)
     fits = [least_squares(residual, points.mean(0) + rng.normal(0.0, 2.0, 3)) for _ in range(restarts)]

@@ -23,9 +23,6 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-#: Up to this many systems, the one-matrix SVD formula is used (the serial run's numbers).
-_FEW = 4
-
 __all__ = ["damped_pinv", "damped_pinv_apply", "KalmanJacobian", "KalmanStack", "BroydenJacobian", "BroydenStack",
            "jacobian_from_probes"]
 
@@ -49,12 +46,12 @@ def damped_pinv(J: ArrayLike, damping: ArrayLike) -> NDArray[np.float64]:
 def damped_pinv_apply(J: ArrayLike, e: ArrayLike, damping: ArrayLike) -> NDArray[np.float64]:
     """``damped_pinv(J, damping) @ e`` of M systems: ``J`` (M, n, m), ``e`` (M, n), ``damping`` (M,) -> (M, m).
 
-    For more than a few systems with ``damping > 0``: ``J^T (J J^T + mu^2 I)^-1 e`` with
-    ``sigma_max^2`` the largest eigenvalue of ``J J^T``, stacked (eigvalsh and solve: a few us per
-    system, against tens for the SVD of :func:`damped_pinv`, which the rest use).
+    With ``damping > 0``: ``J^T (J J^T + mu^2 I)^-1 e`` with ``sigma_max^2`` the largest eigenvalue of
+    ``J J^T``, stacked (eigvalsh and solve: a few us per system, against tens for the SVD of
+    :func:`damped_pinv`, which the rest use).
     """
     J, e, damping = np.asarray(J, dtype=float), np.asarray(e, dtype=float), np.asarray(damping, dtype=float)
-    if J.shape[0] > _FEW and np.all(damping > 0) and np.all(np.isfinite(J)):
+    if np.all(damping > 0) and np.all(np.isfinite(J)):
         JJt = J @ np.swapaxes(J, 1, 2)
         mu2 = damping**2 * np.linalg.eigvalsh(JJt)[:, -1]
         if np.all(mu2 > 0):

@@ -98,27 +98,30 @@ def _min_norm_step(A: Array, b: Array) -> Array:
     conditioned: the normal equations square the condition number) is solved by :func:`_lstsq`
     instead, as is every system of a stack that holds an exactly singular one.
     """
-    if A.shape[0] <= _FEW:
-        return _lstsq(A, b)
     At = np.swapaxes(A, 1, 2)
     try:
         x = (At @ np.linalg.solve(A @ At, b[..., None]))[..., 0]
     except np.linalg.LinAlgError:
         return _lstsq(A, b)
     with np.errstate(invalid="ignore", over="ignore"):
-        miss = np.sqrt(np.sum((np.einsum("mij,mj->mi", A, x) - b) ** 2, axis=1))
-        bad = ~(miss <= 1e-9 * np.sqrt(np.sum(b * b, axis=1)) + 1e-300)
+        r = np.einsum("mij,mj->mi", A, x) - b
+        bad = ~(np.einsum("mi,mi->m", r, r) <= 1e-18 * np.einsum("mi,mi->m", b, b) + 1e-300)
     if bad.any():
         x[bad] = _lstsq(A[bad], b[bad])
     return x
 
 
 def _plane_basis(d: Array) -> Array:
-    """Two orthonormal columns (M, 3, 2) normal to the unit vectors ``d`` (M, 3)."""
-    helper = np.eye(3)[np.argmin(np.abs(d), axis=1)]
-    b1 = cross3(d, helper)
-    b1 /= np.sqrt(np.sum(b1 * b1, axis=1))[:, None]
-    return np.stack([b1, cross3(d, b1)], axis=2)
+    """Two orthonormal rows (M, 2, 3) normal to the unit vectors ``d`` (M, 3) (Duff et al. 2017,
+    "Building an orthonormal basis, revisited": branch-free, no normalisation)."""
+    x, y, z = d[:, 0], d[:, 1], d[:, 2]
+    sign = np.copysign(1.0, z)
+    a = -1.0 / (sign + z)
+    b = x * y * a
+    B = np.empty((d.shape[0], 2, 3))
+    B[:, 0, 0], B[:, 0, 1], B[:, 0, 2] = 1.0 + sign * x * x * a, sign * b, -sign * x
+    B[:, 1, 0], B[:, 1, 1], B[:, 1, 2] = b, sign + y * y * a, -y
+    return B
 
 
 def _rotation_vectors(R: Array) -> Array:
@@ -192,10 +195,11 @@ def _newton(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Arra
             ) -> tuple[Array, list[str | None], ToolKinematics]:
     """:func:`cartesian_steps` of commands executed the same way (``line`` (M, 3), or None: the pose)."""
     q = np.array(q, dtype=float)
-    rows = np.arange(q.shape[0])  # the runs still iterating, and their data below
+    m = q.shape[0]
+    rows = np.arange(m)  # the runs still iterating, and their data below
     q_it, p_t, R_t, ln = q, p_target, R_target, line
-    failures: list[str | None] = [None] * q.shape[0]
-    reached = _nan_kinematics(q.shape[0], robot.nv)
+    failures: list[str | None] = [None] * m
+    pieces: list[tuple[Array, ToolKinematics]] = []  # the kinematics of the runs done, as they finish
     for it in range(max_iter):
         kin = start if it == 0 and start is not None else kinematics(q_it)
         dp = p_t - kin.p_m
@@ -204,38 +208,46 @@ def _newton(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Arra
         else:
             d, d_target = np.einsum("mij,mj->mi", kin.R, ln), np.einsum("mij,mj->mi", R_t, ln)
             cross = cross3(d, d_target)
-            sin_a = np.sqrt(np.sum(cross * cross, axis=1))
-            turn = np.arctan2(sin_a, np.sum(d * d_target, axis=1)) / np.where(sin_a > 1e-15, sin_a, np.inf)
+            sin_a = np.sqrt(np.einsum("mi,mi->m", cross, cross))
+            turn = np.arctan2(sin_a, np.einsum("mi,mi->m", d, d_target)) / np.where(sin_a > 1e-15, sin_a, np.inf)
             w = cross * turn[:, None]
-        pos_err, rot_err = np.sqrt(np.sum(dp * dp, axis=1)), np.sqrt(np.sum(w * w, axis=1))
-        done = (pos_err < EXEC_TOL[0]) & (rot_err < EXEC_TOL[1])
+        pos_err, rot_err = np.einsum("mi,mi->m", dp, dp), np.einsum("mi,mi->m", w, w)  # squared
+        done = (pos_err < EXEC_TOL[0] ** 2) & (rot_err < EXEC_TOL[1] ** 2)
         J = kin.jacobian
+        if done.all():
+            q[rows] = q_it
+            pieces.append((rows, kin))
+            return q, failures, _assemble(pieces, m, robot.nv)
         if done.any():
             q[rows[done]] = q_it[done]
-            _put(reached, rows[done], _take(kin, done))
+            pieces.append((rows[done], _take(kin, done)))
             go = ~done
             rows, q_it, p_t, R_t, dp, w, J = rows[go], q_it[go], p_t[go], R_t[go], dp[go], w[go], J[go]
             pos_err, rot_err = pos_err[go], rot_err[go]
             if ln is not None:
                 ln, d = ln[go], d[go]
-            if not rows.size:
-                return q, failures, reached
         if ln is None:
             step = _min_norm_step(J, np.concatenate([dp, w], axis=1))
-        elif q_it.shape[0] <= _FEW:  # the rotation about the line dropped: its rows projected normal to it
-            J = J.copy()
-            J[:, 3:] -= d[:, :, None] * np.einsum("mi,mij->mj", d, J[:, 3:])[:, None, :]
-            step = _lstsq(J, np.concatenate([dp, w], axis=1))
-        else:  # the same system on a basis of the plane normal to the line: 5 rows of full rank
-            B = np.swapaxes(_plane_basis(d), 1, 2)
+        else:  # the rotation about the line dropped: the system on a basis of the plane normal to it, 5 rows
+            B = _plane_basis(d)
             A = np.concatenate([J[:, :3], B @ J[:, 3:]], axis=1)
             step = _min_norm_step(A, np.concatenate([dp, np.einsum("mij,mj->mi", B, w)], axis=1))
         q_it = joint_integrate(robot, q_it, step)
     q[rows] = q_it
-    for i, pos, rot in zip(rows.tolist(), pos_err.tolist(), rot_err.tolist(), strict=True):
+    for i, pos, rot in zip(rows.tolist(), np.sqrt(pos_err).tolist(), np.sqrt(rot_err).tolist(), strict=True):
         failures[i] = (f"Cartesian command not executed: residual {pos * 1e3:.3g} mm, {np.degrees(rot):.3g} deg after "
                        f"{max_iter} Newton steps (singular or unreachable)")
-    return q, failures, reached
+    return q, failures, _assemble(pieces, m, robot.nv)
+
+
+def _assemble(pieces: list[tuple[Array, ToolKinematics]], m: int, nv: int) -> ToolKinematics:
+    """The kinematics of M runs from pieces (rows, their kinematics); NaN in rows of no piece."""
+    if len(pieces) == 1 and pieces[0][0].size == m:  # every run in one piece, in order
+        return pieces[0][1]
+    out = _nan_kinematics(m, nv)
+    for rows, kin in pieces:
+        _put(out, rows, kin)
+    return out
 
 
 def speed_limited_steps(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Array, p_m: Array,
@@ -260,7 +272,7 @@ def speed_limited_steps(robot: Robot, kinematics: Callable[[Array], ToolKinemati
     scale = np.ones(m)
     q_next, R_next = np.array(q, dtype=float), np.array(R_reported, dtype=float)
     failures: list[str | None] = [None] * m
-    reached = _nan_kinematics(m, robot.nv)
+    pieces: list[tuple[Array, ToolKinematics]] = []  # the kinematics of the configurations reached
     rows = np.arange(m)  # the commands still to execute, and their data below
     q_r, p_r, R_r, dx_r, line_r, start_r = q, p_m, R_reported, dx, line, start
     ratio = np.zeros(0)
@@ -271,14 +283,14 @@ def speed_limited_steps(robot: Robot, kinematics: Callable[[Array], ToolKinemati
         ok = np.array([f is None for f in failed])
         fits = ok & (ratio <= 1.0)
         q_next[rows[fits]], R_next[rows[fits]] = solved[fits], R_t[fits]
-        _put(reached, rows[fits], _take(solved_kin, fits))
+        pieces.append((rows, solved_kin) if fits.all() else (rows[fits], _take(solved_kin, fits)))
         if not ok.all():
             for i, f in zip(rows.tolist(), failed, strict=True):
                 if f is not None:
                     failures[i] = f
         slow = ok & ~fits
         if not slow.any():
-            return q_next, R_next, scale, failures, reached
+            return q_next, R_next, scale, failures, _assemble(pieces, m, robot.nv)
         rows, ratio = rows[slow], ratio[slow]
         q_r, p_r, R_r, dx_r, line_r = q_r[slow], p_r[slow], R_r[slow], dx_r[slow], line_r[slow]
         start_r = None if start_r is None else _take(start_r, slow)
@@ -286,7 +298,7 @@ def speed_limited_steps(robot: Robot, kinematics: Callable[[Array], ToolKinemati
     for i, r in zip(rows.tolist(), ratio.tolist(), strict=True):
         failures[i] = (f"Cartesian command not executed within the joint speed limits: still {r:.3g} times a "
                        f"joint's max speed after {tries} tries (near a singularity)")
-    return q_next, R_next, scale, failures, reached
+    return q_next, R_next, scale, failures, _assemble(pieces, m, robot.nv)
 
 
 def _line_row(line_tool: Array | None) -> Array:

@@ -47,16 +47,18 @@ from collections import Counter, OrderedDict
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
 from tqdm import tqdm
 
 from . import __version__
 from .config import Config, ConfigError
 from .results import PAPER_BOUNDS, STATUSES, SimResult
 from .sweep_spec import SweepSpec, draw_values, parse_spec, run_config, run_key, to_toml
+
+if TYPE_CHECKING:  # pandas is imported where tables are read or written: a Dask worker runs chunks without it
+    import pandas as pd
 
 __all__ = ["ROW_COLUMNS", "SWEEP_STATUSES", "SweepError", "SweepReport", "SweepStore", "setup_problem",
            "pairing_columns", "certificate_columns", "NOT_CERTIFIED",
@@ -296,6 +298,8 @@ class SweepStore:
 
     def stored_ids(self) -> set[int]:
         """Run ids already stored; raises if any is stored twice."""
+        import pandas as pd
+
         ids: list[int] = []
         for path in self.chunk_files():
             ids += pd.read_parquet(path, columns=["run_id"])["run_id"].tolist()
@@ -307,6 +311,8 @@ class SweepStore:
 
     def write_chunk(self, rows: Sequence[dict[str, Any]]) -> Path:
         """Store one completed chunk's rows atomically."""
+        import pandas as pd
+
         first = min(r["run_id"] for r in rows)
         path = self.chunks / f"rows-{first:08d}-{len(rows):04d}-{uuid.uuid4().hex[:8]}.parquet"
         frame = pd.DataFrame(list(rows))
@@ -315,6 +321,8 @@ class SweepStore:
 
     def merge(self) -> pd.DataFrame:
         """All stored rows, sorted by run id, written to ``results.parquet`` and ``results.csv``."""
+        import pandas as pd
+
         frames = [pd.read_parquet(p) for p in self.chunk_files()]
         table = (pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=list(ROW_COLUMNS)))
         table = table.sort_values("run_id", kind="stable").reset_index(drop=True)
@@ -328,6 +336,8 @@ class SweepStore:
 def load_results(directory: str | Path) -> pd.DataFrame:
     """The rows of a sweep directory: ``results.parquet`` when no chunk is newer than it (the merge of
     the last :func:`run_sweep`), else merged again from the chunks (and the merge written)."""
+    import pandas as pd
+
     store = SweepStore(directory)
     path = store.dir / "results.parquet"
     if path.is_file() and all(c.stat().st_mtime <= path.stat().st_mtime for c in store.chunk_files()):

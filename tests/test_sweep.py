@@ -116,7 +116,7 @@ def test_a_run_that_raises_becomes_an_error_row(monkeypatch):
     def planted(cls, *args, **kwargs):
         raise FloatingPointError("planted failure")
 
-    monkeypatch.setattr(kp.BroydenLaw, "step_many", classmethod(planted))
+    monkeypatch.setattr(kp.BroydenLaw, "stack", classmethod(planted))
     rows = run_chunk(spec, [0, 1, 2, 3])
     assert [r["status"] for r in rows][1::2] == ["error", "error"]
     assert rows[1]["message"].startswith("FloatingPointError: planted failure") and rows[1]["success"] is False
