@@ -229,7 +229,7 @@ def estimator_diagnostics(pairs: Sequence[Any], noise_var: ArrayLike | None = No
     span = np.array([p.frame.t_s - p.ref.t_s for p in pairs])
     innovation = np.array([p.innovation for p in pairs])
     ds = np.array([p.ds for p in pairs])
-    ds_true = feature_error5(np.array([p.frame.truth.s[0] for p in pairs]), np.array([p.ref.truth.s[0] for p in pairs]))
+    ds_true = feature_error5(np.array([p.frame.true_s for p in pairs]), np.array([p.ref.true_s for p in pairs]))
     noise = ds - ds_true
     with np.errstate(invalid="ignore", divide="ignore"):
         cosine = np.sum(noise * ds_true, axis=1) / (np.linalg.norm(noise, axis=1) * np.linalg.norm(ds_true, axis=1))

@@ -13,7 +13,6 @@ Figs. 7-8), paired with the Cartesian axes ``(X, Y, Z, rot X, rot Z)``.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
@@ -98,12 +97,6 @@ class FeatureResult:
         sl = slice(index, index + 1)
         return FeatureResult(self.s[sl], self.uv_px[sl], self.depth_m[sl], self.in_front[sl], self.in_image[sl],
                              self.degenerate[sl])
-
-    def poses(self) -> list[FeatureResult]:
-        """``[self.take(j) for j in range(N)]``, as views split in one pass (a batch's runs each get
-        their own frame's truth)."""
-        arrays = [getattr(self, f.name)[:, None] for f in dataclasses.fields(self)]
-        return [FeatureResult(*pose) for pose in zip(*arrays, strict=True)]
 
     def events(self, index: int = 0) -> list[dict[str, object]]:
         """Events of pose ``index``: markers behind a camera, outside an image, degenerate line."""

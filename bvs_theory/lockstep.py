@@ -63,12 +63,13 @@ Ended = tuple[RunSeries, Status, str]
 
 def _take_frames(sensors: Sequence[Sensor], runs: np.ndarray, due: np.ndarray, t: float, rigs: RigStack,
                  offsets: np.ndarray, p_m: np.ndarray, R: np.ndarray, R_reported: np.ndarray | None
-                 ) -> tuple[list[Frame | None], np.ndarray]:
+                 ) -> tuple[list[Frame | None], np.ndarray, np.ndarray]:
     """The cameras of the runs ``runs`` at ``t``: the runs ``due`` (bool per run) take a frame (measured
-    together), the others only deliver. Returns the frames taken (None where none) and their validity
-    (False where none)."""
+    together), the others only deliver. Returns the frames taken (None where none), their validity
+    (False where none) and their noise-free features (runs.size, 6) (NaN where none)."""
     taken: list[Frame | None] = [None] * runs.size
     valid = np.zeros(runs.size, dtype=bool)
+    true_s = np.full((runs.size, 6), np.nan)
     cols = np.flatnonzero(due)
     if cols.size:
         due_runs = runs[cols]
@@ -77,12 +78,14 @@ def _take_frames(sensors: Sequence[Sensor], runs: np.ndarray, due: np.ndarray, t
         due_sensors = [sensors[r] for r in due_runs.tolist()]
         s, ok, _ = measured_features(due_sensors, truth)
         reported = R[cols] if R_reported is None else R_reported[cols]
-        for j, (col, sensor, truth_j) in enumerate(zip(cols.tolist(), due_sensors, truth.poses(), strict=True)):
-            taken[col] = sensor.capture(t, p_m[col], R[col], reported[j], truth=truth_j, measured=(s[j], bool(ok[j])))
+        for j, (col, sensor) in enumerate(zip(cols.tolist(), due_sensors, strict=True)):
+            taken[col] = sensor.capture(t, p_m[col], R[col], reported[j], truth=truth, truth_row=j,
+                                        measured=(s[j], bool(ok[j])))
         valid[cols] = ok
+        true_s[cols] = truth.s
     for r in runs[~due].tolist():
         sensors[r].deliver(t)
-    return taken, valid
+    return taken, valid, true_s
 
 
 class _Runs:
@@ -171,7 +174,7 @@ class CartesianLockstep(_Runs):
             line_rows = self.by_line[active]
             R_rep = np.where(line_rows[:, None, None], self.R_reported[active], R)
             due = np.array([self.sensors[r].due(t) for r in active.tolist()])
-            taken, valid = _take_frames(self.sensors, active, due, t, self.rigs, self.offsets, p_m, R, R_rep)
+            taken, valid, true_s = _take_frames(self.sensors, active, due, t, self.rigs, self.offsets, p_m, R, R_rep)
             frames = [self.sensors[r].latest for r in active.tolist()]
             dx, us = np.zeros((active.size, 5)), np.full(active.size, np.nan)
             have = np.array([f is not None for f in frames])
@@ -183,7 +186,7 @@ class CartesianLockstep(_Runs):
                 values["s_meas"] = np.array([no_s if f is None else f.s for f in frames])
             self._record(k, active, values)
             self.last[active] = k
-            stop = self._judge(k, t, active, due, taken, valid, frames, ended)
+            stop = self._judge(k, t, active, due, taken, valid, true_s, frames, ended)
             go = ~stop
             active, dx, p_m, R, R_rep = active[go], dx[go], p_m[go], R[go], R_rep[go]
             if not active.size:
@@ -235,18 +238,19 @@ class CartesianLockstep(_Runs):
             us[cols[idx]] = (time.perf_counter() - t0) * 1e6 / idx.size
 
     def _judge(self, k: int, t: float, active: np.ndarray, due: np.ndarray, taken: list, valid: np.ndarray,
-               frames: list, ended: dict) -> np.ndarray:
+               true_s: np.ndarray, frames: list, ended: dict) -> np.ndarray:
         """The runs that end at tick k before executing (feature lost, converged, last tick), in the serial order."""
         stop = np.zeros(active.size, dtype=bool)
         lost = due & ~valid
         for col in np.flatnonzero(lost).tolist():
-            ended[int(active[col])] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].truth.events(0)))
+            ended[int(active[col])] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
         stop |= lost
         judged = np.flatnonzero(due & valid)
         if judged.size:
             runs = active[judged]
-            e_true = feature_error5(np.array([taken[c].truth.s[0] for c in judged.tolist()]), self.s_star[runs])
-            e_seen = feature_error5(np.array([frames[c].truth.s[0] if frames[c] is not None else np.full(6, np.nan)
+            e_true = feature_error5(true_s[judged], self.s_star[runs])
+            no_frame = np.full(6, np.nan)
+            e_seen = feature_error5(np.array([no_frame if frames[c] is None else frames[c].true_s
                                               for c in judged.tolist()]), self.s_star[runs])
             done = judged[self.trackers.update(runs, t, e_true, e_seen)]
             for col in done.tolist():
@@ -395,8 +399,8 @@ class TorqueLockstep(_Runs):
         runs = active[woken]
         sensors = self.sensors
         due = np.array([sensors[r].due(t) for r in runs.tolist()])
-        taken, valid = _take_frames(sensors, runs, due, t, self.rigs, self.offsets, kin.p_m[woken],
-                                    kin.R[woken], None)
+        taken, valid, true_s = _take_frames(sensors, runs, due, t, self.rigs, self.offsets, kin.p_m[woken],
+                                            kin.R[woken], None)
         self.wake[runs] = [sensors[r].wake_s for r in runs.tolist()]
         new = [r for r in runs.tolist() if sensors[r].latest is not self.frames[r]]
         if new:  # the law's error and wrench Kp S e of the new frames, and their true error
@@ -407,15 +411,14 @@ class TorqueLockstep(_Runs):
             s_new, s_star = np.array([frame.s for frame in latest]), self.s_star[new]
             self.s_meas[new] = s_new
             self.wrench[new] = dp_wrench(feature_error5(s_new, s_star), self.signs[new], self.kp[new])
-            self.e_seen[new] = feature_error5(np.concatenate([frame.truth.s for frame in latest]), s_star)
+            self.e_seen[new] = feature_error5(np.array([frame.true_s for frame in latest]), s_star)
         if due.any():  # the stop reasons of the frames taken now (no active run has one yet: it ends with it)
             lost = due & ~valid
             for col in np.flatnonzero(lost).tolist():
-                self.stop[runs[col]] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].truth.events(0)))
+                self.stop[runs[col]] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
             judged_cols = np.flatnonzero(due & valid)  # the tracker judges valid frames only
             judged = runs[judged_cols]
-            e_true = feature_error5(np.array([taken[c].truth.s[0] for c in judged_cols.tolist()]).reshape(-1, 6),
-                                    self.s_star[judged])
+            e_true = feature_error5(true_s[judged_cols], self.s_star[judged])
             converged = judged[self.trackers.update(judged, t, e_true, self.e_seen[judged])]
             for r in converged.tolist():
                 self.stop[r] = (Status.CONVERGED, converged_message(self.configs[r]))

@@ -48,10 +48,13 @@ class Frame:
     pose_R : ndarray, shape (3, 3)
         The robot's own (reported) tool orientation at capture.
     truth : FeatureResult
-        The noise-free features at capture (for analysis only; controllers must not use it).
+        The noise-free features at capture (for analysis only; controllers must not use it): row
+        ``truth_row`` of it (a batch's frames share the result of all its runs).
     uv_px : ndarray, shape (2, 2, 2), or None
         The measured pixels ``[camera, point (p1, p2), (u, v)]`` the features were computed from
         (what a tracker reports); None when the frame was measured by a batch, which keeps only ``s``.
+    truth_row : int
+        This frame's row of ``truth``.
     """
 
     t_s: float
@@ -61,6 +64,16 @@ class Frame:
     pose_R: NDArray[np.float64]
     truth: FeatureResult
     uv_px: NDArray[np.float64] | None = None
+    truth_row: int = 0
+
+    @property
+    def true_s(self) -> NDArray[np.float64]:
+        """The noise-free features at capture (6,) (px, deg)."""
+        return self.truth.s[self.truth_row]
+
+    def true_events(self) -> list[dict[str, object]]:
+        """:meth:`FeatureResult.events` of the pose at capture (why a feature was lost)."""
+        return self.truth.events(self.truth_row)
 
 
 class Sensor:
@@ -89,26 +102,26 @@ class Sensor:
         return self._rng.normal(0.0, self.config.pixel_noise_px, shape)
 
     def measure(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None, *,
-                truth: FeatureResult | None = None,
+                truth: FeatureResult | None = None, truth_row: int = 0,
                 measured: tuple[NDArray[np.float64], bool] | None = None) -> Frame:
         """Take one frame now (noise drawn from the sensor's generator), without queueing it.
 
         ``R_reported`` is the orientation the robot reports (its setpoint) if it differs from
         the true ``R`` by a rotation about the marker line (``execution = "line"``). ``truth``:
-        the noise-free features of this pose (one row), if the caller computed them already
+        the noise-free features of this pose (row ``truth_row``), if the caller computed them already
         (a batch computes those of all its runs at once). ``measured``: this frame's measured
         features ``s`` (6,) and its validity, as :func:`measured_features` gives them of
         ``truth`` (a batch measures all its runs at once; the noise is then already drawn).
         """
         if truth is None:
-            truth = features(self.rig, p_m, R, self.p2_offset_m)
+            truth, truth_row = features(self.rig, p_m, R, self.p2_offset_m), 0
         uv = None
         if measured is None:
-            s, valid, uv_all = measured_features([self], truth)
+            s, valid, uv_all = measured_features([self], truth.take(truth_row) if truth_row else truth)
             measured, uv = (s[0], bool(valid[0])), uv_all[0]
         R_odo = R if R_reported is None else R_reported
         return Frame(t_s, measured[0], measured[1], np.array(p_m, dtype=float), np.array(R_odo, dtype=float), truth,
-                     uv)
+                     uv, truth_row)
 
     def due(self, t_s: float) -> bool:
         """Whether a frame is to be taken at time ``t_s`` (s)."""
@@ -122,18 +135,18 @@ class Sensor:
         self.wake_s = min(self.next_frame_s, self.next_delivery_s) - 2 * _EPS_S
 
     def capture(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None, *,
-                truth: FeatureResult | None = None,
+                truth: FeatureResult | None = None, truth_row: int = 0,
                 measured: tuple[NDArray[np.float64], bool] | None = None) -> Frame | None:
         """Called at a control tick with the true tool pose; takes a frame when one is due.
 
         Returns the frame taken now (or None), so that the simulator can check visibility.
         Callers that need to save the pose computation can call :meth:`due` first and
         :meth:`deliver` alone on ticks without a frame (or nothing before :attr:`wake_s`).
-        ``truth``, ``measured``: as in :meth:`measure`.
+        ``truth``, ``truth_row``, ``measured``: as in :meth:`measure`.
         """
         taken = None
         if self.due(t_s):
-            taken = self.measure(t_s, p_m, R, R_reported, truth=truth, measured=measured)
+            taken = self.measure(t_s, p_m, R, R_reported, truth=truth, truth_row=truth_row, measured=measured)
             self._pending.append(taken)
             if len(self._pending) == 1:
                 self.next_delivery_s = taken.t_s + self._delay
