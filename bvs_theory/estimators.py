@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["damped_pinv", "damped_pinv_apply", "KalmanJacobian", "KalmanStack", "BroydenJacobian", "BroydenStack",
-           "jacobian_from_probes"]
+__all__ = ["damped_pinv", "damped_pinv_apply", "damped_pinvs", "KalmanJacobian", "KalmanStack", "BroydenJacobian",
+           "BroydenStack", "jacobian_from_probes"]
 
 
 def damped_pinv(J: ArrayLike, damping: ArrayLike) -> NDArray[np.float64]:
@@ -44,20 +44,24 @@ def damped_pinv(J: ArrayLike, damping: ArrayLike) -> NDArray[np.float64]:
 
 
 def damped_pinv_apply(J: ArrayLike, e: ArrayLike, damping: ArrayLike) -> NDArray[np.float64]:
-    """``damped_pinv(J, damping) @ e`` of M systems: ``J`` (M, n, m), ``e`` (M, n), ``damping`` (M,) -> (M, m).
+    """``damped_pinv(J, damping) @ e`` of M systems: ``J`` (M, n, m), ``e`` (M, n), ``damping`` (M,) -> (M, m)."""
+    return (damped_pinvs(J, damping) @ np.asarray(e, dtype=float)[..., None])[..., 0]
 
-    With ``damping > 0``: ``J^T (J J^T + mu^2 I)^-1 e`` with ``sigma_max^2`` the largest eigenvalue of
+
+def damped_pinvs(J: ArrayLike, damping: ArrayLike) -> NDArray[np.float64]:
+    """:func:`damped_pinv` of M matrices ``J`` (M, n, m), ``damping`` (M,) -> (M, m, n).
+
+    With ``damping > 0``: ``J^T (J J^T + mu^2 I)^-1`` with ``sigma_max^2`` the largest eigenvalue of
     ``J J^T``, stacked (eigvalsh and solve: a few us per system, against tens for the SVD of
     :func:`damped_pinv`, which the rest use).
     """
-    J, e, damping = np.asarray(J, dtype=float), np.asarray(e, dtype=float), np.asarray(damping, dtype=float)
+    J, damping = np.asarray(J, dtype=float), np.asarray(damping, dtype=float)
     if np.all(damping > 0) and np.all(np.isfinite(J)):
         JJt = J @ np.swapaxes(J, 1, 2)
         mu2 = damping**2 * np.linalg.eigvalsh(JJt)[:, -1]
-        if np.all(mu2 > 0):
-            y = np.linalg.solve(JJt + mu2[:, None, None] * np.eye(J.shape[1]), e[..., None])
-            return (np.swapaxes(J, 1, 2) @ y)[..., 0]
-    return (damped_pinv(J, damping) @ e[..., None])[..., 0]
+        if np.all(mu2 > 0):  # (J J^T + mu^2 I) is symmetric: its inverse times J, transposed
+            return np.swapaxes(np.linalg.solve(JJt + mu2[:, None, None] * np.eye(J.shape[1]), J), 1, 2)
+    return damped_pinv(J, damping)
 
 
 def jacobian_from_probes(ds: ArrayLike, dr: ArrayLike) -> NDArray[np.float64]:

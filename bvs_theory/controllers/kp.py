@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..camera import Rig
-from ..estimators import BroydenJacobian, KalmanJacobian, damped_pinv_apply
+from ..estimators import BroydenJacobian, KalmanJacobian, damped_pinv_apply, damped_pinvs
 from ..features import PER_MM_DEG, image_jacobian5
 from ..sensing import Frame
 from .base import increments
@@ -207,6 +207,8 @@ class EstimatedStack:
         self.ungated = np.array([law.gate is None for law in self.laws], dtype=bool)
         self.lambda_per_s = np.array([law.lambda_per_s for law in self.laws], dtype=float)
         self.damping = np.array([law.damping for law in self.laws], dtype=float)
+        #: The damped inverses of the estimates (M, 5, 5), computed again where an estimate changes.
+        self.inverse = damped_pinvs(self.estimators.J, self.damping)
         self.updates = np.array([law.updates for law in self.laws], dtype=int)
         self.refs: list[Frame | None] = [law._ref for law in self.laws]
         self.lasts: list[Frame | None] = [law._last for law in self.laws]
@@ -245,7 +247,7 @@ class EstimatedStack:
         for i, f in zip(rows.tolist(), frames, strict=True):
             self.lasts[i] = f
         gain = period_s * self.lambda_per_s[rows]
-        return -gain[:, None] * damped_pinv_apply(self.estimators.J[rows], e, self.damping[rows])
+        return -gain[:, None] * (self.inverse[rows] @ e[..., None])[..., 0]
 
     def _pair(self, rows: NDArray[np.intp], cols: NDArray[np.intp], frames: Sequence[Frame]) -> None:
         """The pairs (reference frame, ``frames[cols]``) of the laws ``rows[cols]``: gated, then estimated."""
@@ -260,6 +262,9 @@ class EstimatedStack:
         if tried.size:
             used[tried] = self.estimators.update(laws_at[tried], ds[tried], dr[tried])
         self.updates[laws_at] += used
+        if used.any():
+            changed = laws_at[used]
+            self.inverse[changed] = damped_pinvs(self.estimators.J[changed], self.damping[changed])
         for j, i in enumerate(laws_at.tolist()):
             if keep[j]:
                 self.laws[i].pairs.append(PairRecord(ref=self.refs[i], frame=new[j], ds=ds[j], dr=dr[j],
