@@ -9,6 +9,7 @@ of returning a wrong configuration. Units SI; frames as in :mod:`bvs_theory.robo
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
+from functools import lru_cache
 
 import numpy as np
 import pinocchio as pin
@@ -39,8 +40,9 @@ class IKError(ValueError):
 Residual = Callable[[Array], tuple[Array, Array, float, float]]
 
 
+@lru_cache(maxsize=16)
 def _dof_bounds(robot: Robot) -> tuple[NDArray[np.intp], Array, Array]:
-    """Index into q of each DOF and its bounds (nv,), +-inf for continuous joints."""
+    """Index into q of each DOF and its bounds (nv,), +-inf for continuous joints (per arm, cached: read only)."""
     iq = np.zeros(robot.nv, dtype=np.intp)
     lo, hi = np.full(robot.nv, -np.inf), np.full(robot.nv, np.inf)
     for jm in robot.model.joints[1:]:
@@ -49,6 +51,12 @@ def _dof_bounds(robot: Robot) -> tuple[NDArray[np.intp], Array, Array]:
             lo[jm.idx_v:jm.idx_v + jm.nv] = robot.lower[jm.idx_q:jm.idx_q + jm.nq]
             hi[jm.idx_v:jm.idx_v + jm.nv] = robot.upper[jm.idx_q:jm.idx_q + jm.nq]
     return iq, lo, hi
+
+
+@lru_cache(maxsize=16)
+def _angle_range(robot: Robot) -> tuple[Array, Array]:
+    """:meth:`Robot.angle_range`, per arm (cached: read only)."""
+    return robot.angle_range()
 
 
 def _levenberg_marquardt(robot: Robot, q: Array, residual: Residual, clamp: bool, max_iter: int,
@@ -120,7 +128,7 @@ class _Starts:
 
     def __init__(self, fixed: list[Array], n_random: int, robot: Robot, rng: np.random.Generator) -> None:
         self.items, self.total, self.robot, self.rng = list(fixed), len(fixed) + n_random, robot, rng
-        self.range = robot.angle_range()
+        self.range = _angle_range(robot)
 
     @property
     def first(self) -> Array:

@@ -239,3 +239,60 @@ def test_stacked_damped_inverse_equals_the_svd_formula():
     damping = rng.uniform(0.01, 0.3, 16)
     expected = np.array([damped_pinv(J[i], damping[i]) @ e[i] for i in range(16)])
     np.testing.assert_allclose(damped_pinv_apply(J, e, damping), expected, rtol=1e-9, atol=1e-12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3))
+def test_the_lines_plane_basis_is_orthonormal_and_normal_to_it(v):
+    """The Newton step's two rows (Duff et al. 2017) for any direction, the poles z = +-1 included."""
+    from bvs_theory.execution import _plane_basis
+
+    d = np.array([v, [0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.0, -0.0]])
+    d[3] = [1.0, 0.0, -0.0]
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    B = _plane_basis(d)
+    np.testing.assert_allclose(B @ np.swapaxes(B, 1, 2), np.broadcast_to(np.eye(2), (4, 2, 2)), atol=1e-14)
+    np.testing.assert_allclose(np.einsum("mij,mj->mi", B, d), 0.0, atol=1e-14)
+
+
+def test_a_stack_of_kp_laws_equals_each_law_stepped_alone():
+    """Six KP laws (Kalman and Broyden, gated and not) fed their own frames for 12 ticks, a new frame on
+    most ticks and the same one again on some: stepped as two stacks (rows in a shuffled order, one row
+    left out on some ticks) they give each law's own increments and, written back, its own estimate,
+    update count and pairs."""
+    from bvs_theory.controllers.kp import BroydenLaw, KalmanLaw, PairGate
+    from bvs_theory.features import FeatureResult
+    from bvs_theory.sensing import Frame
+
+    def laws(seed):
+        rng = np.random.default_rng(seed)
+        out = []
+        for i in range(6):
+            J0 = np.eye(5) + rng.normal(0, 0.2, (5, 5))
+            gate = PairGate(J0, np.full(5, 0.5), 2.0) if i % 2 else None
+            out.append(KalmanLaw(J0, 2.0, 0.05, p0=1.0, q=1e-3, r=0.3, gate=gate) if i < 3
+                       else BroydenLaw(J0, 2.0, 0.05, alpha=0.5, gate=gate))
+        return out
+
+    alone, stacked = laws(5), laws(5)
+    stacks = [(KalmanLaw.stack(stacked[:3]), 0), (BroydenLaw.stack(stacked[3:]), 3)]
+    truth = FeatureResult(np.zeros((1, 6)), np.zeros((1, 2, 2, 2)), np.zeros((1, 2, 2)), np.ones((1, 2), bool),
+                          np.ones((1, 2), bool), np.zeros((1, 2), bool))
+    rng = np.random.default_rng(6)
+    frames: list = [None] * 6
+    for k in range(12):
+        for i in range(6):
+            if frames[i] is None or k % 4 != 1:  # on ticks 1, 5, 9 the laws see their last frame again
+                frames[i] = Frame(k / 30, rng.normal(0, 50, 6), True, rng.normal(0, 0.01, 3), np.eye(3), truth)
+        e = rng.normal(0, 5, (6, 5))
+        for stack, first in stacks:
+            rows = rng.permutation(3)[:2 if k % 5 == 3 else 3]  # a row left out: that run had no frame yet
+            got = stack.step(rows, e[first + rows], [frames[first + r] for r in rows], 1 / 30)
+            expected = [alone[first + r].step(e[first + r], frames[first + r], 1 / 30) for r in rows.tolist()]
+            np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12)
+    for stack, _ in stacks:
+        stack.finish()
+    assert sum(law.updates for law in alone) >= 20  # the premise: the estimates moved
+    for a, b in zip(alone, stacked, strict=True):
+        assert a.updates == b.updates and len(a.pairs) == len(b.pairs)
+        np.testing.assert_allclose(b.J, a.J, rtol=0, atol=1e-12)
