@@ -29,6 +29,8 @@ __all__ = ["Frame", "Sensor", "measured_features"]
 
 #: Tolerance of the frame and delivery times, s (ticks are float multiples of the control period).
 _EPS_S = 1e-12
+#: Standard normals a sensor draws at once for its pixel noise (64 frames of 2 cameras x 2 markers x (u, v)).
+_NORMALS_BLOCK = 512
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,6 +86,7 @@ class Sensor:
         self.p2_offset_m = np.asarray(p2_offset_m, dtype=float)
         self.config = config
         self._rng = np.random.default_rng(config.seed)
+        self._normals, self._next_normal = np.zeros(0), 0  # standard normals drawn ahead (pixel_noise)
         self._period = 1.0 / config.frame_rate_hz
         self._delay = config.latency_frames * self._period
         self._next_frame = 0
@@ -98,8 +101,19 @@ class Sensor:
         self.wake_s = -2 * _EPS_S
 
     def pixel_noise(self, shape: tuple[int, ...]) -> NDArray[np.float64]:
-        """Gaussian noise of standard deviation ``pixel_noise_px`` (px), drawn from the sensor's generator."""
-        return self._rng.normal(0.0, self.config.pixel_noise_px, shape)
+        """Gaussian noise of standard deviation ``pixel_noise_px`` (px), drawn from the sensor's generator.
+
+        The standard normals are drawn in blocks and handed out in order: the same numbers, bit for bit,
+        as ``normal(0, sigma, shape)`` call after call (``sigma * z``), for a fraction of the calls.
+        """
+        size = math.prod(shape)
+        if self._next_normal + size > self._normals.size:
+            rest = self._normals[self._next_normal:]
+            self._normals = np.concatenate([rest, self._rng.standard_normal(max(_NORMALS_BLOCK, size))])
+            self._next_normal = 0
+        z = self._normals[self._next_normal:self._next_normal + size]
+        self._next_normal += size
+        return self.config.pixel_noise_px * z.reshape(shape)
 
     def measure(self, t_s: float, p_m: NDArray, R: NDArray, R_reported: NDArray | None = None, *,
                 truth: FeatureResult | None = None, truth_row: int = 0,

@@ -177,3 +177,16 @@ def test_a_noisy_batch_at_the_goal_converges_as_its_serial_runs():
         assert not np.all(np.abs(res.e_measured) < res.metadata["tolerance"], axis=1).any()  # the premise
     for a, b in zip(simulate_batch(configs), serial, strict=True):
         assert_same_run(a, b)
+
+
+@settings(max_examples=10, deadline=None)
+@given(st.integers(0, 2**31 - 1), st.floats(0.01, 5.0), st.lists(st.sampled_from([(1, 2, 2, 2), (3,), (700,)]),
+                                                                  min_size=1, max_size=200))
+def test_pixel_noise_is_numpys_normal_call_after_call(seed, sigma, shapes):
+    """A sensor hands out its noise from standard normals drawn ahead in blocks: the same numbers, bit
+    for bit, as ``Generator.normal(0, sigma, shape)`` called with each shape in turn (blocks crossed,
+    a draw larger than a block)."""
+    sensor = Sensor(None, np.zeros(3), dataclasses.replace(SensingConfig(), pixel_noise_px=sigma, seed=seed))
+    reference = np.random.default_rng(seed)
+    for shape in shapes:
+        np.testing.assert_array_equal(sensor.pixel_noise(shape), reference.normal(0.0, sigma, shape))
