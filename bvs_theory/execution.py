@@ -9,14 +9,15 @@ exceed a joint's maximum speed is slowed, scaled down uniformly and solved again
 
 Every function works on M configurations at once (the runs of a lockstep batch): the tool
 kinematics of all of them is one :class:`~bvs_theory.kinematics.BatchKinematics` call per Newton
-step, the least-squares steps one stacked SVD. :func:`cartesian_step` and
-:func:`speed_limited_step` are the batch of one. A run whose command fails gets its message;
+step (none for the first: the caller hands in the kinematics it has; the last one's are handed back),
+the minimum-norm steps one stacked solve of the normal equations (an SVD where that misses).
+:func:`cartesian_step` and :func:`speed_limited_step` are the batch of one. A run whose command fails gets its message;
 the others go on.
 
 Two ways to execute (``line``): ``None`` or a row of NaN, the full tool pose (an industrial
 controller's 6-D target); a unit direction of p1 -> p2 in the tool frame, only the tool point and
-that line's direction, each step the minimum-norm joint motion with the rotation rows projected
-onto the plane normal to the line (the arm does not wind its wrist about the line, which the
+that line's direction, each step the minimum-norm joint motion with the rotation rows on a basis
+of the plane normal to the line (the arm does not wind its wrist about the line, which the
 cameras cannot see).
 """
 

@@ -5,8 +5,9 @@ Both levels follow the serial event order of one run, for every active run at on
 * :class:`CartesianLockstep`: at tick k the tool pose of every run (one batched kinematics call),
   the cameras (the runs due a frame: features in one call on a
   :class:`~bvs_theory.camera.RigStack`, their noise from each run's own
-  :class:`~bvs_theory.sensing.Sensor`), the laws (each method's ``step_many``: DP on (M, 5), the
-  KP estimators' updates and damped pseudo-inverses stacked), the saturation, the record, the
+  :class:`~bvs_theory.sensing.Sensor`), the laws (one :class:`~bvs_theory.controllers.base.LawStack`
+  per method: DP on (M, 5), the KP estimates, their updates and damped pseudo-inverses in arrays), the
+  saturation, the record, the
   run's end (feature lost, converged, timeout), then the execution of every remaining run's
   command (:func:`~bvs_theory.execution.speed_limited_steps`: the Newton steps and the uniform
   joint-speed scaling on all of them) and the joint-limit check.
