@@ -238,6 +238,16 @@ class BatchRK4:
         self._tableau = _rk4_tableau(h)
         self._lo, self._hi = robot.lower[:, None], robot.upper[:, None]
         self._lo_l, self._hi_l, self._vmax2 = robot.lower.tolist(), robot.upper.tolist(), max_speed_rad_s**2
+        # The stage rows q, v, a1..a4 of the current batch size. Zeros, not np.empty: a stage product multiplies
+        # the rows not yet computed by 0, and 0 * (NaN garbage) would be NaN. Kept from step to step: every row
+        # a product reads with a non-zero weight is written first in the same step.
+        self._W = np.zeros((6, 0, robot.nv))
+
+    def _all_fine(self, q: Array, v: Array) -> bool:
+        """Whether no column diverged or left its limits (the common case, in few NumPy calls; the
+        columns are judged one by one only when it fails)."""
+        return bool(np.einsum("ij,ij->j", v, v).max() <= self._vmax2 and np.isfinite(q.sum(axis=0)).all()
+                    and np.minimum(q - self._lo, self._hi - q).min() >= 0.0)
 
     def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, _Event]]:
         """Advance all columns over one control period with ``tau`` (nv, N) held.
@@ -247,9 +257,10 @@ class BatchRK4:
         (finite, so the others' arithmetic stays clean); its event holds the failing state.
         """
         n, nv = q.shape[1], q.shape[0]
-        # Rows q, v, a1..a4; W[i].T is an (nv, n) Fortran array. Zeros, not np.empty: a stage product
-        # multiplies the rows not yet computed by 0, and 0 * (NaN garbage) would be NaN.
-        W = np.zeros((6, n, nv))
+        if self._W.shape[1] != n:
+            self._W = np.zeros((6, n, nv))
+        # Rows q, v, a1..a4; W[i].T is an (nv, n) Fortran array.
+        W = self._W
         flat, aba, pool = W.reshape(6, -1), pin.abaInParallel, self.pool
         S2, S3, S4, SF = self._tableau
         tau = np.asfortranarray(tau)
@@ -263,6 +274,12 @@ class BatchRK4:
                 aba(1, pool, x[0].T, x[1].T, tau, W[row].T)
             x = (SF @ flat).reshape(2, n, nv)
             q, v = x[0].T, x[1].T
+            if self._all_fine(q, v):
+                if events:
+                    q, v = q.copy(), v.copy()
+                    cols = list(events)
+                    q[:, cols], v[:, cols] = q0[:, cols], v0[:, cols]
+                continue
             bad = ~(np.einsum("ij,ij->j", v, v) <= self._vmax2) | ~np.isfinite(q.sum(axis=0))
             bad |= np.any((q < self._lo) | (q > self._hi), axis=0)
             for col in np.flatnonzero(bad):

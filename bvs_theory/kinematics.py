@@ -41,6 +41,8 @@ Array = NDArray[np.float64]
 #: Configurations per block of :class:`BatchKinematics` (its temporaries stay in cache: 256 is
 #: ~1.3 us per configuration on the Puma560 here, 4096 in one block ~2.9 us).
 _BLOCK = 256
+#: Cyclic index shifts of 3-vectors: ``(a x b) = a[_NEXT] b[_AFTER] - a[_AFTER] b[_NEXT]``.
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 #: Pinocchio joint short names -> (rotation axis index, unbounded (cos, sin) storage).
 _REVOLUTE_AXES = {"JointModelRX": (0, False), "JointModelRY": (1, False), "JointModelRZ": (2, False),
                   "JointModelRUBX": (0, True), "JointModelRUBY": (1, True), "JointModelRUBZ": (2, True)}
@@ -135,6 +137,21 @@ class BatchKinematics:
             j = parents[j - 1]
         self._moving = np.array(sorted(chain), dtype=np.intp)  # the joints (0-based) that move the tool
         self._every_joint_moves = bool(np.array_equal(self._iv[self._moving], np.arange(self.nv)))
+        # joint_torque's constants. Each chain joint's world rotation is kept with its columns in the order
+        # (u, w, axis), (u, w, axis) cyclic, and its origin as a fourth column (n, 3, 4): Rot_axis(q) mixes u and w
+        # as one complex product, (R_u + i R_w) = exp(-i q) (A_u + i A_w), A = R_parent M_rotation, while the pair
+        # (axis + i origin) is multiplied by 1. The parent's column order is folded into the constant 4 x 4
+        # [[M_rotation P, M_translation], [0, 1]] (its rows permuted): one product gives A and the origin.
+        order = {j: np.roll(np.arange(3), -(axes[j] + 1)) for j in self._moving.tolist()}  # (u, w, axis)
+        self._chain = []
+        for j in self._moving.tolist():
+            placement, parent = model.jointPlacements[j + 1], parents[j]
+            K = np.eye(4)
+            K[:3, :3], K[:3, 3] = placement.rotation[:, order[j]], placement.translation
+            back = np.arange(3) if parent == 0 else order[parent - 1]  # the parent's stored columns
+            self._chain.append((j, parent, np.ascontiguousarray(K[np.r_[back, 3]])))
+        self._tool_h = (np.r_[tool.placement.translation[order[self._tool_joint - 1]], 1.0] if chain
+                        else np.r_[0.0, 0.0, 0.0, 1.0])
 
     def __call__(self, q: Array) -> ToolKinematics:
         """Tool pose and Jacobian of configurations ``q`` (N, nq) (or (nq,): N = 1)."""
@@ -170,6 +187,47 @@ class BatchKinematics:
             J = np.zeros((n, 6, self.nv))
             J[:, :, self._iv[self._moving]] = columns.transpose(1, 2, 0)
         return ToolKinematics(np.ascontiguousarray(p), np.ascontiguousarray(R), J)
+
+
+    def joint_torque(self, q: Array, wrench: Array) -> Array:
+        """``J(q)^T wrench`` (nv, n) N m of configurations as columns ``q`` (nq, n) and wrenches (n, 6) (N, N m)
+        on the twist's axes at the tool point: :meth:`ToolKinematics.joint_torque` of ``self(q.T)``, to round-off.
+
+        Only what the torque needs (the joints' world axes and origins, the tool point), in five
+        NumPy calls per joint: the torque-level law's per-tick term, where a batch needs neither the
+        tool's rotation nor the Jacobian. Column j of the Jacobian is ``(a_j x (p - o_j), a_j)``, so
+        ``tau_j = a_j . ((p - o_j) x f + m)``.
+        """
+        q = np.asarray(q, dtype=float)
+        wrench = np.asarray(wrench, dtype=float)
+        if not self._all_bounded:  # (cos, sin) storage: the general path
+            return self(q.T).joint_torque(wrench).T
+        n, k_joints = q.shape[1], len(self._chain)
+        out = np.zeros((self.nv, n), order="F")
+        if not k_joints:
+            return out
+        # Per joint and run the factors (exp(-i q), 1) of the complex pairs (u + i w, axis + i origin) of each row.
+        factor = np.empty((self.nv, n, 3, 2), dtype=complex)
+        factor[..., 1] = 1.0
+        factor.real[..., 0] = np.cos(q)[..., None]
+        factor.imag[..., 0] = np.negative(np.sin(q))[..., None]
+        H = np.empty((k_joints, n, 3, 4))  # per chain joint and run: world rotation (columns u, w, axis), origin
+        slot = {}
+        for k, (j, parent, K) in enumerate(self._chain):
+            if parent == 0:  # the placement alone: constant, broadcast over runs
+                A = K[None, :3]
+            else:  # [R_parent M_rotation P, R_parent t + o_parent], (n, 3, 4)
+                A = (H[slot[parent]].reshape(3 * n, 4) @ K).reshape(n, 3, 4)
+            np.multiply(A.view(complex), factor[j], out=H[k].view(complex))
+            slot[j + 1] = k
+        p = H[slot[self._tool_joint]].reshape(3 * n, 4) @ self._tool_h  # (3 n,): the tool point of each run
+        d = p.reshape(n, 3) - H[..., 3]  # (joints, n, 3): from each joint's origin to the tool point
+        f = wrench[:, :3]
+        moment = d[..., _NEXT] * f[:, _AFTER]  # (p - o_j) x f + m
+        moment -= d[..., _AFTER] * f[:, _NEXT]
+        moment += wrench[:, 3:]
+        out[self._iv[self._moving]] = np.einsum("knc,knc->kn", H[..., 2], moment)
+        return out
 
 
 class ArmKinematics:

@@ -290,6 +290,12 @@ class TorqueLockstep(_Runs):
     (frame due or delivered), then the law, then the RK4 step; a run whose step fails, or whose
     camera set a stop reason, or whose last tick this was, ends there with samples 0..k + 1
     (the last: the state after the step, or the failing state of the event).
+
+    Per tick only what the law needs: ``J^T Kp S e`` from
+    :meth:`~bvs_theory.kinematics.BatchKinematics.joint_torque` (no tool rotation, no Jacobian), the
+    tool pose only for the runs whose camera has something then. The tool's pose and twist of the
+    records are derived from ``q`` and ``dq`` after the loop (:func:`~bvs_theory.closedloop.finish_run`,
+    as for a serial run); with ``record = "final"`` only ``q`` is kept at every tick.
     """
 
     def __init__(self, configs: list[Config], starts: list[Started], robot: Robot, kinematics: BatchKinematics,
@@ -301,7 +307,7 @@ class TorqueLockstep(_Runs):
         self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.torque_rate_hz) for cfg in configs])
         self.signs = np.stack([s.probe.signs for s in starts])
         self.kp = np.array([cfg.controller.torque_kp for cfg in configs], dtype=float)
-        self.kd = np.stack([s.kd for s in starts])
+        self.kd = np.asfortranarray(np.stack([s.kd for s in starts], axis=1))  # (nv, R): runs as columns
         self.wake = np.array([s.wake_s for s in self.sensors])
         # Per run, what the law holds between frames: the frame and its wrench Kp S e; and
         # the true error when that frame was taken (the tracker's e_seen; NaN: no frame yet).
@@ -320,10 +326,9 @@ class TorqueLockstep(_Runs):
         every = ticks if record == "series" else 1
         # Run-major (runs, samples, ...): a run's series is one contiguous block. Not initialised: a run's
         # samples 0 .. last + 1 are all written (by the loop and _record_last), and only those are read.
-        # With record = "final" only q keeps every sample (the convergence time is decided from it).
-        shapes = {"dq": (nv,), "tau": (nv,), "s_meas": (6,), "us": (), "p_m": (3,), "R": (3, 3), "twist": (6,)}
-        if record == "final":
-            shapes = {key: shapes[key] for key in ("dq", "tau", "s_meas", "us")}
+        # With record = "final" only q keeps every sample (the convergence time is decided from it), and
+        # the others only the last, written by _record_last.
+        shapes = {"dq": (nv,), "tau": (nv,), "s_meas": (6,), "us": ()}
         self.rec = {"q": np.empty((n, ticks, robot.nq)), **{key: np.empty((n, every, *s)) for key, s in shapes.items()}}
         self.t_last = np.full(n, np.nan)  # time of each run's last sample (an event's time, or a tick)
 
@@ -335,45 +340,52 @@ class TorqueLockstep(_Runs):
         n = len(self.configs)
         active = np.arange(n)
         ended: dict[int, tuple[int, Status, str]] = {}
-        zeros = np.zeros((self.q.shape[0], n), order="F")
+        zeros, gravity_all = np.zeros((self.q.shape[0], n), order="F"), np.empty((self.q.shape[0], n), order="F")
         pool, rnea, perf = self.rk4.pool, pin.rneaInParallel, time.perf_counter
+        joint_torque = self.kinematics.joint_torque
         rec, full = self.rec, self.record == "series"
+        # Scalars that say when the arrays need looking at: the earliest camera wake-up and timeout of the active runs.
+        wake, first_end = float(self.wake.min()), int(self.n_ticks.min())
         for k in tqdm(range(int(self.n_ticks.max())), disable=not progress, desc=f"torque batch of {n}", unit="tick",
                       leave=False):
             if not active.size:
                 break
             t = k * self.period
             a = active.size
-            j = self._slot(k)
             runs = slice(None) if a == n else active  # a view while every run is active
-            rec["q"][runs, k], rec["dq"][runs, j] = self.q.T, self.dq.T
-            kin = self.kinematics(self.q.T)
-            if full:
-                rec["p_m"][runs, k], rec["R"][runs, k], rec["twist"][runs, k] = kin.p_m, kin.R, kin.twist(self.dq.T)
-            woken = np.flatnonzero(t >= self.wake[runs])
-            if woken.size:
-                self._sense(t, active, woken, kin)
+            rec["q"][runs, k] = self.q.T
+            stopping = False
+            if t >= wake:
+                woken = np.flatnonzero(t >= self.wake[runs])
+                if woken.size:
+                    stopping = self._sense(t, active, woken)
+                wake = float(self.wake[runs].min())
             t0 = perf()
-            gravity = rnea(1, pool, self.q, zeros[:, :a], zeros[:, :a])
-            tau = dp_torque_from_wrench(gravity.T, self.dq.T, kin.joint_torque(self.wrench[runs]), self.kd[runs])
-            rec["us"][runs, j] = (perf() - t0) * 1e6 / a
-            rec["tau"][runs, j], rec["s_meas"][runs, j] = tau, self.s_meas[runs]
-            self.q, self.dq, events = self.rk4.step(t, self.q, self.dq, tau.T)
+            gravity = gravity_all[:, :a]  # (nv, a) Fortran, as Pinocchio fills it
+            rnea(1, pool, self.q, zeros[:, :a], zeros[:, :a], gravity)
+            tau = dp_torque_from_wrench(gravity, self.dq, joint_torque(self.q, self.wrench[runs]), self.kd[:, runs])
+            if full:
+                rec["us"][runs, k] = (perf() - t0) * 1e6 / a
+                rec["dq"][runs, k], rec["tau"][runs, k], rec["s_meas"][runs, k] = self.dq.T, tau.T, self.s_meas[runs]
+            self.q, self.dq, events = self.rk4.step(t, self.q, self.dq, tau)
+            if not (events or stopping or k + 1 == first_end):
+                continue
             ending = self.stopped[runs] | (self.n_ticks[runs] == k + 1)
             ending[list(events)] = True
-            if ending.any():
-                self._record_last(k, active, np.flatnonzero(ending), events, tau)
-                for col in np.flatnonzero(ending):  # a step's event comes before the camera's stop reason
-                    run = active[col]
-                    if col in events:
-                        ended[run] = (k, Status(events[col].status), events[col].message)
-                    elif self.stop[run] is not None:
-                        ended[run] = (k, *self.stop[run])
-                    else:
-                        ended[run] = (k, Status.TIMEOUT, timeout_message(self.configs[run]))
-                keep = ~ending
-                active = active[keep]
-                self.q, self.dq = np.asfortranarray(self.q[:, keep]), np.asfortranarray(self.dq[:, keep])
+            self._record_last(k, active, np.flatnonzero(ending), events, tau.T)
+            for col in np.flatnonzero(ending):  # a step's event comes before the camera's stop reason
+                run = active[col]
+                if col in events:
+                    ended[run] = (k, Status(events[col].status), events[col].message)
+                elif self.stop[run] is not None:
+                    ended[run] = (k, *self.stop[run])
+                else:
+                    ended[run] = (k, Status.TIMEOUT, timeout_message(self.configs[run]))
+            keep = ~ending
+            active = active[keep]
+            self.q, self.dq = np.asfortranarray(self.q[:, keep]), np.asfortranarray(self.dq[:, keep])
+            if active.size:
+                wake, first_end = float(self.wake[active].min()), int(self.n_ticks[active].min())
         return [self._series(run, *ended[run]) for run in range(n)]
 
     def _record_last(self, k: int, active: np.ndarray, cols: np.ndarray, events: dict, tau: np.ndarray) -> None:
@@ -390,18 +402,21 @@ class TorqueLockstep(_Runs):
         rec, j = self.rec, self._slot(k + 1)
         rec["q"][runs, k + 1], rec["dq"][runs, j], rec["tau"][runs, j] = q, dq, tau[cols]
         rec["s_meas"][runs, j], rec["us"][runs, j] = self.s_meas[runs], np.nan
-        if self.record == "series":
-            kin = self.kinematics(q)
-            rec["p_m"][runs, k + 1], rec["R"][runs, k + 1], rec["twist"][runs, k + 1] = kin.p_m, kin.R, kin.twist(dq)
         self.t_last[runs] = t
 
-    def _sense(self, t: float, active: np.ndarray, woken: np.ndarray, kin: ToolKinematics) -> None:
-        """The serial ``sense``, for the runs (``active[woken]``) whose camera has something at ``t``."""
+    def _sense(self, t: float, active: np.ndarray, woken: np.ndarray) -> bool:
+        """The serial ``sense``, for the runs (``active[woken]``) whose camera has something at ``t``; whether
+        one of them got a stop reason (it ends after this tick's step)."""
         runs = active[woken]
         sensors = self.sensors
         due = np.array([sensors[r].due(t) for r in runs.tolist()])
-        taken, valid, true_s = _take_frames(sensors, runs, due, t, self.rigs, self.offsets, kin.p_m[woken],
-                                            kin.R[woken], None)
+        if due.any():  # the tool poses of the runs that take a frame
+            kin = self.kinematics(self.q[:, woken[due]].T)
+            p_m, R = np.empty((woken.size, 3)), np.empty((woken.size, 3, 3))
+            p_m[due], R[due] = kin.p_m, kin.R
+        else:
+            p_m, R = np.empty((woken.size, 3)), np.empty((woken.size, 3, 3))
+        taken, valid, true_s = _take_frames(sensors, runs, due, t, self.rigs, self.offsets, p_m, R, None)
         self.wake[runs] = [sensors[r].wake_s for r in runs.tolist()]
         new = [r for r in runs.tolist() if sensors[r].latest is not self.frames[r]]
         if new:  # the law's error and wrench Kp S e of the new frames, and their true error
@@ -413,18 +428,21 @@ class TorqueLockstep(_Runs):
             self.s_meas[new] = s_new
             self.wrench[new] = dp_wrench(feature_error5(s_new, s_star), self.signs[new], self.kp[new])
             self.e_seen[new] = feature_error5(np.array([frame.true_s for frame in latest]), s_star)
-        if due.any():  # the stop reasons of the frames taken now (no active run has one yet: it ends with it)
-            lost = due & ~valid
-            for col in np.flatnonzero(lost).tolist():
-                self.stop[runs[col]] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
-            judged_cols = np.flatnonzero(due & valid)  # the tracker judges valid frames only
-            judged = runs[judged_cols]
-            e_true = feature_error5(true_s[judged_cols], self.s_star[judged])
-            converged = judged[self.trackers.update(judged, t, e_true, self.e_seen[judged])]
-            for r in converged.tolist():
-                self.stop[r] = (Status.CONVERGED, converged_message(self.configs[r]))
-            self.stopped[runs[lost]] = True
-            self.stopped[converged] = True
+        if not due.any():
+            return False
+        # The stop reasons of the frames taken now (no active run has one yet: it ends with it).
+        lost = due & ~valid
+        for col in np.flatnonzero(lost).tolist():
+            self.stop[runs[col]] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
+        judged_cols = np.flatnonzero(due & valid)  # the tracker judges valid frames only
+        judged = runs[judged_cols]
+        e_true = feature_error5(true_s[judged_cols], self.s_star[judged])
+        converged = judged[self.trackers.update(judged, t, e_true, self.e_seen[judged])]
+        for r in converged.tolist():
+            self.stop[r] = (Status.CONVERGED, converged_message(self.configs[r]))
+        self.stopped[runs[lost]] = True
+        self.stopped[converged] = True
+        return bool(lost.any() or converged.size)
 
     def _series(self, run: int, last: int, status: Status, message: str) -> Ended:
         """The recorded series of a run whose last step was ``last``: samples 0 .. last + 1."""

@@ -188,6 +188,23 @@ def test_batched_kinematics_equal_pinocchio(name, seed):
         np.testing.assert_allclose(kinetic_energy(robot, q, dq)[k], robot.kinetic_energy(q[k], dq[k]), rtol=1e-12)
 
 
+@settings(max_examples=10, deadline=None)
+@given(st.sampled_from(["puma560", "ur5", "kinova", "z1"]), st.integers(0, 2**32 - 1), st.integers(1, 40))
+def test_joint_torque_of_columns_equals_the_jacobians_transpose(name, seed, n):
+    """The torque law's per-tick J^T w (runs as columns, no Jacobian built) against the batched Jacobian's and
+    Pinocchio's, for any batch size; arms with (cos, sin) joints take the general path."""
+    rng = np.random.default_rng(seed)
+    robot = load_robot(name, tool_offset_m=rng.uniform(-0.1, 0.1, 3))
+    q = np.array([robot.random_configuration(rng) for _ in range(n)])
+    wrench = rng.normal(size=(n, 6))
+    kinematics = BatchKinematics(robot)
+    tau = kinematics.joint_torque(np.asfortranarray(q.T), wrench)
+    assert tau.shape == (robot.nv, n)
+    np.testing.assert_allclose(tau.T, kinematics(q).joint_torque(wrench), rtol=0, atol=1e-12)
+    for k in range(min(n, 3)):
+        np.testing.assert_allclose(tau[:, k], robot.tool_jacobian(q[k]).T @ wrench[k], rtol=0, atol=1e-12)
+
+
 @settings(max_examples=20, deadline=None)
 @given(st.lists(misaligned_rig(), min_size=2, max_size=4), st.integers(0, 2**32 - 1))
 def test_features_on_a_stack_of_rigs_equal_each_rigs_own(rigs, seed):
@@ -227,6 +244,10 @@ def test_batched_kinematics_leave_joints_off_the_tool_chain_at_zero():
         np.testing.assert_allclose(kin.jacobian[k], J, atol=1e-12)
         np.testing.assert_allclose(kin.p_m[k], data.oMf[fid].translation, atol=1e-12)
     assert not kin.jacobian[:, :, model.joints[branch].idx_v].any()
+    wrench = rng.normal(size=(4, 6))
+    tau = BatchKinematics(arm).joint_torque(q.T, wrench)
+    np.testing.assert_allclose(tau.T, kin.joint_torque(wrench), rtol=0, atol=1e-12)
+    assert not tau[model.joints[branch].idx_v].any()
 
 
 def test_tool_kinematics_falls_back_to_pinocchio_for_other_joints(monkeypatch):
