@@ -56,6 +56,8 @@ _FLOATING_JOINTS = ("JointModelFreeFlyer", "JointModelPlanar", "JointModelSpheri
 #: What a run records: every sample (``series``: simulate, the figures) or what a sweep row needs
 #: (``final``: the last sample, and the true error only where the convergence time is decided).
 Record = Literal["series", "final"]
+#: ``np.all`` as the ufunc reduction itself (no Python wrapper: the rule runs at every frame).
+_ALL = np.logical_and.reduce
 
 
 class ProbeLostError(RuntimeError):
@@ -163,15 +165,15 @@ class Trackers:
         """Judge the runs ``runs`` (integer array) at ``t``: ``e`` (len(runs), 5) their true errors at ``t``,
         ``e_seen`` the true errors when their controllers' latest frames were taken (rows of NaN: no
         frame yet). Returns, per run, whether it has converged."""
-        tolerance = self.tolerance[runs]
-        seen_now = np.isnan(self.seen_s[runs]) & np.all(np.abs(e_seen) < tolerance, axis=1)
-        self.seen_s[runs[seen_now]] = t
-        since = np.where(seen_now, np.nan, self.since[runs])  # the hold starts now at the earliest
-        inside = np.all(np.abs(e) < tolerance, axis=1)
-        since[~inside] = np.nan
+        tolerance, seen_s, since = self.tolerance[runs], self.seen_s[runs], self.since[runs]  # copies
+        seen_now = np.isnan(seen_s) & _ALL(np.abs(e_seen) < tolerance, axis=1)
+        seen_s[seen_now] = t
+        self.seen_s[runs] = seen_s
+        inside = _ALL(np.abs(e) < tolerance, axis=1)
+        since[seen_now | ~inside] = np.nan  # the hold starts now at the earliest; outside, there is none
         since[inside & np.isnan(since)] = t
         self.since[runs] = since
-        return (t >= self.seen_s[runs]) & inside & (t - since >= self.hold_s[runs] - 1e-12)
+        return (t >= seen_s) & inside & (t - since >= self.hold_s[runs] - 1e-12)
 
 
 def converged_since(t: NDArray, e: NDArray, seen_s: float, tolerance: NDArray) -> float | None:
@@ -424,7 +426,9 @@ def _run_torque(config: Config, start: Started, progress: bool) -> tuple[RunSeri
     us: list[float] = []  # controller time of each tick
     # The frame the controller uses changes at 50 Hz: s_meas is recorded as (first tick, s) at each change.
     s_changes: list[tuple[int, NDArray]] = [(0, np.full(6, np.nan))]
-    state: dict[str, Any] = {"stop": None, "message": "", "frame": None, "wrench6": np.zeros(6)}
+    state: dict[str, Any] = {"stop": None, "message": ""}
+    # The frame the law last used and its wrench's product ``w J`` (= (J^T w)^T, the same BLAS product).
+    held: list[Any] = [None, np.zeros(6).dot]
     # Hot path (1 kHz): Pinocchio called directly, the camera only at frame and delivery times.
     model, data, fid, lwa = robot.model, robot.data, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
     gravity, jacobian, perf = pin.computeGeneralizedGravity, pin.computeFrameJacobian, time.perf_counter
@@ -450,13 +454,11 @@ def _run_torque(config: Config, start: Started, progress: bool) -> tuple[RunSeri
             sense(t, q)
         t0 = perf()
         frame = sensor.latest
-        if frame is not state["frame"]:
+        if frame is not held[0]:
             # The controller's error of a new frame; the wrench Kp S e changes with it (50 Hz), J every tick.
-            state["wrench6"] = dp_wrench(feature_error5(frame.s, s_star), probe.signs, kp)
-            state["frame"] = frame
+            held[:] = frame, dp_wrench(feature_error5(frame.s, s_star), probe.signs, kp).dot
             s_changes.append((len(us), frame.s))
-        jt_wrench = jacobian(model, data, q, fid, lwa).T.dot(state["wrench6"])
-        tau = dp_torque_from_wrench(gravity(model, data, q), dq, jt_wrench, kd)
+        tau = dp_torque_from_wrench(gravity(model, data, q), dq, held[1](jacobian(model, data, q, fid, lwa)), kd)
         record_us((perf() - t0) * 1e6)
         return tau
 

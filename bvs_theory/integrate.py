@@ -242,12 +242,15 @@ class BatchRK4:
         # the rows not yet computed by 0, and 0 * (NaN garbage) would be NaN. Kept from step to step: every row
         # a product reads with a non-zero weight is written first in the same step.
         self._W = np.zeros((6, 0, robot.nv))
+        # With finite limits, q within them is finite: the finiteness test is then implied.
+        self._finite_limits = bool(np.isfinite(robot.lower).all() and np.isfinite(robot.upper).all())
 
     def _all_fine(self, q: Array, v: Array) -> bool:
         """Whether no column diverged or left its limits (the common case, in few NumPy calls; the
         columns are judged one by one only when it fails)."""
-        return bool(np.einsum("ij,ij->j", v, v).max() <= self._vmax2 and np.isfinite(q.sum(axis=0)).all()
-                    and np.minimum(q - self._lo, self._hi - q).min() >= 0.0)
+        return bool(np.einsum("ij,ij->j", v, v).max() <= self._vmax2
+                    and np.minimum(q - self._lo, self._hi - q).min() >= 0.0
+                    and (self._finite_limits or np.isfinite(q.sum(axis=0)).all()))
 
     def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, _Event]]:
         """Advance all columns over one control period with ``tau`` (nv, N) held.

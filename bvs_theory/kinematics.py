@@ -203,9 +203,8 @@ class BatchKinematics:
         if not self._all_bounded:  # (cos, sin) storage: the general path
             return self(q.T).joint_torque(wrench).T
         n, k_joints = q.shape[1], len(self._chain)
-        out = np.zeros((self.nv, n), order="F")
         if not k_joints:
-            return out
+            return np.zeros((self.nv, n), order="F")
         # Per joint and run the factors (exp(-i q), 1) of the complex pairs (u + i w, axis + i origin) of each row.
         factor = np.empty((self.nv, n, 3, 2), dtype=complex)
         factor[..., 1] = 1.0
@@ -226,7 +225,11 @@ class BatchKinematics:
         moment = d[..., _NEXT] * f[:, _AFTER]  # (p - o_j) x f + m
         moment -= d[..., _AFTER] * f[:, _NEXT]
         moment += wrench[:, 3:]
-        out[self._iv[self._moving]] = np.einsum("knc,knc->kn", H[..., 2], moment)
+        tau = np.einsum("knc,knc->nk", H[..., 2], moment).T  # (joints, n), Fortran order as Pinocchio's arrays
+        if self._every_joint_moves:
+            return tau
+        out = np.zeros((self.nv, n), order="F")
+        out[self._iv[self._moving]] = tau
         return out
 
 
