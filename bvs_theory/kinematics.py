@@ -150,6 +150,7 @@ class BatchKinematics:
             K[:3, :3], K[:3, 3] = placement.rotation[:, order[j]], placement.translation
             back = np.arange(3) if parent == 0 else order[parent - 1]  # the parent's stored columns
             self._chain.append((j, parent, np.ascontiguousarray(K[np.r_[back, 3]])))
+        self._scratch: tuple | None = None  # joint_torque's arrays for the latest batch size
         self._tool_h = (np.r_[tool.placement.translation[order[self._tool_joint - 1]], 1.0] if chain
                         else np.r_[0.0, 0.0, 0.0, 1.0])
 
@@ -189,14 +190,42 @@ class BatchKinematics:
         return ToolKinematics(np.ascontiguousarray(p), np.ascontiguousarray(R), J)
 
 
+    def _torque_scratch(self, n: int) -> tuple:
+        """:meth:`joint_torque`'s arrays for ``n`` runs and its steps down the chain, made once per batch size.
+
+        ``factor`` (nv, n, 3, 2): per joint and run the factors (exp(-i q), 1) of each row's complex pairs
+        (u + i w, axis + i origin); ``H`` (joints, n, 3, 4): per chain joint and run its world rotation
+        (columns u, w, axis) and origin; ``A`` (3 n, 4) the product with the parent's. Per joint the step
+        (the parent's H as (3 n, 4) or None at the base, the constant, the pairs to rotate, their factors,
+        the joint's pairs in H), all views made here, not per tick.
+        """
+        if self._scratch is not None and self._scratch[0] == n:
+            return self._scratch[1]
+        factor = np.empty((self.nv, n, 3, 2), dtype=complex)
+        factor[..., 1] = 1.0
+        H, A = np.empty((len(self._chain), n, 3, 4)), np.empty((3 * n, 4))
+        steps, slot = [], {}
+        for k, (j, parent, K) in enumerate(self._chain):
+            if parent == 0:  # the placement alone: constant, broadcast over runs
+                steps.append((None, None, K[None, :3].view(complex), factor[j], H[k].view(complex)))
+            else:
+                steps.append((H[slot[parent]].reshape(3 * n, 4), K, A.reshape(n, 3, 4).view(complex), factor[j],
+                              H[k].view(complex)))
+            slot[j + 1] = k
+        arrays = (factor.real[..., 0], factor.imag[..., 0], H, A, steps, H[slot[self._tool_joint]].reshape(3 * n, 4))
+        self._scratch = (n, arrays)
+        return arrays
+
     def joint_torque(self, q: Array, wrench: Array) -> Array:
         """``J(q)^T wrench`` (nv, n) N m of configurations as columns ``q`` (nq, n) and wrenches (n, 6) (N, N m)
         on the twist's axes at the tool point: :meth:`ToolKinematics.joint_torque` of ``self(q.T)``, to round-off.
 
-        Only what the torque needs (the joints' world axes and origins, the tool point), in five
-        NumPy calls per joint: the torque-level law's per-tick term, where a batch needs neither the
-        tool's rotation nor the Jacobian. Column j of the Jacobian is ``(a_j x (p - o_j), a_j)``, so
-        ``tau_j = a_j . ((p - o_j) x f + m)``.
+        Only what the torque needs (the joints' world axes and origins, the tool point), in two NumPy
+        calls per joint (a product with the parent's transform, a complex product for the joint's
+        rotation): the torque-level law's per-tick term, where a batch needs neither the tool's
+        rotation nor the Jacobian. Column j of the Jacobian is ``(a_j x (p - o_j), a_j)``, so
+        ``tau_j = a_j . ((p - o_j) x f + m)``. Its arrays are kept between calls of the same batch size
+        (:meth:`_torque_scratch`): one instance per thread.
         """
         q = np.asarray(q, dtype=float)
         wrench = np.asarray(wrench, dtype=float)
@@ -205,21 +234,14 @@ class BatchKinematics:
         n, k_joints = q.shape[1], len(self._chain)
         if not k_joints:
             return np.zeros((self.nv, n), order="F")
-        # Per joint and run the factors (exp(-i q), 1) of the complex pairs (u + i w, axis + i origin) of each row.
-        factor = np.empty((self.nv, n, 3, 2), dtype=complex)
-        factor[..., 1] = 1.0
-        factor.real[..., 0] = np.cos(q)[..., None]
-        factor.imag[..., 0] = np.negative(np.sin(q))[..., None]
-        H = np.empty((k_joints, n, 3, 4))  # per chain joint and run: world rotation (columns u, w, axis), origin
-        slot = {}
-        for k, (j, parent, K) in enumerate(self._chain):
-            if parent == 0:  # the placement alone: constant, broadcast over runs
-                A = K[None, :3]
-            else:  # [R_parent M_rotation P, R_parent t + o_parent], (n, 3, 4)
-                A = (H[slot[parent]].reshape(3 * n, 4) @ K).reshape(n, 3, 4)
-            np.multiply(A.view(complex), factor[j], out=H[k].view(complex))
-            slot[j + 1] = k
-        p = H[slot[self._tool_joint]].reshape(3 * n, 4) @ self._tool_h  # (3 n,): the tool point of each run
+        cos, minus_sin, H, A, steps, tool = self._torque_scratch(n)
+        cos[...] = np.cos(q)[..., None]
+        np.negative(np.sin(q)[..., None], out=minus_sin)
+        for flat, K, pairs, factor, out in steps:  # down the chain
+            if flat is not None:
+                np.matmul(flat, K, out=A)  # [R_parent M_rotation P, R_parent t + o_parent], (3 n, 4)
+            np.multiply(pairs, factor, out=out)
+        p = tool @ self._tool_h  # (3 n,): the tool point of each run
         d = p.reshape(n, 3) - H[..., 3]  # (joints, n, 3): from each joint's origin to the tool point
         f = wrench[:, :3]
         moment = d[..., _NEXT] * f[:, _AFTER]  # (p - o_j) x f + m
