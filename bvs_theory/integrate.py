@@ -238,18 +238,20 @@ class BatchRK4:
         self._tableau = _rk4_tableau(h)
         self._lo, self._hi = robot.lower[:, None], robot.upper[:, None]
         self._lo_l, self._hi_l, self._vmax2 = robot.lower.tolist(), robot.upper.tolist(), max_speed_rad_s**2
-        # The stage rows q, v, a1..a4 of the current batch size. Zeros, not np.empty: a stage product multiplies
-        # the rows not yet computed by 0, and 0 * (NaN garbage) would be NaN. Kept from step to step: every row
-        # a product reads with a non-zero weight is written first in the same step.
-        self._W = np.zeros((6, 0, robot.nv))
+        # The stage rows q, v, a1..a4 of the current batch size, twice: a step's result is written into the
+        # other's rows q, v, where the next step starts (the state is never copied in). Zeros, not np.empty: a
+        # stage product multiplies the rows not yet computed by 0, and 0 * (NaN garbage) would be NaN. Kept
+        # from step to step: every row a product reads with a non-zero weight is written first in the same step.
+        self._W = (np.zeros((6, 0, robot.nv)), np.zeros((6, 0, robot.nv)))
+        self._state: tuple[Array, Array, int] | None = None  # the last result (q, v) and the buffer holding it
         # With finite limits, q within them is finite: the finiteness test is then implied.
         self._finite_limits = bool(np.isfinite(robot.lower).all() and np.isfinite(robot.upper).all())
 
     def _all_fine(self, q: Array, v: Array) -> bool:
-        """Whether no column diverged or left its limits (the common case, in few NumPy calls; the
-        columns are judged one by one only when it fails)."""
-        return bool(np.einsum("ij,ij->j", v, v).max() <= self._vmax2
-                    and np.minimum(q - self._lo, self._hi - q).min() >= 0.0
+        """Whether no column diverged or left its limits (the common case, in few NumPy calls, ufunc
+        reductions without NumPy's Python wrappers; the columns are judged one by one only when it fails)."""
+        return bool(np.maximum.reduce(np.einsum("ij,ij->j", v, v)) <= self._vmax2
+                    and np.minimum.reduce(np.minimum(q - self._lo, self._hi - q), axis=None) >= 0.0
                     and (self._finite_limits or np.isfinite(q.sum(axis=0)).all()))
 
     def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, _Event]]:
@@ -258,25 +260,32 @@ class BatchRK4:
         Returns the new ``q``, ``v`` (nv, N) and the events, by column: a column whose run
         diverged or left its joint limits after a step keeps its state from before the period
         (finite, so the others' arithmetic stays clean); its event holds the failing state.
+        ``q`` and ``v`` are views of the stepper's buffers, valid until the next call (which takes
+        them without copying): copy what must outlive it.
         """
         n, nv = q.shape[1], q.shape[0]
-        if self._W.shape[1] != n:
-            self._W = np.zeros((6, n, nv))
-        # Rows q, v, a1..a4; W[i].T is an (nv, n) Fortran array.
-        W = self._W
-        flat, aba, pool = W.reshape(6, -1), pin.abaInParallel, self.pool
+        if self._W[0].shape[1] != n:
+            self._W, self._state = (np.zeros((6, n, nv)), np.zeros((6, n, nv))), None
+        aba, pool = pin.abaInParallel, self.pool
         S2, S3, S4, SF = self._tableau
         tau = np.asfortranarray(tau)
         events: dict[int, _Event] = {}
-        q0, v0 = q, v
+        # The state to fall back on: with several RK4 steps per period, the buffer q, v are in is written again.
+        q0, v0 = (q, v) if self.n_sub == 1 else (q.copy(), v.copy())
+        state = self._state
+        now = state[2] if state is not None and state[0] is q and state[1] is v else 0  # the buffer q, v are in
         for i in range(self.n_sub):
-            W[0], W[1] = q.T, v.T
+            W, after = self._W[now], self._W[1 - now]  # W[i].T is an (nv, n) Fortran array
+            flat = W.reshape(6, -1)
+            if state is None or not (q is state[0] and v is state[1]):
+                W[0], W[1] = q.T, v.T
             aba(1, pool, q, v, tau, W[2].T)
             for S, row in ((S2, 3), (S3, 4), (S4, 5)):
                 x = (S @ flat).reshape(2, n, nv)
                 aba(1, pool, x[0].T, x[1].T, tau, W[row].T)
-            x = (SF @ flat).reshape(2, n, nv)
-            q, v = x[0].T, x[1].T
+            np.matmul(SF, flat, out=after[:2].reshape(2, -1))
+            q, v = after[0].T, after[1].T
+            state, now = (q, v, 1 - now), 1 - now
             if self._all_fine(q, v):
                 if events:
                     q, v = q.copy(), v.copy()
@@ -294,6 +303,7 @@ class BatchRK4:
                 cols = list(events)
                 q, v = q.copy(), v.copy()
                 q[:, cols], v[:, cols] = q0[:, cols], v0[:, cols]
+        self._state = state if state is not None and state[0] is q and state[1] is v else None
         return q, v, events
 
 

@@ -19,7 +19,7 @@ from bvs_theory.camera import RigStack
 from bvs_theory.closedloop import simulate
 from bvs_theory.config import ConfigError, parse_config
 from bvs_theory.features import features
-from bvs_theory.integrate import pd_gravity_controller, simulate_dynamics
+from bvs_theory.integrate import BatchRK4, pd_gravity_controller, simulate_dynamics
 from bvs_theory.kinematics import BatchKinematics, kinetic_energy
 from bvs_theory.results import SimResult
 from bvs_theory.robot import load_robot
@@ -167,6 +167,43 @@ def test_the_bare_loop_and_the_simulators_rk4_agree_on_a_pd_gravity_trajectory()
     assert np.linalg.norm(res.q[-1] - q0) > 0.1  # the arm moved
     np.testing.assert_allclose(q, res.q[-1], rtol=0, atol=1e-12)
     np.testing.assert_allclose(v, res.dq[-1], rtol=0, atol=1e-10)
+
+
+@pytest.mark.parametrize("n_sub", [1, 3])
+def test_batched_rk4_follows_each_columns_serial_trajectory(n_sub):
+    """BatchRK4 over 40 periods of PD-plus-gravity torques, one target per column, against simulate_dynamics
+    run by run: its buffers (a step's result is the next one's start) keep the columns apart, and a column
+    that diverges keeps its state from before the period, the others going on."""
+    import pinocchio as pin
+
+    robot = load_robot("puma560")
+    n, period, periods = 4, 3e-3, 40
+    rng = np.random.default_rng(2)
+    q0 = robot.named_poses["qn"] + rng.uniform(-0.2, 0.2, (n, robot.nv))
+    q_des = robot.named_poses["qr"] + rng.uniform(-0.2, 0.2, (n, robot.nv))
+    kp, kd = np.full(6, 100.0), np.array([20.0, 20.0, 10.0, 2.0, 2.0, 2.0])
+    kp_runs = np.repeat(kp[:, None], n, axis=1)
+    kp_runs[:, -1] = 1e9  # the last column runs away in its first period
+    rk4 = BatchRK4(robot, n_sub, period / n_sub)
+    Q, V = np.asfortranarray(q0.T), np.zeros((robot.nv, n), order="F")
+    zeros = np.zeros_like(Q)
+    history = []
+    for k in range(periods):
+        tau = pin.rneaInParallel(1, rk4.pool, Q, zeros[:, :Q.shape[1]], zeros[:, :Q.shape[1]])
+        tau = tau.reshape(Q.shape) + kp_runs[:, :Q.shape[1]] * (q_des.T[:, :Q.shape[1]] - Q) - kd[:, None] * V
+        before = Q.copy()
+        Q, V, events = rk4.step(k * period, Q, V, tau)
+        if k == 0:
+            assert list(events) == [n - 1] and events[n - 1].status == "diverged"
+            np.testing.assert_array_equal(Q[:, -1], before[:, -1])  # kept from before the period
+            Q, V, kp_runs = np.asfortranarray(Q[:, :-1]), np.asfortranarray(V[:, :-1]), kp_runs[:, :-1]
+        else:
+            assert not events
+        history.append(Q.copy())
+    for i in range(n - 1):
+        res = simulate_dynamics(robot, q0[i], np.zeros(6), pd_gravity_controller(robot, q_des[i], kp, kd),
+                                control_period_s=period, duration_s=periods * period, dt_s=period / n_sub)
+        np.testing.assert_allclose(np.array([h[:, i] for h in history]), res.q[1:], rtol=0, atol=1e-12)
 
 
 @settings(max_examples=10, deadline=None)
