@@ -32,7 +32,6 @@ from operator import le
 import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
-from scipy.integrate import solve_ivp
 
 from bvs_theory.robot import Robot
 
@@ -398,6 +397,7 @@ def _ivp_stepper(robot: Robot, T: float, method: str, rtol: float, atol: float, 
     limit_event.terminal = True  # type: ignore[attr-defined]
     limit_event.direction = -1  # type: ignore[attr-defined]
     events = [limit_event] if limits and bounded.any() else None
+    from scipy.integrate import solve_ivp  # here: importing it costs ~1 s, and RK4 runs never need it
 
     def step(t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, int]:
         state["q0"], state["tau"], count[0] = q, tau, 0
