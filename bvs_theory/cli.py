@@ -399,7 +399,7 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from .sweep import SweepError, SweepStore, load_results, run_sweep
+    from .sweep import SweepError, SweepStore, dask_client, load_results, run_sweep
     from .sweep_maps import write_maps
     from .sweep_spec import load_spec, run_key, run_table, shipped_sweeps, to_toml
 
@@ -416,14 +416,17 @@ def _run_sweep(args: argparse.Namespace) -> int:
             path = Path(args.spec)
             text = path.read_text(encoding="utf-8") if path.is_file() else None
             try:
-                report = run_sweep(spec, args.out, workers=args.workers, scheduler=args.scheduler,
-                                   progress=not args.quiet, spec_text=text)
+                with dask_client(args.workers, args.scheduler) as client:  # the runs, then the figures
+                    report = run_sweep(spec, args.out, workers=args.workers, client=client, progress=not args.quiet,
+                                       spec_text=text)
+                    # a remote cluster's workers may not see this disk: the figures are then drawn here
+                    files = write_maps(args.out, report.table, spec.varied(), name=spec.name,
+                                       client=client if args.scheduler is None else None)
             except KeyboardInterrupt:
                 stored = len(SweepStore(args.out).stored_ids())
                 print(f"bvs sweep: interrupted; {stored} of {spec.n_runs} runs stored in {args.out}: "
                       "run the same command to resume", file=sys.stderr)
                 return 130
-            files = write_maps(args.out, report.table, spec.varied(), name=spec.name)
             counts = ", ".join(f"{k} {v}" for k, v in sorted(report.table["status"].value_counts().items()))
             print(f"sweep {spec.name}: {len(report.table)}/{report.n_runs} runs stored in {report.out_dir} "
                   f"({report.skipped} resumed, {report.ran} run in {report.wall_time_s:.1f} s); {counts}")

@@ -44,7 +44,8 @@ import time
 import traceback
 import uuid
 from collections import Counter, OrderedDict
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -62,7 +63,7 @@ if TYPE_CHECKING:  # pandas is imported where tables are read or written: a Dask
 
 __all__ = ["ROW_COLUMNS", "SWEEP_STATUSES", "SweepError", "SweepReport", "SweepStore", "setup_problem",
            "pairing_columns", "certificate_columns", "NOT_CERTIFIED",
-           "simulate_configs", "result_row", "run_chunk", "run_sweep", "load_results", "chunk_ids"]
+           "simulate_configs", "result_row", "run_chunk", "run_sweep", "load_results", "chunk_ids", "dask_client"]
 
 #: Every status a sweep row can have.
 SWEEP_STATUSES = (*STATUSES, "invalid_setup", "error")
@@ -368,14 +369,17 @@ def chunk_ids(ids: Sequence[int], chunk_size: int) -> list[list[int]]:
     return [ids[i:i + chunk_size] for i in range(0, len(ids), chunk_size)]
 
 
-#: The most runs per chunk: a chunk is one lockstep batch per group of runs that can share one (64-256
-#: runs amortise its per-tick calls); fewer when a sweep is small, so that every worker has a few chunks.
-MAX_CHUNK_RUNS = 256
+#: The most runs per chunk: a chunk is one lockstep batch per group of runs that can share one. Its
+#: per-tick calls are paid until its last run ends, so larger batches amortise them better (1200
+#: experiment runs on 2 workers: 16.6 s in chunks of 300, 20.1 s of 200, 22.2 s of 100); fewer when a
+#: sweep is small, so that every worker has two chunks.
+MAX_CHUNK_RUNS = 512
 
 
 def _default_chunk_size(n: int, workers: int) -> int:
-    """As large as balancing allows (at least 3 chunks per worker), at most :data:`MAX_CHUNK_RUNS`."""
-    return int(np.clip(n // max(3 * workers, 1), 1, MAX_CHUNK_RUNS))
+    """As large as balancing allows (two chunks per worker, the last one no smaller than the rest), at most
+    :data:`MAX_CHUNK_RUNS`."""
+    return int(np.clip(-(-n // max(2 * workers, 1)), 1, MAX_CHUNK_RUNS))
 
 
 def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
@@ -466,6 +470,24 @@ def _run_on_dask(spec: SweepSpec, chunks: list[list[int]], store_rows: Callable[
             if cluster is not None:
                 cluster.close()
     return failures
+
+
+@contextmanager
+def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+    """A Dask client for :func:`run_sweep` and :func:`~bvs_theory.sweep_maps.write_maps` to share (the
+    chunks, then the figures, on one cluster), closed with its cluster at the end; None for ``workers=0``
+    without a ``scheduler`` (everything in this process)."""
+    n_workers = (os.cpu_count() or 1) if workers is None else workers
+    if n_workers == 0 and scheduler is None:
+        yield None
+        return
+    client, cluster = _connect(n_workers, scheduler)
+    try:
+        yield client
+    finally:
+        client.close()
+        if cluster is not None:
+            cluster.close()
 
 
 def _connect(n_workers: int, scheduler: str | None) -> tuple[Any, Any]:

@@ -14,6 +14,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -310,12 +311,15 @@ def _markdown(frame: pd.DataFrame, floats: str = "{:.3g}") -> str:
 
 
 def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str], *, name: str = "sweep",
-               bins: int = 6) -> list[Path]:
-    """Write every map (PNG + CSV of the plotted numbers) and ``summary.md`` into ``directory``."""
-    from . import plots
+               bins: int = 6, client: Any = None) -> list[Path]:
+    """Write every map (PNG + CSV of the plotted numbers) and ``summary.md`` into ``directory``.
 
+    ``client``: a Dask client whose workers see this disk (the sweep's local cluster, still open): they
+    draw the figures, one task each; without one they are drawn here, one after the other.
+    """
     out = Path(directory)
     paths: list[Path] = []
+    figures = _Figures(client)
     table = split_tunings(table)  # the tunings of the KP laws as methods of their own
     varied = [c for c in varied if c in table.columns and table[c].nunique() > 1 and c != TUNING_KEY]
     summary = method_summary(table)
@@ -324,7 +328,7 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
     paired.to_csv(out / "map_paired.csv", index=False)
     paths += [out / "summary_methods.csv", out / "map_paired.csv"]
     if len(paired):
-        paths.append(plots.save_figure(plots.plot_sweep_paired(paired), out / "map_paired.png"))
+        figures.draw("plot_sweep_paired", (paired,), out / "map_paired.png")
     sections = []
     for column in varied:
         data = success_vs(table, column, bins)
@@ -332,7 +336,7 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
         data.to_csv(stem.with_suffix(".csv"), index=False)
         paths.append(stem.with_suffix(".csv"))
         if len(data):  # no rated run at all (every draw impossible): the CSV says so, no figure
-            paths.append(plots.save_figure(plots.plot_sweep_success(data, column), stem.with_suffix(".png")))
+            figures.draw("plot_sweep_success", (data, column), stem.with_suffix(".png"))
         sections.append((column, data))
     if len(varied) >= 2:
         x, y = varied[:2]
@@ -340,14 +344,13 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
         heat.to_csv(out / "map_heatmap.csv", index=False)
         paths.append(out / "map_heatmap.csv")
         if len(heat):
-            paths.append(plots.save_figure(plots.plot_sweep_heatmap(heat, x, y), out / "map_heatmap.png"))
+            figures.draw("plot_sweep_heatmap", (heat, x, y), out / "map_heatmap.png")
     ratio = success_vs_ratio(table)
     check = None
     if len(ratio):
         ratio.to_csv(out / "map_success_vs_certificate_ratio.csv", index=False)
         paths.append(out / "map_success_vs_certificate_ratio.csv")
-        paths.append(plots.save_figure(plots.plot_sweep_success(ratio, "certificate_ratio"),
-                                       out / "map_success_vs_certificate_ratio.png"))
+        figures.draw("plot_sweep_success", (ratio, "certificate_ratio"), out / "map_success_vs_certificate_ratio.png")
         certified_ids = table.loc[(table["method"] == "dp") & table["certified"].astype(bool), "run_id"]
         budgets = None
         if (out / "sweep.json").is_file():
@@ -379,4 +382,26 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
                check.sentence() + " (No stored spec: the time budgets are unknown, nothing is checked.)", ""]
     (out / "summary.md").write_text("\n".join(md))
     paths.append(out / "summary.md")
-    return paths
+    return paths + figures.paths()
+
+
+class _Figures:
+    """The figures of :func:`write_maps`: drawn here as they come, or each a task on ``client``'s workers,
+    submitted as soon as its numbers are ready (the next ones are computed while the workers draw)."""
+
+    def __init__(self, client: Any) -> None:
+        self.client, self.done = client, []
+
+    def draw(self, plot: str, args: tuple[Any, ...], path: Path) -> None:
+        self.done.append(_draw(plot, args, path) if self.client is None else
+                         self.client.submit(_draw, plot, args, path, pure=False))
+
+    def paths(self) -> list[Path]:
+        return self.done if self.client is None else self.client.gather(self.done)
+
+
+def _draw(plot: str, args: tuple[Any, ...], path: Path) -> Path:
+    """``plots.<plot>(*args)`` saved as the PNG ``path`` (one task of :func:`write_maps`, or called here)."""
+    from . import plots
+
+    return plots.save_figure(getattr(plots, plot)(*args), path)

@@ -73,6 +73,21 @@ def test_two_worker_dask_run_gives_the_serial_rows(serial, client, tmp_path):
     assert len(pd.read_csv(tmp_path / "dask" / "results.csv")) == 12
 
 
+def test_maps_drawn_by_the_workers_are_the_maps_drawn_here(serial, client, tmp_path):
+    """write_maps with the cluster's client: the same files (the workers write the PNGs), the same CSVs."""
+    here, there = tmp_path / "here", tmp_path / "there"
+    here.mkdir(), there.mkdir()
+    varied = parse_spec(SPEC).varied()
+    local = write_maps(here, serial.table, varied, name="toy")
+    remote = write_maps(there, serial.table, varied, name="toy", client=client)
+    assert sorted(p.name for p in local) == sorted(p.name for p in remote)
+    pngs = [p for p in remote if p.suffix == ".png"]
+    assert len(pngs) >= 3 and all(p.is_file() and p.stat().st_size > 10_000 for p in pngs)
+    for path in local:
+        if path.suffix in (".csv", ".md"):
+            assert (there / path.name).read_text() == path.read_text()
+
+
 def test_resume_after_kill_equals_an_uninterrupted_sweep(serial, tmp_path):
     """SIGKILL a ``bvs sweep run`` half-way, run the same command again: same rows, none twice."""
     spec = dict(copy.deepcopy(SPEC), sweep={**SPEC["sweep"], "samples": 6})  # 24 runs, chunks of 8
