@@ -2,15 +2,14 @@
 
 Both levels follow the serial event order of one run, for every active run at once:
 
-* :class:`CartesianLockstep`: at tick k the tool pose of every run (one batched kinematics call),
-  the cameras (the runs due a frame: features in one call on a
+* :class:`CartesianLockstep`: at tick k the tool pose of every run (kept from the execution's last
+  Newton step, which computed it), the cameras (the runs due a frame: features in one call on a
   :class:`~bvs_theory.camera.RigStack`, their noise from each run's own
   :class:`~bvs_theory.sensing.Sensor`), the laws (one :class:`~bvs_theory.controllers.base.LawStack`
-  per method: DP on (M, 5), the KP estimates, their updates and damped pseudo-inverses in arrays), the
-  saturation, the record, the
-  run's end (feature lost, converged, timeout), then the execution of every remaining run's
-  command (:func:`~bvs_theory.execution.speed_limited_steps`: the Newton steps and the uniform
-  joint-speed scaling on all of them) and the joint-limit check.
+  per method: DP on (M, 5), the KP estimates, their updates and damped pseudo-inverses in arrays),
+  the saturation, the record, the run's end (feature lost, converged, timeout), then the execution of
+  every remaining run's command (:func:`~bvs_theory.execution.speed_limited_steps`: the Newton steps
+  and the uniform joint-speed scaling on all of them) and the joint-limit check.
 * :class:`TorqueLockstep`: at tick k the camera (frame due or delivered), the law
   (``tau = g - Kd dq - J^T Kp S e``: gravity one ``rneaInParallel`` call, the Jacobian from the
   batched kinematics), then the RK4 step of all runs (:class:`~bvs_theory.integrate.BatchRK4`:

@@ -46,6 +46,8 @@ class CartesianLaw(Protocol):
 
     A law object holds one run's state. :meth:`step_many` steps several laws of the same class
     together (a lockstep batch: the arithmetic on arrays over runs); :meth:`step` is the batch of one.
+    A class may also offer ``stack(laws) -> LawStack``: the laws' state held as arrays for a whole
+    run (what a lockstep loop uses, :func:`stack_laws`), written back at its end.
     """
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
