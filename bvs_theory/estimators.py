@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any, ClassVar, Self
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -77,45 +78,6 @@ def jacobian_from_probes(ds: ArrayLike, dr: ArrayLike) -> NDArray[np.float64]:
     return np.asarray(ds, dtype=float).T / np.asarray(dr, dtype=float)[None, :]
 
 
-@dataclass(frozen=True, eq=False)
-class KalmanJacobian:
-    """Kalman-filter estimate of the 5 x 5 image Jacobian (px or deg per mm or deg)."""
-
-    J: NDArray[np.float64]
-    P: NDArray[np.float64]
-    q: float = 1e-4
-    r: float | NDArray[np.float64] = 0.1
-    min_step: float = 0.0
-
-    @classmethod
-    def start(cls, J0: ArrayLike, p0: float, q: float, r: float | ArrayLike,
-              min_step: float = 0.0) -> KalmanJacobian:
-        """Filter with ``J = J0`` and covariance ``p0 I``; moves with ``|dr| < min_step`` are skipped.
-
-        ``r``: the measurement noise variance of ``ds``, one value or one per feature (px^2, deg^2).
-        """
-        J0 = np.array(J0, dtype=float)
-        r_arr = np.broadcast_to(np.asarray(r, dtype=float), (J0.shape[0],))
-        if not np.all(np.isfinite(r_arr) & (r_arr > 0)):
-            raise ValueError(f"Kalman measurement noise r must be finite and > 0, got {np.asarray(r).tolist()}")
-        return cls(J0, p0 * np.eye(J0.size), q, r if np.ndim(r) == 0 else r_arr.copy(), min_step)
-
-    def update(self, ds: ArrayLike, dr: ArrayLike) -> KalmanJacobian:
-        """One predict/correct step with a measured ``ds`` (5,) after a move ``dr`` (5,)."""
-        return self.update_many([self], np.asarray(ds, dtype=float)[None], np.asarray(dr, dtype=float)[None])[0]
-
-    @classmethod
-    def update_many(cls, filters: Sequence[KalmanJacobian], ds: NDArray[np.float64],
-                    dr: NDArray[np.float64]) -> list[KalmanJacobian]:
-        """:meth:`update` of M filters at once (``ds``, ``dr`` (M, 5)); a filter not updated is returned as is."""
-        return _update_many(KalmanStack, filters, ds, dr)
-
-    @staticmethod
-    def stack(filters: Sequence[KalmanJacobian]) -> KalmanStack:
-        """M filters as arrays, updated in place (:class:`KalmanStack`)."""
-        return KalmanStack(filters)
-
-
 class KalmanStack:
     """The state of M :class:`KalmanJacobian` filters as arrays, updated in place (a lockstep batch's
     estimators): ``J`` (M, n, m), ``P`` (M, nm, nm), ``q`` (M,), ``r`` (M, n), ``min_step`` (M,)."""
@@ -157,37 +119,6 @@ class KalmanStack:
         return KalmanJacobian(self.J[i].copy(), self.P[i].copy(), float(self.q[i]), r, float(self.min_step[i]))
 
 
-def _update_many(stack_cls, estimates: Sequence, ds: ArrayLike, dr: ArrayLike) -> list:
-    """``update_many`` of immutable estimators through their stack: the updated ones new, the rest as they were."""
-    stack = stack_cls(estimates)
-    used = stack.update(np.arange(len(estimates)), np.asarray(ds, dtype=float), np.asarray(dr, dtype=float))
-    return [stack.estimator(i) if u else est for i, (est, u) in enumerate(zip(estimates, used.tolist(), strict=True))]
-
-
-@dataclass(frozen=True, eq=False)
-class BroydenJacobian:
-    """Broyden rank-one estimate of the 5 x 5 image Jacobian."""
-
-    J: NDArray[np.float64]
-    alpha: float = 0.5
-    min_step: float = 0.0
-
-    def update(self, ds: ArrayLike, dr: ArrayLike) -> BroydenJacobian:
-        """``J += alpha (ds - J dr) dr^T / (dr^T dr)``; no change for moves below ``min_step``."""
-        return self.update_many([self], np.asarray(ds, dtype=float)[None], np.asarray(dr, dtype=float)[None])[0]
-
-    @classmethod
-    def update_many(cls, estimates: Sequence[BroydenJacobian], ds: NDArray[np.float64],
-                    dr: NDArray[np.float64]) -> list[BroydenJacobian]:
-        """:meth:`update` of M estimates at once (``ds``, ``dr`` (M, 5)); one not updated is returned as is."""
-        return _update_many(BroydenStack, estimates, ds, dr)
-
-    @staticmethod
-    def stack(estimates: Sequence[BroydenJacobian]) -> BroydenStack:
-        """M estimates as arrays, updated in place (:class:`BroydenStack`)."""
-        return BroydenStack(estimates)
-
-
 class BroydenStack:
     """The state of M :class:`BroydenJacobian` estimates as arrays, updated in place:
     ``J`` (M, n, m), ``alpha`` (M,), ``min_step`` (M,)."""
@@ -212,3 +143,66 @@ class BroydenStack:
     def estimator(self, i: int) -> BroydenJacobian:
         """Estimate ``i`` as a :class:`BroydenJacobian`."""
         return BroydenJacobian(self.J[i].copy(), float(self.alpha[i]), float(self.min_step[i]))
+
+
+class _Stacked:
+    """``update``, ``update_many`` and ``stack`` of an immutable estimate, all through its stack class
+    (``_stack``: the arrays of M estimates, updated in place), so each estimator's rule is written once."""
+
+    _stack: ClassVar[type]
+
+    def update(self, ds: ArrayLike, dr: ArrayLike) -> Self:
+        """The estimate after a measured ``ds`` (5,) for a move ``dr`` (5,) (itself when the move is skipped)."""
+        return self.update_many([self], np.asarray(ds, dtype=float)[None], np.asarray(dr, dtype=float)[None])[0]
+
+    @classmethod
+    def update_many(cls, estimates: Sequence[Self], ds: ArrayLike, dr: ArrayLike) -> list[Self]:
+        """:meth:`update` of M estimates at once (``ds``, ``dr`` (M, 5)); one not updated is returned as is."""
+        stack = cls.stack(estimates)
+        used = stack.update(np.arange(len(estimates)), np.asarray(ds, dtype=float), np.asarray(dr, dtype=float))
+        return [stack.estimator(i) if u else est for i, (est, u) in enumerate(zip(estimates, used.tolist(),
+                                                                                strict=True))]
+
+    @classmethod
+    def stack(cls, estimates: Sequence[Self]) -> Any:
+        """M estimates as arrays, updated in place (:class:`KalmanStack` or :class:`BroydenStack`)."""
+        return cls._stack(estimates)
+
+
+@dataclass(frozen=True, eq=False)
+class KalmanJacobian(_Stacked):
+    """Kalman-filter estimate of the 5 x 5 image Jacobian (px or deg per mm or deg): ``update`` is one
+    predict/correct step."""
+
+    _stack = KalmanStack
+
+    J: NDArray[np.float64]
+    P: NDArray[np.float64]
+    q: float = 1e-4
+    r: float | NDArray[np.float64] = 0.1
+    min_step: float = 0.0
+
+    @classmethod
+    def start(cls, J0: ArrayLike, p0: float, q: float, r: float | ArrayLike,
+              min_step: float = 0.0) -> KalmanJacobian:
+        """Filter with ``J = J0`` and covariance ``p0 I``; moves with ``|dr| < min_step`` are skipped.
+
+        ``r``: the measurement noise variance of ``ds``, one value or one per feature (px^2, deg^2).
+        """
+        J0 = np.array(J0, dtype=float)
+        r_arr = np.broadcast_to(np.asarray(r, dtype=float), (J0.shape[0],))
+        if not np.all(np.isfinite(r_arr) & (r_arr > 0)):
+            raise ValueError(f"Kalman measurement noise r must be finite and > 0, got {np.asarray(r).tolist()}")
+        return cls(J0, p0 * np.eye(J0.size), q, r if np.ndim(r) == 0 else r_arr.copy(), min_step)
+
+
+@dataclass(frozen=True, eq=False)
+class BroydenJacobian(_Stacked):
+    """Broyden rank-one estimate of the 5 x 5 image Jacobian: ``update`` is
+    ``J += alpha (ds - J dr) dr^T / (dr^T dr)``, no change for moves below ``min_step``."""
+
+    _stack = BroydenStack
+
+    J: NDArray[np.float64]
+    alpha: float = 0.5
+    min_step: float = 0.0

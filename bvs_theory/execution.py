@@ -165,16 +165,16 @@ def cartesian_steps(robot: Robot, kinematics: Callable[[Array], ToolKinematics],
     if by_line.all() or not by_line.any():
         return _newton(robot, kinematics, q, p_target, R_target, line if by_line.all() else None, max_iter, start)
     q_next, failures = np.array(q, dtype=float), [None] * q.shape[0]
-    reached = _nan_kinematics(q.shape[0], robot.nv)
+    pieces = []
     for rows, mode in ((np.flatnonzero(by_line), line), (np.flatnonzero(~by_line), None)):
         q_rows, f_rows, kin_rows = _newton(robot, kinematics, q[rows], p_target[rows], R_target[rows],
                                            None if mode is None else mode[rows], max_iter,
                                            None if start is None else _take(start, rows))
         q_next[rows] = q_rows
-        _put(reached, rows, kin_rows)
+        pieces.append((rows, kin_rows))
         for i, f in zip(rows.tolist(), f_rows, strict=True):
             failures[i] = f
-    return q_next, failures, reached
+    return q_next, failures, _assemble(pieces, q.shape[0], robot.nv)
 
 
 def _nan_kinematics(m: int, nv: int) -> ToolKinematics:

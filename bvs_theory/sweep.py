@@ -45,7 +45,7 @@ import traceback
 import uuid
 from collections import Counter, OrderedDict
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -449,12 +449,8 @@ def _run_on_dask(spec: SweepSpec, chunks: list[list[int]], store_rows: Callable[
     """Submit every chunk, store each as it completes; returns the failed chunks' messages."""
     from dask.distributed import as_completed
 
-    own = client is None
-    cluster = None
-    if own:
-        client, cluster = _connect(n_workers, scheduler)
     failures = []
-    try:
+    with nullcontext(client) if client is not None else dask_client(n_workers, scheduler) as client:
         spec_future = client.scatter(spec, broadcast=True)
         futures = client.map(run_chunk, [spec_future] * len(chunks), chunks, pure=False)
         first_id = {f.key: ids[0] for f, ids in zip(futures, chunks, strict=True)}
@@ -464,11 +460,6 @@ def _run_on_dask(spec: SweepSpec, chunks: list[list[int]], store_rows: Callable[
                 continue
             store_rows(future.result())
             future.release()
-    finally:
-        if own:
-            client.close()
-            if cluster is not None:
-                cluster.close()
     return failures
 
 
