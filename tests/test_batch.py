@@ -173,7 +173,9 @@ def test_the_bare_loop_and_the_simulators_rk4_agree_on_a_pd_gravity_trajectory()
 def test_batched_rk4_follows_each_columns_serial_trajectory(n_sub):
     """BatchRK4 over 40 periods of PD-plus-gravity torques, one target per column, against simulate_dynamics
     run by run: its buffers (a step's result is the next one's start) keep the columns apart, and a column
-    that diverges keeps its state from before the period, the others going on."""
+    that diverges keeps its state from before the period, the others going on. It diverges in period 5,
+    when the state it falls back on is in the stepper's own buffers (which several steps per period
+    write again)."""
     import pinocchio as pin
 
     robot = load_robot("puma560")
@@ -183,17 +185,19 @@ def test_batched_rk4_follows_each_columns_serial_trajectory(n_sub):
     q_des = robot.named_poses["qr"] + rng.uniform(-0.2, 0.2, (n, robot.nv))
     kp, kd = np.full(6, 100.0), np.array([20.0, 20.0, 10.0, 2.0, 2.0, 2.0])
     kp_runs = np.repeat(kp[:, None], n, axis=1)
-    kp_runs[:, -1] = 1e9  # the last column runs away in its first period
+    lost = 5  # the period in which the last column runs away
     rk4 = BatchRK4(robot, n_sub, period / n_sub)
     Q, V = np.asfortranarray(q0.T), np.zeros((robot.nv, n), order="F")
     zeros = np.zeros_like(Q)
     history = []
     for k in range(periods):
+        if k == lost:
+            kp_runs[:, -1] = 1e9
         tau = pin.rneaInParallel(1, rk4.pool, Q, zeros[:, :Q.shape[1]], zeros[:, :Q.shape[1]])
         tau = tau.reshape(Q.shape) + kp_runs[:, :Q.shape[1]] * (q_des.T[:, :Q.shape[1]] - Q) - kd[:, None] * V
         before = Q.copy()
         Q, V, events = rk4.step(k * period, Q, V, tau)
-        if k == 0:
+        if k == lost:
             assert list(events) == [n - 1] and events[n - 1].status == "diverged"
             np.testing.assert_array_equal(Q[:, -1], before[:, -1])  # kept from before the period
             Q, V, kp_runs = np.asfortranarray(Q[:, :-1]), np.asfortranarray(V[:, :-1]), kp_runs[:, :-1]
