@@ -29,7 +29,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .geometry import cross3, rotation_from_vector, rotation_vector
+from .geometry import cross3, dot_last, rotation_from_vector, rotation_vector
 from .kinematics import ToolKinematics, kinematics_of
 from .robot import Robot
 
@@ -69,7 +69,7 @@ def joint_difference(robot: Robot, q0: Array, q1: Array) -> Array:
 
 def within_limits(robot: Robot, q: Array) -> NDArray[np.bool_]:
     """Per configuration (M, nq): :meth:`Robot.within_limits`."""
-    return np.all(q >= robot.lower, axis=-1) & np.all(q <= robot.upper, axis=-1)
+    return np.logical_and.reduce((q >= robot.lower) & (q <= robot.upper), axis=-1)
 
 
 def command_targets(p_m: Array, R: Array, dx: Array) -> tuple[Array, Array]:
@@ -105,8 +105,8 @@ def _min_norm_step(A: Array, b: Array) -> Array:
     except np.linalg.LinAlgError:
         return _lstsq(A, b)
     with np.errstate(invalid="ignore", over="ignore"):
-        r = np.einsum("mij,mj->mi", A, x) - b
-        bad = ~(np.einsum("mi,mi->m", r, r) <= 1e-18 * np.einsum("mi,mi->m", b, b) + 1e-300)
+        r = (A @ x[..., None])[..., 0] - b
+        bad = ~(dot_last(r, r) <= 1e-18 * dot_last(b, b) + 1e-300)
     if bad.any():
         x[bad] = _lstsq(A[bad], b[bad])
     return x
@@ -207,12 +207,12 @@ def _newton(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Arra
         if ln is None:
             w = _rotation_vectors(R_t @ np.swapaxes(kin.R, 1, 2))
         else:
-            d, d_target = np.einsum("mij,mj->mi", kin.R, ln), np.einsum("mij,mj->mi", R_t, ln)
+            d, d_target = (kin.R @ ln[..., None])[..., 0], (R_t @ ln[..., None])[..., 0]
             cross = cross3(d, d_target)
-            sin_a = np.sqrt(np.einsum("mi,mi->m", cross, cross))
-            turn = np.arctan2(sin_a, np.einsum("mi,mi->m", d, d_target)) / np.where(sin_a > 1e-15, sin_a, np.inf)
+            sin_a = np.sqrt(dot_last(cross, cross))
+            turn = np.arctan2(sin_a, dot_last(d, d_target)) / np.where(sin_a > 1e-15, sin_a, np.inf)
             w = cross * turn[:, None]
-        pos_err, rot_err = np.einsum("mi,mi->m", dp, dp), np.einsum("mi,mi->m", w, w)  # squared
+        pos_err, rot_err = dot_last(dp, dp), dot_last(w, w)  # squared
         done = (pos_err < EXEC_TOL[0] ** 2) & (rot_err < EXEC_TOL[1] ** 2)
         J = kin.jacobian
         if done.all():
@@ -232,7 +232,7 @@ def _newton(robot: Robot, kinematics: Callable[[Array], ToolKinematics], q: Arra
         else:  # the rotation about the line dropped: the system on a basis of the plane normal to it, 5 rows
             B = _plane_basis(d)
             A = np.concatenate([J[:, :3], B @ J[:, 3:]], axis=1)
-            step = _min_norm_step(A, np.concatenate([dp, np.einsum("mij,mj->mi", B, w)], axis=1))
+            step = _min_norm_step(A, np.concatenate([dp, (B @ w[..., None])[..., 0]], axis=1))
         q_it = joint_integrate(robot, q_it, step)
     q[rows] = q_it
     for i, pos, rot in zip(rows.tolist(), np.sqrt(pos_err).tolist(), np.sqrt(rot_err).tolist(), strict=True):
@@ -280,7 +280,7 @@ def speed_limited_steps(robot: Robot, kinematics: Callable[[Array], ToolKinemati
     for _ in range(tries):
         p_t, R_t = command_targets(p_r, R_r, scale[rows, None] * dx_r)
         solved, failed, solved_kin = cartesian_steps(robot, kinematics, q_r, p_t, R_t, line_r, start=start_r)
-        ratio = np.max(np.abs(joint_difference(robot, q_r, solved)) / limit, axis=1)
+        ratio = np.maximum.reduce(np.abs(joint_difference(robot, q_r, solved)) / limit, axis=1)
         ok = np.array([f is None for f in failed])
         fits = ok & (ratio <= 1.0)
         q_next[rows[fits]], R_next[rows[fits]] = solved[fits], R_t[fits]

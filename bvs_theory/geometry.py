@@ -22,7 +22,10 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "AFTER",
+    "NEXT",
     "cross3",
+    "dot_last",
     "Rx",
     "Ry",
     "Rz",
@@ -186,13 +189,22 @@ def rotation_error_rad(R_a: ArrayLike, R_b: ArrayLike) -> NDArray[np.float64]:
     return np.arctan2(sin_a, cos_a)
 
 
+#: Cyclic index shifts of 3-vectors: ``a x b = a[NEXT] b[AFTER] - a[AFTER] b[NEXT]``.
+NEXT, AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
 def cross3(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     """Cross product of 3-vectors of shape ``(..., 3)`` (broadcast), the same arithmetic as
-    :func:`numpy.cross` without its axis handling (which costs ~20 µs a call on one vector)."""
+    :func:`numpy.cross` without its axis handling (which costs ~20 µs a call on one vector): the
+    components taken in the orders (1, 2, 0) and (2, 0, 1), four ``take`` calls in all."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], axis=-1)
+    return a.take(NEXT, -1) * b.take(AFTER, -1) - a.take(AFTER, -1) * b.take(NEXT, -1)
+
+
+def dot_last(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Dot products along the last axis of arrays of one shape ``(..., n)`` -> ``(...)``: ``np.sum(a * b, -1)``
+    in two ufunc calls (``np.einsum`` and ``np.sum`` cost 2-4 us more a call through their wrappers)."""
+    return np.add.reduce(a * b, axis=-1)
 
 
 def direction_error_rad(d_a: ArrayLike, d_b: ArrayLike) -> NDArray[np.float64]:
@@ -219,14 +231,16 @@ def wrap_rad(angle_rad: ArrayLike) -> NDArray[np.float64]:
     return np.pi - np.mod(np.pi - a, 2.0 * np.pi)
 
 
+#: ``[w]x`` as ``(0, w0, w1, w2)[_SKEW_AT] * _SKEW_SIGN``.
+_SKEW_AT = np.array([[0, 3, 2], [3, 0, 1], [2, 1, 0]])
+_SKEW_SIGN = np.array([[0.0, -1.0, 1.0], [1.0, 0.0, -1.0], [-1.0, 1.0, 0.0]])
+
+
 def skew(w: ArrayLike) -> NDArray[np.float64]:
     """Skew-symmetric matrix ``[w]x`` with ``[w]x v = w x v``; shape ``(..., 3, 3)``."""
     w = np.asarray(w, dtype=float)
-    S = np.zeros(w.shape[:-1] + (3, 3))
-    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
-    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
-    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
-    return S
+    padded = np.concatenate([np.zeros(w.shape[:-1] + (1,)), w], axis=-1)
+    return padded.take(_SKEW_AT, -1) * _SKEW_SIGN
 
 
 def rotation_vector(R: ArrayLike) -> NDArray[np.float64]:
@@ -268,7 +282,7 @@ def _rotation_vector_single(R: NDArray[np.float64]) -> NDArray[np.float64]:
 def rotation_from_vector(w_rad: ArrayLike) -> NDArray[np.float64]:
     """Rodrigues' formula: ``exp([w]x)`` for axis-angle vectors ``w`` (rad), shape (..., 3)."""
     w = np.asarray(w_rad, dtype=float)
-    angle = np.linalg.norm(w, axis=-1)[..., None, None]
+    angle = np.sqrt(dot_last(w, w))[..., None, None]
     K = skew(w)
     small = angle < 1e-8
     safe = np.where(small, 1.0, angle)

@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .geometry import cross3, skew
+from .geometry import AFTER, NEXT, cross3, skew
 from .robot import Robot
 
 __all__ = ["ArmKinematics", "BatchKinematics", "ToolKinematics", "kinematics_of", "kinetic_energy", "tool_kinematics"]
@@ -41,8 +41,6 @@ Array = NDArray[np.float64]
 #: Configurations per block of :class:`BatchKinematics` (its temporaries stay in cache: 256 is
 #: ~1.3 us per configuration on the Puma560 here, 4096 in one block ~2.9 us).
 _BLOCK = 256
-#: Cyclic index shifts of 3-vectors: ``(a x b) = a[_NEXT] b[_AFTER] - a[_AFTER] b[_NEXT]``.
-_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 #: Pinocchio joint short names -> (rotation axis index, unbounded (cos, sin) storage).
 _REVOLUTE_AXES = {"JointModelRX": (0, False), "JointModelRY": (1, False), "JointModelRZ": (2, False),
                   "JointModelRUBX": (0, True), "JointModelRUBY": (1, True), "JointModelRUBZ": (2, True)}
@@ -244,8 +242,8 @@ class BatchKinematics:
         p = tool @ self._tool_h  # (3 n,): the tool point of each run
         d = p.reshape(n, 3) - H[..., 3]  # (joints, n, 3): from each joint's origin to the tool point
         f = wrench[:, :3]
-        moment = d[..., _NEXT] * f[:, _AFTER]  # (p - o_j) x f + m
-        moment -= d[..., _AFTER] * f[:, _NEXT]
+        moment = d[..., NEXT] * f[:, AFTER]  # (p - o_j) x f + m
+        moment -= d[..., AFTER] * f[:, NEXT]
         moment += wrench[:, 3:]
         tau = np.einsum("knc,knc->nk", H[..., 2], moment).T  # (joints, n), Fortran order as Pinocchio's arrays
         if self._every_joint_moves:
