@@ -21,7 +21,8 @@ ratios serial / bare (target <= 1.5), batch per run / bare (target <= 0.5) and f
 against the mean of the two bare loops around it; the last lines give the ranges over the repetitions. Times are CPU
 times of this process (``time.process_time``): on a machine shared with other sessions the wall
 time of one run varies by 2x from one second to the next, its CPU time much less; the wall-time
-ratios are printed too.
+ratios are printed too. The last line gives the ratios of the fastest repetitions of each figure
+(``timeit``'s convention: the fastest is the least disturbed by the machine's other load).
 """
 
 from __future__ import annotations
@@ -191,6 +192,11 @@ def main() -> None:
     print(f"issue 16: serial / bare {span(4)} (target <= 1.6); batch of {n} per run / the bare calls' floor "
           f"{span(11)} (record='series'), {span(12)} (record='final') (target <= 1.5); bare floor "
           f"{a[:, 10].min() * 1e3:.0f}-{a[:, 10].max() * 1e3:.0f} ms per run")
+    # The fastest repetition of each is the least disturbed by the machine's other load (timeit's convention):
+    # their ratios, which do not depend on which repetition happened to be slowed.
+    low = a.min(axis=0)
+    print(f"issue 16, fastest repetition of each: serial / bare {low[1] / low[0]:.2f}; batch of {n} per run / the bare "
+          f"calls' floor {low[2] / low[10]:.2f} (record='series'), {low[9] / low[10]:.2f} (record='final')")
 
 
 if __name__ == "__main__":

@@ -140,7 +140,7 @@ def marker_points(
     """
     p = np.asarray(p_m, dtype=float)
     R = np.asarray(R, dtype=float)
-    return p, p + np.einsum("...ij,...j->...i", R, np.asarray(p2_offset_m, dtype=float))
+    return p, p + (R @ np.asarray(p2_offset_m, dtype=float)[..., None])[..., 0]
 
 
 def features_from_pixels(

@@ -249,7 +249,7 @@ class BatchRK4:
     def _all_fine(self, q: Array, v: Array) -> bool:
         """Whether no column diverged or left its limits (the common case, in few NumPy calls, ufunc
         reductions without NumPy's Python wrappers; the columns are judged one by one only when it fails)."""
-        return bool(np.maximum.reduce(np.einsum("ij,ij->j", v, v)) <= self._vmax2
+        return bool(np.maximum.reduce(np.add.reduce(v * v, axis=0)) <= self._vmax2
                     and np.minimum.reduce(np.minimum(q - self._lo, self._hi - q), axis=None) >= 0.0
                     and (self._finite_limits or np.isfinite(q.sum(axis=0)).all()))
 
@@ -291,7 +291,7 @@ class BatchRK4:
                     cols = list(events)
                     q[:, cols], v[:, cols] = q0[:, cols], v0[:, cols]
                 continue
-            bad = ~(np.einsum("ij,ij->j", v, v) <= self._vmax2) | ~np.isfinite(q.sum(axis=0))
+            bad = ~(np.add.reduce(v * v, axis=0) <= self._vmax2) | ~np.isfinite(q.sum(axis=0))
             bad |= np.any((q < self._lo) | (q > self._hi), axis=0)
             for col in np.flatnonzero(bad):
                 try:
