@@ -440,10 +440,10 @@ def _run_torque(config: Config, start: Started, progress: bool) -> tuple[RunSeri
             return
         taken = sensor.capture(t, *robot.tool_pose(q))
         if state["stop"] is None and not taken.valid:
-            state["stop"], state["message"] = Status.FEATURE_LOST, feature_lost_message(t, taken.truth.events(0))
+            state["stop"], state["message"] = Status.FEATURE_LOST, feature_lost_message(t, taken.true_events())
             return
         frame = sensor.latest  # the true errors now and when the controller's latest frame was taken
-        e = feature_error5(taken.truth.s if frame is None else np.concatenate([taken.truth.s, frame.truth.s]),
+        e = feature_error5(np.array([taken.true_s] if frame is None else [taken.true_s, frame.true_s]),
                            s_star)
         e_seen = np.full((1, 5), np.nan) if frame is None else e[1:]
         if state["stop"] is None and tracker.update(one, t, e[:1], e_seen)[0]:

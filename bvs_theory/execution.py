@@ -317,8 +317,8 @@ def cartesian_step(robot: Robot, q: Array, p_target: Array, R_target: Array, lin
         The residual stays above 1e-7 m / 1e-7 rad (singular configuration or out of reach).
     """
     q_next, failures, _ = cartesian_steps(robot, kinematics_of(robot), np.asarray(q, dtype=float)[None],
-                                       np.asarray(p_target, dtype=float)[None], np.asarray(R_target, dtype=float)[None],
-                                       _line_row(line_tool), max_iter)
+                                          np.asarray(p_target, dtype=float)[None],
+                                          np.asarray(R_target, dtype=float)[None], _line_row(line_tool), max_iter)
     if failures[0] is not None:
         raise CartesianStepError(failures[0])
     return q_next[0]

@@ -22,8 +22,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
-    "AFTER",
-    "NEXT",
     "cross3",
     "dot_last",
     "Rx",
@@ -189,8 +187,8 @@ def rotation_error_rad(R_a: ArrayLike, R_b: ArrayLike) -> NDArray[np.float64]:
     return np.arctan2(sin_a, cos_a)
 
 
-#: Cyclic index shifts of 3-vectors: ``a x b = a[NEXT] b[AFTER] - a[AFTER] b[NEXT]``.
-NEXT, AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
+#: Cyclic index shifts of 3-vectors: ``a x b = a[_NEXT] b[_AFTER] - a[_AFTER] b[_NEXT]``.
+_NEXT, _AFTER = np.array([1, 2, 0]), np.array([2, 0, 1])
 
 
 def cross3(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
@@ -198,7 +196,7 @@ def cross3(a: ArrayLike, b: ArrayLike) -> NDArray[np.float64]:
     :func:`numpy.cross` without its axis handling (which costs ~20 µs a call on one vector): the
     components taken in the orders (1, 2, 0) and (2, 0, 1), four ``take`` calls in all."""
     a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    return a.take(NEXT, -1) * b.take(AFTER, -1) - a.take(AFTER, -1) * b.take(NEXT, -1)
+    return a.take(_NEXT, -1) * b.take(_AFTER, -1) - a.take(_AFTER, -1) * b.take(_NEXT, -1)
 
 
 def dot_last(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:

@@ -285,19 +285,15 @@ class BatchRK4:
             np.matmul(SF, flat, out=after[:2].reshape(2, -1))
             q, v = after[0].T, after[1].T
             state, now = (q, v, 1 - now), 1 - now
-            if self._all_fine(q, v):
-                if events:
-                    q, v = q.copy(), v.copy()
-                    cols = list(events)
-                    q[:, cols], v[:, cols] = q0[:, cols], v0[:, cols]
-                continue
-            bad = ~(np.add.reduce(v * v, axis=0) <= self._vmax2) | ~np.isfinite(q.sum(axis=0))
-            bad |= np.any((q < self._lo) | (q > self._hi), axis=0)
-            for col in np.flatnonzero(bad):
-                try:
-                    _check(t + (i + 1) * self.h, q[:, col], v[:, col], self._lo_l, self._hi_l, self._vmax2, True)
-                except _Event as ev:
-                    events.setdefault(int(col), ev)
+            if not self._all_fine(q, v):  # the columns judged one by one
+                bad = ~(np.add.reduce(v * v, axis=0) <= self._vmax2) | ~np.isfinite(q.sum(axis=0))
+                bad |= np.any((q < self._lo) | (q > self._hi), axis=0)
+                for col in np.flatnonzero(bad):
+                    try:
+                        _check(t + (i + 1) * self.h, q[:, col], v[:, col], self._lo_l, self._hi_l, self._vmax2,
+                               True)
+                    except _Event as ev:
+                        events.setdefault(int(col), ev)
             if events:
                 cols = list(events)
                 q, v = q.copy(), v.copy()

@@ -28,7 +28,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from .geometry import AFTER, NEXT, cross3, skew
+from .geometry import cross3, skew
 from .robot import Robot
 
 __all__ = ["ArmKinematics", "BatchKinematics", "ToolKinematics", "kinematics_of", "kinetic_energy", "tool_kinematics"]
@@ -187,7 +187,6 @@ class BatchKinematics:
             J[:, :, self._iv[self._moving]] = columns.transpose(1, 2, 0)
         return ToolKinematics(np.ascontiguousarray(p), np.ascontiguousarray(R), J)
 
-
     def _torque_scratch(self, n: int) -> tuple:
         """:meth:`joint_torque`'s arrays for ``n`` runs and its steps down the chain, made once per batch size.
 
@@ -242,8 +241,7 @@ class BatchKinematics:
         p = tool @ self._tool_h  # (3 n,): the tool point of each run
         d = p.reshape(n, 3) - H[..., 3]  # (joints, n, 3): from each joint's origin to the tool point
         f = wrench[:, :3]
-        moment = d[..., NEXT] * f[:, AFTER]  # (p - o_j) x f + m
-        moment -= d[..., AFTER] * f[:, NEXT]
+        moment = cross3(d, f)  # (p - o_j) x f + m
         moment += wrench[:, 3:]
         tau = np.einsum("knc,knc->nk", H[..., 2], moment).T  # (joints, n), Fortran order as Pinocchio's arrays
         if self._every_joint_moves:

@@ -409,12 +409,10 @@ class TorqueLockstep(_Runs):
         runs = active[woken]
         sensors = self.sensors
         due = np.array([sensors[r].due(t) for r in runs.tolist()])
+        p_m, R = np.empty((woken.size, 3)), np.empty((woken.size, 3, 3))
         if due.any():  # the tool poses of the runs that take a frame
             kin = self.kinematics(self.q[:, woken[due]].T)
-            p_m, R = np.empty((woken.size, 3)), np.empty((woken.size, 3, 3))
             p_m[due], R[due] = kin.p_m, kin.R
-        else:
-            p_m, R = np.empty((woken.size, 3)), np.empty((woken.size, 3, 3))
         taken, valid, true_s = _take_frames(sensors, runs, due, t, self.rigs, self.offsets, p_m, R, None)
         self.wake[runs] = [sensors[r].wake_s for r in runs.tolist()]
         new = [r for r in runs.tolist() if sensors[r].latest is not self.frames[r]]

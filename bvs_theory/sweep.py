@@ -400,7 +400,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     client : dask.distributed.Client, optional
         An open client to use (and leave open), instead of ``workers`` / ``scheduler``.
     chunk_size : int, optional
-        Runs per task (default: up to 256, at least 3 tasks per worker).
+        Runs per task (default: two tasks per worker, at most :data:`MAX_CHUNK_RUNS`).
     progress : bool
         tqdm bar: runs done, rate, ETA, counts per status.
 
@@ -415,7 +415,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     store.open(spec, spec_text)
     done = store.stored_ids()
     todo = [i for i in range(spec.n_runs) if i not in done]
-    n_workers = (os.cpu_count() or 1) if workers is None else workers
+    n_workers = _worker_count(workers)
     chunks = chunk_ids(todo, chunk_size or _default_chunk_size(len(todo), max(n_workers, 1)))
     counts: Counter[str] = Counter()
     bar = tqdm(total=spec.n_runs, initial=len(done), desc=f"sweep {spec.name}", unit="run", disable=not progress,
@@ -463,12 +463,17 @@ def _run_on_dask(spec: SweepSpec, chunks: list[list[int]], store_rows: Callable[
     return failures
 
 
+def _worker_count(workers: int | None) -> int:
+    """The local workers asked for: the machine's cores by default."""
+    return (os.cpu_count() or 1) if workers is None else workers
+
+
 @contextmanager
 def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
     """A Dask client for :func:`run_sweep` and :func:`~bvs_theory.sweep_maps.write_maps` to share (the
     chunks, then the figures, on one cluster), closed with its cluster at the end; None for ``workers=0``
     without a ``scheduler`` (everything in this process)."""
-    n_workers = (os.cpu_count() or 1) if workers is None else workers
+    n_workers = _worker_count(workers)
     if n_workers == 0 and scheduler is None:
         yield None
         return

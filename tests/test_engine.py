@@ -247,8 +247,7 @@ def test_the_lines_plane_basis_is_orthonormal_and_normal_to_it(v):
     """The Newton step's two rows (Duff et al. 2017) for any direction, the poles z = +-1 included."""
     from bvs_theory.execution import _plane_basis
 
-    d = np.array([v, [0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [0.0, 0.0, -0.0]])
-    d[3] = [1.0, 0.0, -0.0]
+    d = np.array([v, [0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, -0.0]])
     d /= np.linalg.norm(d, axis=1)[:, None]
     B = _plane_basis(d)
     np.testing.assert_allclose(B @ np.swapaxes(B, 1, 2), np.broadcast_to(np.eye(2), (4, 2, 2)), atol=1e-14)
