@@ -17,11 +17,11 @@ import time
 
 import numpy as np
 
-from bvs_theory.certificate import certify
+from bvs_theory.certify.certificate import certify
 from bvs_theory.config import parse_config, read_toml
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 from bvs_theory.experiments import CONFIGS
-from bvs_theory.features import features, image_jacobian5
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.vision.features import features, image_jacobian5
 
 BUDGET_S = 0.050
 

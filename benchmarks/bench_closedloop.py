@@ -13,8 +13,8 @@ import time
 
 import numpy as np
 
-from bvs_theory.closedloop import simulate
 from bvs_theory.config import METHODS, load_config
+from bvs_theory.engine.batch import simulate
 from bvs_theory.experiments import CONFIGS
 
 

@@ -21,9 +21,8 @@ import time
 
 import numpy as np
 
-from bvs_theory.batch import simulate_batch
-from bvs_theory.closedloop import simulate
 from bvs_theory.config import Config, load_config
+from bvs_theory.engine.batch import simulate, simulate_batch
 
 METHODS = ("dp", "kp-kalman", "kp-broyden")
 

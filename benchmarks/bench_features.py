@@ -13,8 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from bvs_theory.config import load_config
-from bvs_theory.features import features, features_of_pose
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.vision.features import features, features_of_pose
 
 
 def best_of(fn, repeat: int = 5) -> float:

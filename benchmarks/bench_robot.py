@@ -1,4 +1,4 @@
-"""Benchmarks of bvs_theory.robot and bvs_theory.integrate (issue 4).
+"""Benchmarks of bvs_theory.arm.robot and bvs_theory.arm.dynamics (issue 4).
 
 Run: ``python benchmarks/bench_robot.py [--repeat N]``. Prints the time per call of the
 Pinocchio primitives, of the ODE right-hand side (PD-plus-gravity controller + ABA), the wall
@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation
-from bvs_theory.ik import IKError, inverse_kinematics
-from bvs_theory.integrate import pd_gravity_controller, simulate_dynamics
-from bvs_theory.robot import load_robot
+from bvs_theory.arm.dynamics import pd_gravity_controller, simulate_dynamics
+from bvs_theory.arm.ik import IKError, inverse_kinematics
+from bvs_theory.arm.robot import load_robot
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 
 REF = Path(__file__).resolve().parents[1] / "tests" / "data" / "puma560_rtb_reference.json"
 PAPER_POSES = {"sim_initial": (242.8, -439.6, 368.7, 46.9, 36.0, 0.0),

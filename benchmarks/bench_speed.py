@@ -12,7 +12,7 @@ in the same process and interleaved (this machine's speed drifts by up to 50 %):
 3. **batch, per run**: ``simulate_batch`` of ``--batch`` such runs (different noise seeds
    and start poses), time divided by the number of runs;
 4. **batch floor, per run**: the bare loop's work for ``--batch`` runs in lockstep with the
-   batch's own parts (:class:`~bvs_theory.integrate.BatchRK4`, one ``rneaInParallel`` for
+   batch's own parts (:class:`~bvs_theory.arm.dynamics.BatchRK4`, one ``rneaInParallel`` for
    gravity), nothing else: no camera, law, recording or post-processing. What is left of the
    0.5x target after it is what everything else in a batch may cost.
 
@@ -34,12 +34,11 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from bvs_theory.batch import simulate_batch
-from bvs_theory.closedloop import simulate
+from bvs_theory.arm.dynamics import BatchRK4
+from bvs_theory.arm.robot import load_robot
 from bvs_theory.config import DEFAULT_TORQUE_KD, Config, load_config
+from bvs_theory.engine.batch import simulate, simulate_batch
 from bvs_theory.experiments import CONFIGS
-from bvs_theory.integrate import BatchRK4
-from bvs_theory.robot import load_robot
 
 DURATION_S, STEP_S = 10.0, 1e-3
 
@@ -49,7 +48,7 @@ def bare_loop(robot, q, v, kd, *, kp=None, q_des=None, n_steps: int = round(DURA
     """The yardstick: plain RK4, ``tau = g(q) - Kd dq`` held over each step, 4 ``pin.aba`` per step.
 
     With ``kp`` and ``q_des``, ``tau = g(q) + Kp (q_des - q) - Kd dq`` (PD plus gravity: the test
-    that holds this loop against :func:`bvs_theory.integrate.simulate_dynamics`). Returns q, dq.
+    that holds this loop against :func:`bvs_theory.arm.dynamics.simulate_dynamics`). Returns q, dq.
     """
     model, data, aba, gravity = robot.model, robot.data, pin.aba, pin.computeGeneralizedGravity
     h2, h6 = 0.5 * h, h / 6.0
@@ -71,7 +70,7 @@ def bare_loop(robot, q, v, kd, *, kp=None, q_des=None, n_steps: int = round(DURA
 
 def batch_floor(robot, q, kd, n: int, *, n_steps: int = round(DURATION_S / STEP_S), h: float = STEP_S):
     """The bare loop for ``n`` runs in lockstep with the batch's own parts: one
-    :meth:`BatchRK4.step <bvs_theory.integrate.BatchRK4.step>` (4 ``abaInParallel``) and one
+    :meth:`BatchRK4.step <bvs_theory.arm.dynamics.BatchRK4.step>` (4 ``abaInParallel``) and one
     ``rneaInParallel`` (gravity) per step, ``tau = g(q) - Kd dq``; returns q, dq (nv, n)."""
     rk4 = BatchRK4(robot, 1, h)
     Q = np.asfortranarray(np.repeat(np.asarray(q, dtype=float)[:, None], n, axis=1))

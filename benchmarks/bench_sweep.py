@@ -30,11 +30,11 @@ from pathlib import Path
 import numpy as np
 from dask.distributed import Client, LocalCluster
 
-from bvs_theory.closedloop import simulate
 from bvs_theory.config import load_config
+from bvs_theory.engine.batch import simulate
 from bvs_theory.experiments import CONFIGS
-from bvs_theory.sweep import run_sweep, setup_problem
-from bvs_theory.sweep_spec import SweepSpec, load_spec, run_config
+from bvs_theory.sweep.engine import run_sweep, setup_problem
+from bvs_theory.sweep.spec import SweepSpec, load_spec, run_config
 
 
 def first_runs(spec: SweepSpec, n: int) -> SweepSpec:
@@ -58,7 +58,7 @@ def serial_loop(spec: SweepSpec) -> tuple[float, list[float], int]:
 
 
 def warm_up() -> None:
-    from bvs_theory.robot import load_robot
+    from bvs_theory.arm.robot import load_robot
 
     load_robot("puma560")
 

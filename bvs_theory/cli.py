@@ -21,7 +21,7 @@ from typing import Any, NoReturn
 
 import numpy as np
 
-from . import __version__
+from bvs_theory.core.version import __version__
 
 __all__ = ["main", "build_parser", "UserError", "finite_float", "output_dir", "workers_count", "config_path"]
 
@@ -92,7 +92,7 @@ def config_path(text: str) -> str:
     ConfigError
         Neither a file nor a shipped config; the message names the shipped configs.
     """
-    from .shipped import locate
+    from bvs_theory.shipped import locate
 
     path = locate("config", text)
     return text if path == Path(text) else str(path)
@@ -100,7 +100,7 @@ def config_path(text: str) -> str:
 
 def print_json(value: Any) -> None:
     """Print ``value`` as JSON on stdout (NaN and inf become null)."""
-    from .results import to_jsonable
+    from bvs_theory.engine.results import to_jsonable
 
     print(json.dumps(to_jsonable(value), indent=2))
 
@@ -118,8 +118,8 @@ def _add_features(p: argparse.ArgumentParser) -> None:
 
 
 def _run_features(args: argparse.Namespace) -> int:
-    from .config import check_position, load_config
-    from .features import FEATURE_NAMES, FEATURE_UNITS, features_of_pose
+    from bvs_theory.config import check_position, load_config
+    from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS, features_of_pose
 
     pose = np.asarray(args.pose)
     try:
@@ -153,7 +153,7 @@ def _run_features(args: argparse.Namespace) -> int:
 # --- bvs simulate -------------------------------------------------------------------------
 
 def _add_simulate(p: argparse.ArgumentParser) -> None:
-    from .methods import LEVELS, method_names
+    from bvs_theory.control.methods import LEVELS, method_names
 
     p.add_argument("config", help="TOML configuration with [scenario], or a shipped config's name (e.g. "
                                   "paper_sim.toml, arms/ur5.toml)")
@@ -168,8 +168,8 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 
 
 def _run_simulate(args: argparse.Namespace) -> int:
-    from .closedloop import simulate
-    from .config import load_config
+    from bvs_theory.config import load_config
+    from bvs_theory.engine.batch import simulate
 
     out = output_dir(args.out) if args.out else None
     cfg = load_config(config_path(args.config))
@@ -218,7 +218,7 @@ def _add_config(p: argparse.ArgumentParser) -> None:
 
 
 def _run_config(args: argparse.Namespace) -> int:
-    from .config import load_config, schema
+    from bvs_theory.config import load_config, schema
 
     if args.check:
         cfg = load_config(config_path(args.check))
@@ -258,7 +258,7 @@ def _add_robot(p: argparse.ArgumentParser) -> None:
 def _run_robot(args: argparse.Namespace) -> int:
     if args.robot_command == "info":
         return _run_robot_info(args)
-    from .urdf import urdf_text
+    from bvs_theory.arm.urdf import urdf_text
 
     try:
         text = urdf_text(args.name)
@@ -269,7 +269,7 @@ def _run_robot(args: argparse.Namespace) -> int:
 
 
 def _run_robot_info(args: argparse.Namespace) -> int:
-    from .robot import load_robot, robot_info
+    from bvs_theory.arm.robot import load_robot, robot_info
 
     try:
         info = robot_info(load_robot(args.name))
@@ -301,7 +301,7 @@ def _add_prove(p: argparse.ArgumentParser) -> None:
 
 
 def _run_prove(args: argparse.Namespace) -> int:
-    from .proofs.run_all import format_table, results_to_json, run_proofs, write_report
+    from bvs_theory.proofs.run_all import format_table, results_to_json, run_proofs, write_report
 
     out = output_dir(args.out) if args.out else None
     try:
@@ -335,7 +335,7 @@ def _add_reproduce(p: argparse.ArgumentParser) -> None:
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
-    from .experiments.reproduce import reproduce
+    from bvs_theory.experiments.reproduce import reproduce
 
     report = reproduce(output_dir(args.out), progress=not args.quiet, quick=args.quick, sweeps=args.sweeps,
                        workers=args.workers)
@@ -355,8 +355,8 @@ def _add_claims(p: argparse.ArgumentParser) -> None:
 
 
 def _run_claims(args: argparse.Namespace) -> int:
-    from .claims import format_table, to_json
-    from .experiments.claims import ledger, load_evidence, write
+    from bvs_theory.experiments.claims import ledger, load_evidence, write
+    from bvs_theory.prove.claims import format_table, to_json
 
     results = Path(args.results)
     out = output_dir(args.out) if args.out else None
@@ -399,9 +399,9 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from .sweep import SweepError, SweepStore, dask_client, load_results, run_sweep
-    from .sweep_maps import write_maps
-    from .sweep_spec import load_spec, run_key, run_table, shipped_sweeps, to_toml
+    from bvs_theory.sweep.engine import SweepError, SweepStore, dask_client, load_results, run_sweep
+    from bvs_theory.sweep.maps import write_maps
+    from bvs_theory.sweep.spec import load_spec, run_key, run_table, shipped_sweeps, to_toml
 
     try:
         if args.sweep_command == "list":
@@ -470,8 +470,8 @@ def _add_certify(p: argparse.ArgumentParser) -> None:
 
 
 def _run_certify(args: argparse.Namespace) -> int:
-    from .certificate import DEFAULT_SAMPLES, assess, certify
-    from .config import check_position, load_config
+    from bvs_theory.certify.certificate import DEFAULT_SAMPLES, assess, certify
+    from bvs_theory.config import check_position, load_config
 
     if args.pose is not None:
         try:
@@ -494,7 +494,7 @@ def _run_certify(args: argparse.Namespace) -> int:
 
 
 def _print_certificate(c: dict[str, Any], cfg: Any, pose: Sequence[float] | None) -> None:
-    from .features import SELECT5_NAMES
+    from bvs_theory.vision.features import SELECT5_NAMES
 
     def nums(values: Any, digits: int = 3) -> str:
         return ", ".join(f"{v:.{digits}g}" for v in values)
@@ -548,8 +548,8 @@ def _add_design(p: argparse.ArgumentParser) -> None:
 
 
 def _run_design(args: argparse.Namespace) -> int:
-    from .design import run_design
-    from .design_spec import load_design
+    from bvs_theory.design.designer import run_design
+    from bvs_theory.design.spec import load_design
 
     spec = load_design(args.spec)  # validated before any work
     output_dir(args.out)
@@ -621,7 +621,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if getattr(args, "run", None) is None:
         parser.print_help()
         return 2
-    from .config import ConfigError
+    from bvs_theory.config import ConfigError
 
     try:
         return args.run(args)

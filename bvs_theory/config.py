@@ -40,9 +40,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from . import methods as _methods
-from .camera import Intrinsics, Rig, bi_axial_rig
-from .methods import LEVELS
+from bvs_theory.control import methods as _methods
+from bvs_theory.control.methods import LEVELS
+from bvs_theory.vision.camera import Intrinsics, Rig, bi_axial_rig
 
 __all__ = [
     "ConfigError",
@@ -89,7 +89,7 @@ def spec(kind: str, *, length: int | str | None = None, sign: str | None = None,
     sign : {"positive", "nonnegative"}, optional
     choices : tuple of str or callable, optional
         The allowed strings, or a function returning them when a value is checked (a registry's
-        names, e.g. :func:`bvs_theory.methods.method_names`).
+        names, e.g. :func:`bvs_theory.control.methods.method_names`).
     unit, doc : str
         For documentation and error messages.
     default
@@ -204,7 +204,7 @@ class CameraConfig:
             raise ValueError(f"{missing} is missing (or give intrinsics_px = [ax, ay, u0, v0])")
 
     def intrinsics(self) -> Intrinsics:
-        """The camera's :class:`~bvs_theory.camera.Intrinsics`."""
+        """The camera's :class:`~bvs_theory.vision.camera.Intrinsics`."""
         if self.intrinsics_px is not None:
             return Intrinsics(*self.intrinsics_px, *self.resolution_px)
         assert self.sensor_mm is not None and self.focal_mm is not None
@@ -228,7 +228,7 @@ class MarkersConfig:
 
 @dataclass(frozen=True)
 class RobotConfig:
-    """``[robot]``: the simulated arm (see :func:`bvs_theory.robot.load_robot`)."""
+    """``[robot]``: the simulated arm (see :func:`bvs_theory.arm.robot.load_robot`)."""
 
     model: str = spec("str", doc="puma560 or an example-robot-data arm (ur5, ur10, ...)", default="puma560")
     armature: bool = spec("bool", doc="rotor inertia G^2 Jm as Pinocchio armature", default=True)
@@ -264,7 +264,7 @@ KP_TUNINGS = ("noise-aware", "fixed")
 
 
 def __getattr__(name: str) -> Any:
-    """``METHODS``: the names of the registered methods (:func:`bvs_theory.methods.method_names`), read
+    """``METHODS``: the names of the registered methods (:func:`bvs_theory.control.methods.method_names`), read
     when accessed so that a method registered after this import is included."""
     if name == "METHODS":
         return _methods.method_names()
@@ -286,7 +286,7 @@ class ControllerConfig:
     commands in (mm, mm, mm, deg, deg) for (X, Y, Z, rot X, rot Z).
     """
 
-    method: str = spec("str", choices=_methods.method_names, doc="a registered method (bvs_theory.methods)",
+    method: str = spec("str", choices=_methods.method_names, doc="a registered method (bvs_theory.control.methods)",
                        default="dp")
     level: str = spec("str", choices=LEVELS, default="cartesian")
     rate_hz: float = spec("float", sign="positive", unit="Hz",
@@ -485,7 +485,7 @@ def check_arm(config: Config, nv: int | None = None) -> Config:
     must have one value per joint of ``[robot] model``, even at a level that does not read it; at
     the torque level the joint damping must also exist for the arm (:meth:`ControllerConfig.kd_for`:
     the default is a 6-joint one). The arm is loaded only when one of these checks needs it
-    (:func:`bvs_theory.robot.joint_count`, once per model name).
+    (:func:`bvs_theory.arm.robot.joint_count`, once per model name).
 
     Parameters
     ----------
@@ -504,7 +504,7 @@ def check_arm(config: Config, nv: int | None = None) -> Config:
         return config
     arm = config.robot.model
     if nv is None:
-        from .robot import joint_count
+        from bvs_theory.arm.robot import joint_count
 
         try:
             nv = joint_count(arm)

@@ -24,10 +24,10 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from .camera import Rig
-from .features import FEATURE_NAMES, FEATURE_UNITS
-from .methods import MethodField
-from .results import SimResult
+from bvs_theory.control.methods import MethodField
+from bvs_theory.engine.results import SimResult
+from bvs_theory.vision.camera import Rig
+from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS
 
 __all__ = [
     "METHOD_LABELS",
@@ -54,7 +54,7 @@ __all__ = [
     "plot_design_history",
 ]
 
-#: Legend label of each registered method, name -> label (a live view of :data:`bvs_theory.methods.METHODS`:
+#: Legend label of each registered method, name -> label (a live view of :data:`bvs_theory.control.methods.METHODS`:
 #: DP is the paper's method; KP-Kalman is the paper's "KP").
 METHOD_LABELS: Mapping[str, str] = MethodField("label")
 #: Colour of each registered method in comparison figures, name -> colour or None (a live view of the registry).
@@ -517,7 +517,7 @@ def plot_feature_tracks(tracks: Mapping[str, np.ndarray], moves: Sequence[str], 
     return fig
 
 
-# --- sweep maps (data: bvs_theory.sweep_maps) ---------------------------------------------------
+# --- sweep maps (data: bvs_theory.sweep.maps) ---------------------------------------------------
 
 def _series_label(method: str, level: str, levels: int) -> str:
     return METHOD_LABELS.get(method, method) + (f" ({level})" if levels > 1 else "")
@@ -526,7 +526,7 @@ def _series_label(method: str, level: str, levels: int) -> str:
 def plot_sweep_success(data: Any, column: str, ax: Axes | None = None) -> Figure:
     """Success rate per method (points at the bin centres) with 95 % Wilson intervals vs ``column``.
 
-    ``data`` is :func:`bvs_theory.sweep_maps.success_vs` (a DataFrame).
+    ``data`` is :func:`bvs_theory.sweep.maps.success_vs` (a DataFrame).
     """
     if ax is None:
         fig = Figure(figsize=(7.5, 4.2), layout="constrained")
@@ -552,7 +552,7 @@ def plot_sweep_success(data: Any, column: str, ax: Axes | None = None) -> Figure
 
 
 def plot_sweep_heatmap(data: Any, x: str, y: str) -> Figure:
-    """One panel per method: success rate over (``x``, ``y``) bins (:func:`~bvs_theory.sweep_maps.success_heatmap`)."""
+    """One panel per method: success rate over (``x``, ``y``) bins (:func:`~bvs_theory.sweep.maps.success_heatmap`)."""
     groups = list(data.groupby(["method", "level"], sort=False))
     fig = Figure(figsize=(3.6 * len(groups) + 1.0, 3.6), layout="constrained")
     axes = np.atleast_1d(fig.subplots(1, len(groups), sharey=True, squeeze=False)[0])
@@ -650,7 +650,7 @@ def plot_design_history(history: Sequence[Mapping[str, Any]], ax: Axes | None = 
     """The certified share as the optimiser found it: the best so far and each generation's best.
 
     ``history`` rows have ``evaluations``, ``best_certified_share`` and ``generation_best_share``
-    (:func:`bvs_theory.design.optimise`); lines carry those names as gids.
+    (:func:`bvs_theory.design.designer.optimise`); lines carry those names as gids.
     """
     fig, (ax,) = _panels(None if ax is None else [ax], 1, (6.0, 3.5))
     x = np.array([h["evaluations"] for h in history], float)

@@ -19,7 +19,7 @@ import os
 from importlib.resources import files
 from pathlib import Path
 
-from .config import ConfigError
+from bvs_theory.config import ConfigError
 
 __all__ = ["PACKAGE", "KINDS", "directory", "listing", "names", "find", "locate"]
 

@@ -11,7 +11,7 @@ Writes ``table_arms.md`` (the table the README shows) and ``table_arms.csv``.
 
 Placement criterion (:func:`search_base`): on a grid of base positions, the one whose
 configurations along the straight path from start to goal (the start solved as
-:func:`bvs_theory.closedloop.simulate` solves it) keep the largest smallest distance to a joint
+:func:`bvs_theory.engine.lifecycle.simulate` solves it) keep the largest smallest distance to a joint
 limit, among those whose tool Jacobian keeps its smallest singular value at least
 ``sigma_floor`` (away from singularities) on the path.
 
@@ -29,13 +29,13 @@ from typing import Any
 
 import numpy as np
 
-from ..closedloop import robot_from_config
-from ..geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, rotation_vector
-from ..ik import IKError, inverse_kinematics
-from ..robot import Robot, load_robot
-from .fig12_pose_errors import final_errors
-from .runs import ARM_SCENARIOS, RUNS, RunCache, figure_cli, figure_main
-from .table_accuracy import verdict
+from bvs_theory.arm.ik import IKError, inverse_kinematics
+from bvs_theory.arm.robot import Robot, load_robot
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, rotation_vector
+from bvs_theory.engine.lifecycle import robot_from_config
+from bvs_theory.experiments.fig12_pose_errors import final_errors
+from bvs_theory.experiments.runs import ARM_SCENARIOS, RUNS, RunCache, figure_cli, figure_main
+from bvs_theory.experiments.table_accuracy import verdict
 
 __all__ = ["STEM", "joint_limit_margin_deg", "search_base", "data", "markdown", "main"]
 
@@ -47,14 +47,14 @@ def joint_limit_margin_deg(robot: Robot, poses_mm_deg: Sequence[Sequence[float]]
                            steps: int = 6) -> tuple[float, float]:
     """Smallest joint-limit margin (deg) and smallest Jacobian singular value along the poses.
 
-    The first pose is solved from the default starts (as :func:`~bvs_theory.closedloop.simulate`
+    The first pose is solved from the default starts (as :func:`~bvs_theory.engine.lifecycle.simulate`
     solves the start), then the straight path to each next pose (position linear, rotation along
     the geodesic, ``steps`` intervals) is followed, each point warm-started at the previous
     solution. The margin is the smallest distance of any joint angle to its limit (deg); the
     singular value is the smallest of the 6 x nv world-aligned tool Jacobian (m/rad and
     rad/rad mixed: a distance-to-singularity indicator), 0 if the path jumps to another IK
     branch (a joint moving more than 30 deg between path points: a singularity crossed).
-    Raises :class:`~bvs_theory.ik.IKError` if a point is unreachable.
+    Raises :class:`~bvs_theory.arm.ik.IKError` if a point is unreachable.
     """
     lo, hi = robot.angle_range()
     targets = [pose_mm_deg_to_position_rotation(pose) for pose in poses_mm_deg]

@@ -12,8 +12,8 @@ sublevel set whose connected component of the goal is the certified region Omega
 Each slice spans :data:`SPAN` times the certificate's per-axis radius on each side (the radii are
 very unequal: the simulation's rot X is nearly invisible at its goal), on a :data:`GRID` x
 :data:`GRID` grid, every pose evaluated in one vectorised call of
-:func:`bvs_theory.features.features`; poses not seen by both cameras with the certificate's margin
-are NaN. The certificate is the sampled one (:func:`bvs_theory.certificate.certify`, default
+:func:`bvs_theory.vision.features.features`; poses not seen by both cameras with the certificate's margin
+are NaN. The certificate is the sampled one (:func:`bvs_theory.certify.certificate.certify`, default
 samples): an over-estimate of c*, as it says.
 
 CSV columns (per ``<scenario>`` in exp, sim): ``<scenario>_xy_X_mm``, ``<scenario>_xy_Y_mm`` (the
@@ -33,15 +33,15 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..certificate import MARGIN_PX, Certificate, certify, goal_state
-from ..config import Config, load_config
-from ..features import feature_error5, features
-from ..geometry import rotation_from_vector
-from . import CONFIGS
-from .runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.certify.certificate import MARGIN_PX, Certificate, certify, goal_state
+from bvs_theory.config import Config, load_config
+from bvs_theory.core.geometry import rotation_from_vector
+from bvs_theory.experiments import CONFIGS
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.vision.features import feature_error5, features
 
 if TYPE_CHECKING:
-    from ..plots import Figure
+    from bvs_theory.plots import Figure
 
 __all__ = ["STEM", "SCENARIOS", "GRID", "SPAN", "ratio_of_poses", "slice_columns", "data", "plot", "main"]
 
@@ -135,7 +135,7 @@ def data(scenarios: dict[str, Path] | None = None) -> dict[str, NDArray[np.float
 
 def plot(columns: dict[str, NDArray[np.float64]], axes: Any = None) -> Figure:
     """Draw the figure (see :func:`bvs_theory.plots.plot_certified_region`)."""
-    from .. import plots
+    from bvs_theory import plots
 
     return plots.plot_certified_region(columns, axes=axes)
 

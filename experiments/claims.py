@@ -1,6 +1,6 @@
 """The claims ledger: every claim of the paper, its verdict and its evidence (``claims.md`` / ``.json``).
 
-Each row (:class:`bvs_theory.claims.Claim`) is computed from what the toolkit wrote into a
+Each row (:class:`bvs_theory.prove.claims.Claim`) is computed from what the toolkit wrote into a
 results directory (the ``--out`` of ``bvs reproduce``, default ``results``), never typed in:
 
 * ``proofs/proofs.json``: ``bvs prove``'s results (``bvs reproduce`` writes them; or
@@ -13,12 +13,12 @@ results directory (the ``--out`` of ``bvs reproduce``, default ``results``), nev
 * ``fig07_feature_tracks.csv`` / ``fig08_feature_tracks.csv``: the single-axis feature tracks;
 * ``sweeps/<name>/results.parquet`` (or ``results.csv``), the shipped sweeps of ``bvs sweep``
   (``bvs reproduce --sweeps``): success rates per method and level with 95 % Wilson intervals,
-  ``invalid_setup`` rows left out and counted; the verdict by :func:`bvs_theory.claims.sweep_verdict`
+  ``invalid_setup`` rows left out and counted; the verdict by :func:`bvs_theory.prove.claims.sweep_verdict`
   (holds; holds under a condition found on the even draws and confirmed on the odd ones, the
   certificate or one threshold on one drawn value, for >= 100 runs all successful; else fails);
 * the row ``certified-region``: ``bvs prove certificate``'s verdict (proof id ``certificate``), and
   every sweep's certified DP draws against THEORY §11's prediction
-  (:func:`bvs_theory.sweep_maps.certificate_check`: no law failure; arm failures counted apart).
+  (:func:`bvs_theory.sweep.maps.certificate_check`: no law failure; arm failures counted apart).
 
 Evidence that is missing (or runs shortened by ``--quick``) makes the row ``open`` with the
 command that would produce it. Run alone: ``python -m bvs_theory.experiments.claims --results DIR``.
@@ -37,8 +37,10 @@ from typing import Any
 
 import numpy as np
 
-from ..analysis import printed_error_checks
-from ..claims import (
+from bvs_theory.experiments.fig07_08_feature_tracks import PAIRED, dominance
+from bvs_theory.experiments.runs import read_csv
+from bvs_theory.experiments.table_accuracy import saved_number, verdict_of_summary
+from bvs_theory.prove.claims import (
     CONDITIONAL,
     FAILS,
     HOLDS,
@@ -53,10 +55,8 @@ from ..claims import (
     to_json,
     verdict_of_proof,
 )
-from ..sweep_maps import TUNED_METHODS, TUNING_KEY, certificate_check, row_budgets, split_tunings, success_vs
-from .fig07_08_feature_tracks import PAIRED, dominance
-from .runs import read_csv
-from .table_accuracy import saved_number, verdict_of_summary
+from bvs_theory.sweep.maps import TUNED_METHODS, TUNING_KEY, certificate_check, row_budgets, split_tunings, success_vs
+from bvs_theory.vision.analysis import printed_error_checks
 
 __all__ = ["STEM", "SWEEP_NAMES", "Evidence", "load_evidence", "ledger", "write", "main"]
 
@@ -102,7 +102,7 @@ class Evidence:
 
 def load_evidence(results_dir: Path) -> Evidence:
     """Read every output the ledger uses from ``results_dir`` (what is absent stays empty)."""
-    from ..proofs.run_all import RESULTS_JSON, load_results_json
+    from bvs_theory.proofs.run_all import RESULTS_JSON, load_results_json
 
     d = Path(results_dir)
     proofs_file = d / "proofs" / RESULTS_JSON
@@ -118,7 +118,7 @@ def load_evidence(results_dir: Path) -> Evidence:
 
 
 def _split_tunings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    """Rows with the KP laws' fixed tuning as methods of their own (:func:`~bvs_theory.sweep_maps.split_tunings`)."""
+    """Rows with the KP laws' fixed tuning as methods of their own (:func:`~bvs_theory.sweep.maps.split_tunings`)."""
     if not rows or TUNING_KEY not in rows[0]:
         return rows
     import pandas as pd
@@ -416,7 +416,7 @@ def _paper_numbers(ev: Evidence) -> Claim:
 
 def _sweep_row(ev: Evidence, spec: _Spec, sweep: str, method: str, contrast: str, *,
                prefer_certificate: bool = False) -> Claim:
-    """From a sweep's rows, by :func:`bvs_theory.claims.sweep_verdict`: holds if every valid run of
+    """From a sweep's rows, by :func:`bvs_theory.prove.claims.sweep_verdict`: holds if every valid run of
     ``method`` succeeded; under a condition (the certificate, or one threshold on one drawn value, found
     on the even draws and confirmed on the odd ones, for >= 100 runs all successful); else fails."""
     command = f"bvs sweep run experiments/sweeps/{sweep}.toml --out {ev.results_dir / 'sweeps' / sweep}"
@@ -550,7 +550,7 @@ def write(claims: Sequence[Claim], out_dir: Path) -> list[Path]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m bvs_theory.experiments.claims [--results DIR] [--out DIR]``: print and write the ledger."""
-    from ..claims import format_table
+    from bvs_theory.prove.claims import format_table
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--results", type=Path, default=Path("results"), help="bvs reproduce's --out directory")

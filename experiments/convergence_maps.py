@@ -17,10 +17,10 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-from ..sweep import run_sweep
-from ..sweep_maps import method_summary, paired_outcomes, rated, write_maps
-from ..sweep_spec import SweepSpec, load_spec, shipped_sweeps
-from .runs import QUICK_DURATION_S
+from bvs_theory.experiments.runs import QUICK_DURATION_S
+from bvs_theory.sweep.engine import run_sweep
+from bvs_theory.sweep.maps import method_summary, paired_outcomes, rated, write_maps
+from bvs_theory.sweep.spec import SweepSpec, load_spec, shipped_sweeps
 
 __all__ = ["REDUCED", "EXTRA_MAPS", "reduced", "run_shipped", "markdown", "main"]
 

@@ -20,10 +20,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..config import Config
-from ..features import FEATURE_NAMES, features
-from ..geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, wrap_deg
-from .runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.config import Config
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, wrap_deg
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.vision.features import FEATURE_NAMES, features
 
 __all__ = ["TRANSLATIONS_MM", "ROTATIONS_DEG", "PAIRED", "data", "dominance", "plot", "main"]
 
@@ -79,7 +79,7 @@ def dominance(tracks: dict[str, NDArray[np.float64]]) -> dict[str, float]:
 
 def plot(tracks: dict[str, NDArray[np.float64]], figure: int) -> Any:
     """Fig. 7 (translations) or Fig. 8 (rotations), see :func:`bvs_theory.plots.plot_feature_tracks`."""
-    from .. import plots
+    from bvs_theory import plots
 
     moves = ("X", "Y", "Z") if figure == 7 else ("rotX", "rotZ")
     return plots.plot_feature_tracks(tracks, moves, paired=PAIRED, figure=figure)

@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..features import FEATURE_NAMES, FEATURE_UNITS, SELECT5
-from ..geometry import wrap_deg
-from ..results import SimResult
-from .runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.core.geometry import wrap_deg
+from bvs_theory.engine.results import SimResult
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS, SELECT5
 
 if TYPE_CHECKING:
-    from ..plots import Figure
+    from bvs_theory.plots import Figure
 
 __all__ = ["FIGURE", "RUN", "STEM", "POINT_COLUMNS", "ANGLE_COLUMNS", "feature_error_columns", "data", "plot",
            "main"]
@@ -86,7 +86,7 @@ def data(result: SimResult) -> dict[str, NDArray[np.float64]]:
 
 def plot(result: SimResult, axes: Sequence[Any] | None = None) -> Figure:
     """Draw Fig. 11 (see :func:`bvs_theory.plots.plot_feature_errors`): :func:`data`, the run's method and status."""
-    from .. import plots
+    from bvs_theory import plots
 
     return plots.plot_feature_errors(data(result), axes=axes, figure=FIGURE,
                                      method=str(result.metadata.get("method", "dp")), status=plots.run_status(result),

@@ -22,11 +22,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..results import SimResult
-from .runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.engine.results import SimResult
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
 
 if TYPE_CHECKING:
-    from ..plots import Figure
+    from bvs_theory.plots import Figure
 
 __all__ = ["FIGURE", "RUN", "STEM", "POSITION_COLUMNS", "ORIENTATION_COLUMNS", "pose_error_columns", "final_errors",
            "data", "plot", "main"]
@@ -87,7 +87,7 @@ def data(result: SimResult) -> dict[str, NDArray[np.float64]]:
 
 def plot(result: SimResult, axes: Sequence[Any] | None = None) -> Figure:
     """Draw Fig. 12 (see :func:`bvs_theory.plots.plot_pose_errors`): :func:`data`, the run's method and status."""
-    from .. import plots
+    from bvs_theory import plots
 
     return plots.plot_pose_errors(data(result), axes=axes, figure=FIGURE,
                                   method=str(result.metadata.get("method", "dp")), status=plots.run_status(result))

@@ -21,12 +21,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Camera, Rig
-from ..results import SimResult
-from .runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.engine.results import SimResult
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.vision.camera import Camera, Rig
 
 if TYPE_CHECKING:
-    from ..plots import Figure
+    from bvs_theory.plots import Figure
 
 __all__ = ["FIGURE", "RUN", "STEM", "FRUSTUM_DEPTH_MM", "FRUSTUM_FRACTION", "FRUSTUM_ORDER", "camera_frustum_mm",
            "path_data", "data", "plot", "main"]
@@ -120,7 +120,7 @@ def data(result: SimResult, rig: Rig) -> dict[str, NDArray[np.float64]]:
 
 def plot(result: SimResult, rig: Rig, ax: Any = None) -> Figure:
     """Draw Fig. 13 (see :func:`bvs_theory.plots.plot_path_3d`)."""
-    from .. import plots
+    from bvs_theory import plots
 
     return plots.plot_path_3d(data(result, rig), plots.method_labels({"dp": result}), ax=ax, figure=FIGURE,
                               scenario="simulation")

@@ -23,13 +23,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..features import FEATURE_NAMES, FEATURE_UNITS
-from ..results import SimResult
-from .fig11_feature_errors import feature_error_columns
-from .runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.engine.results import SimResult
+from bvs_theory.experiments.fig11_feature_errors import feature_error_columns
+from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS
 
 if TYPE_CHECKING:
-    from ..plots import Figure
+    from bvs_theory.plots import Figure
 
 __all__ = ["FIGURES", "STEMS", "SCENARIO", "feature_column", "compare_data", "data", "plot", "main"]
 
@@ -88,7 +88,7 @@ def data(results: Mapping[str, SimResult], figure: int) -> dict[str, NDArray[np.
 
 def plot(results: Mapping[str, SimResult], figure: int, axes: Sequence[Any] | None = None) -> Figure:
     """Draw Fig. ``figure`` (15-18): one panel per feature (see :func:`bvs_theory.plots.plot_compare_features`)."""
-    from .. import plots
+    from bvs_theory import plots
 
     if figure not in FIGURES:
         raise ValueError(f"figure must be one of {sorted(FIGURES)}, got {figure}")

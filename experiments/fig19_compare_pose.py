@@ -3,7 +3,7 @@
 Runs ``exp_<method>`` for DP (the paper's method), ``kp-kalman`` (the paper's KP, ref. 9),
 ``kp-broyden`` and ``kp-oracle``. Two panels: the norm of the tool point's position error
 (mm) and the line-direction error (deg, the orientation the cameras see), both computed by
-the :class:`~bvs_theory.results.SimResult` methods (rotation matrices, never Euler
+the :class:`~bvs_theory.engine.results.SimResult` methods (rotation matrices, never Euler
 differences). The full rotation error, which includes the unobservable rotation about the
 line, is in Fig. 12's data and in the accuracy table.
 
@@ -20,12 +20,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..results import SimResult
-from .fig12_pose_errors import pose_error_columns
-from .runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.engine.results import SimResult
+from bvs_theory.experiments.fig12_pose_errors import pose_error_columns
+from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
 
 if TYPE_CHECKING:
-    from ..plots import Figure
+    from bvs_theory.plots import Figure
 
 __all__ = ["FIGURE", "STEM", "SCENARIO", "COLUMNS", "data", "plot", "main"]
 
@@ -64,7 +64,7 @@ def data(results: Mapping[str, SimResult]) -> dict[str, NDArray[np.float64]]:
 
 def plot(results: Mapping[str, SimResult], axes: Sequence[Any] | None = None) -> Figure:
     """Draw Fig. 19 (see :func:`bvs_theory.plots.plot_compare_pose`)."""
-    from .. import plots
+    from bvs_theory import plots
 
     return plots.plot_compare_pose(data(results), plots.method_labels(results), axes=axes, figure=FIGURE,
                                    columns=COLUMNS)

@@ -18,13 +18,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..camera import Rig
-from ..results import SimResult
-from .fig13_path_3d import path_data
-from .runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.engine.results import SimResult
+from bvs_theory.experiments.fig13_path_3d import path_data
+from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.vision.camera import Rig
 
 if TYPE_CHECKING:
-    from ..plots import Figure
+    from bvs_theory.plots import Figure
 
 __all__ = ["FIGURE", "STEM", "SCENARIO", "data", "plot", "path_lengths_mm", "main"]
 
@@ -60,7 +60,7 @@ def path_lengths_mm(results: Mapping[str, SimResult]) -> dict[str, float]:
 
 def plot(results: Mapping[str, SimResult], rig: Rig, ax: Any = None) -> Figure:
     """Draw Fig. 20 (see :func:`bvs_theory.plots.plot_path_3d`)."""
-    from .. import plots
+    from bvs_theory import plots
 
     return plots.plot_path_3d(data(results, rig), plots.method_labels(results), ax=ax, figure=FIGURE,
                               scenario="experiment")

@@ -13,7 +13,7 @@ Written by ``bvs reproduce`` beside the paper's figures:
   along its run (relative Frobenius error, in the mm/deg units the estimators work in).
 * ``findings.json``: every number of ``findings.md`` as data (:func:`evidence`; read by the claims ledger).
 * ``findings.md``: the numbers: the paper's printed features against THEORY's cameras
-  (:func:`bvs_theory.analysis.fit_paper_extrinsics`), the pairing at the start and the goal,
+  (:func:`bvs_theory.vision.analysis.fit_paper_extrinsics`), the pairing at the start and the goal,
   why ``sim_dp_torque`` and ``sim_kp-broyden`` fail, how far V-dot is from the paper's, and
   why the fixed-tuned KP-Kalman did better with latency than without (:mod:`.kp_noise`).
 
@@ -31,14 +31,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from ..analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
-from ..closedloop import simulate
-from ..config import ControllerConfig
-from ..features import PER_MM_DEG, image_jacobian5
-from ..geometry import pose_mm_deg_to_position_rotation
-from ..results import SimResult, to_jsonable
-from . import kp_noise
-from .runs import TORQUE_RATE_HZ, RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.config import ControllerConfig
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.engine.batch import simulate
+from bvs_theory.engine.results import SimResult, to_jsonable
+from bvs_theory.experiments import kp_noise
+from bvs_theory.experiments.runs import TORQUE_RATE_HZ, RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.vision.analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
+from bvs_theory.vision.features import PER_MM_DEG, image_jacobian5
 
 __all__ = ["TORQUE_GAIN_SCAN", "pairing_data", "lyapunov_data", "jacobian_error_data", "torque_gain_scan",
            "evidence", "markdown", "main"]
@@ -228,7 +228,7 @@ def markdown(ev: dict[str, Any], kalman_r: float = ControllerConfig.kalman_r) ->
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``findings.md`` and the two figures (PNG + CSV) into ``out_dir``; return the paths."""
-    from .. import plots
+    from bvs_theory import plots
 
     sim = cache.config("sim")
     pairing = pairing_data(cache.get("sim_dp"), sim.rig(), sim.markers.p2_offset_m)

@@ -3,7 +3,7 @@
 A section of ``findings.md`` (:func:`evidence`, :func:`markdown_lines`): a few seeded draws of
 the shipped sensing sweep at 2 px of noise, KP-Kalman with the fixed and with the noise-aware
 tuning, at latency 0 and 1. Per run, what the estimator was fed
-(:func:`bvs_theory.analysis.estimator_diagnostics`): how many frame pairs and updates, the
+(:func:`bvs_theory.vision.analysis.estimator_diagnostics`): how many frame pairs and updates, the
 capture-time span of the pairs, whether each odometry change is the motion between its frames'
 capture times (the pairing residual), the innovation against the noise of a frame difference,
 and the correlation of a pair's noise with its own motion.
@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
-from ..closedloop import simulate
-from ..sweep_spec import draw_values, load_spec, run_config
-from . import SWEEPS
+from bvs_theory.engine.batch import simulate
+from bvs_theory.experiments import SWEEPS
+from bvs_theory.sweep.spec import draw_values, load_spec, run_config
 
 __all__ = ["NOISE_PX", "LATENCIES", "TUNINGS", "evidence", "markdown_lines"]
 

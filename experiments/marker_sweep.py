@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from ..analysis import pairing_along_path
-from ..closedloop import simulate
-from ..config import Config, MarkersConfig
-from .runs import QUICK_DURATION_S, RunCache, figure_cli, figure_main, write_csv
+from bvs_theory.config import Config, MarkersConfig
+from bvs_theory.engine.batch import simulate
+from bvs_theory.experiments.runs import QUICK_DURATION_S, RunCache, figure_cli, figure_main, write_csv
+from bvs_theory.vision.analysis import pairing_along_path
 
 __all__ = ["OFFSETS_MM", "SWEEP_METHODS", "with_marker", "sweep", "markdown", "main"]
 

@@ -2,7 +2,7 @@
 
 :func:`reproduce` simulates each run of :data:`bvs_theory.experiments.runs.RUNS` once (a
 shared :class:`~bvs_theory.experiments.runs.RunCache`, with a tqdm bar over the runs), saves
-every :class:`~bvs_theory.results.SimResult` under ``out_dir/runs/`` and writes, into
+every :class:`~bvs_theory.engine.results.SimResult` under ``out_dir/runs/`` and writes, into
 ``out_dir``, one PNG and one CSV (header row with units) per paper figure, and the accuracy
 table as Markdown and CSV:
 
@@ -48,11 +48,9 @@ from typing import Any
 
 from tqdm import tqdm
 
-from ..claims import Claim
-from ..design import run_design
-from ..design_spec import load_design, shipped_designs
-from ..proofs import run_all
-from . import (
+from bvs_theory.design.designer import run_design
+from bvs_theory.design.spec import load_design, shipped_designs
+from bvs_theory.experiments import (
     arms,
     certified_region,
     convergence_maps,
@@ -67,8 +65,10 @@ from . import (
     marker_sweep,
     table_accuracy,
 )
-from . import claims as ledger
-from .runs import QUICK_DURATION_S, RUNS, RunCache
+from bvs_theory.experiments import claims as ledger
+from bvs_theory.experiments.runs import QUICK_DURATION_S, RUNS, RunCache
+from bvs_theory.proofs import run_all
+from bvs_theory.prove.claims import Claim
 
 __all__ = ["ReproduceReport", "FIGURE_MODULES", "expected_files", "reproduce", "main"]
 
@@ -103,7 +103,7 @@ class ReproduceReport:
     claims : tuple of Claim
         The claims ledger written to ``claims.md`` / ``claims.json`` (after the proofs, in ``proofs/``).
     summaries : mapping of str to dict
-        :meth:`~bvs_theory.results.SimResult.summary` of each run, by run name.
+        :meth:`~bvs_theory.engine.results.SimResult.summary` of each run, by run name.
     verdicts : mapping of str to str
         The accuracy table's verdict of each run.
     wall_time_s : float

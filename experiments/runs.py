@@ -2,9 +2,9 @@
 
 Every figure module asks a :class:`RunCache` for the runs it needs by name (see
 :data:`RUNS`); the cache simulates each run once, saves it with
-:meth:`bvs_theory.results.SimResult.save` under ``out_dir/runs/<name>`` (so every figure's
+:meth:`bvs_theory.engine.results.SimResult.save` under ``out_dir/runs/<name>`` (so every figure's
 data can be traced back to the run and its configuration) and hands the same
-:class:`~bvs_theory.results.SimResult` to every later caller. ``reproduce`` shares one
+:class:`~bvs_theory.engine.results.SimResult` to every later caller. ``reproduce`` shares one
 cache between all figures, so no simulation runs twice.
 
 Run names are ``<scenario>_<method>`` (Cartesian level) or ``<scenario>_<method>_torque``:
@@ -33,11 +33,10 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..batch import simulate_batch
-from ..closedloop import simulate
-from ..config import Config, load_config
-from ..results import SimResult
-from . import CONFIGS
+from bvs_theory.config import Config, load_config
+from bvs_theory.engine.batch import simulate, simulate_batch
+from bvs_theory.engine.results import SimResult
+from bvs_theory.experiments import CONFIGS
 
 __all__ = [
     "ARM_SCENARIOS",
@@ -157,7 +156,7 @@ class RunCache:
         return self._keep(name, simulate(self._run_config(name)))
 
     def prefetch(self, names: Iterable[str]) -> None:
-        """Simulate the runs ``names`` not yet simulated in one :func:`~bvs_theory.batch.simulate_batch`
+        """Simulate the runs ``names`` not yet simulated in one :func:`~bvs_theory.engine.batch.simulate_batch`
         (the runs of one arm and rate advance in lockstep; each equals its own ``simulate``)."""
         todo = [name for name in dict.fromkeys(names) if name not in self._results]
         if not todo:
@@ -212,7 +211,7 @@ def write_csv(path: Path, columns: Mapping[str, ArrayLike]) -> Path:
 
 def write_figure(out_dir: Path, stem: str, columns: Mapping[str, ArrayLike], figure: Any) -> list[Path]:
     """Write ``stem.png`` (the matplotlib ``figure``) and ``stem.csv`` (its ``columns``); return both paths."""
-    from .. import plots
+    from bvs_theory import plots
 
     csv_path = write_csv(Path(out_dir) / f"{stem}.csv", columns)
     return [plots.save_figure(figure, Path(out_dir) / f"{stem}.png"), csv_path]

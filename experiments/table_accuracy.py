@@ -30,12 +30,12 @@ from typing import Any
 
 import numpy as np
 
-from ..config import RobotConfig
-from ..features import FEATURE_NAMES, FEATURE_UNITS, SELECT5_NAMES
-from ..results import PAPER_BOUNDS, SimResult
-from .fig11_feature_errors import feature_error_columns
-from .fig12_pose_errors import final_errors
-from .runs import RUNS, RunCache, figure_cli, figure_main
+from bvs_theory.config import RobotConfig
+from bvs_theory.engine.results import PAPER_BOUNDS, SimResult
+from bvs_theory.experiments.fig11_feature_errors import feature_error_columns
+from bvs_theory.experiments.fig12_pose_errors import final_errors
+from bvs_theory.experiments.runs import RUNS, RunCache, figure_cli, figure_main
+from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS, SELECT5_NAMES
 
 __all__ = ["STEM", "BOUNDS", "PAPER", "PAPER_NOTES", "Verdict", "verdict", "verdict_of_summary", "saved_number", "data",
            "markdown", "write_csv_table", "main"]
@@ -117,7 +117,7 @@ def verdict(result: SimResult) -> Verdict:
 
 
 def verdict_of_summary(summary: Mapping[str, Any]) -> Verdict:
-    """:func:`verdict` from a run's :meth:`~bvs_theory.results.SimResult.summary` (e.g. read from its
+    """:func:`verdict` from a run's :meth:`~bvs_theory.engine.results.SimResult.summary` (e.g. read from its
     saved ``.json``): status, ``final_feature_error`` (5), ``final_position_error_mm`` (3) and
     ``final_line_direction_error_deg``."""
     status = summary["status"]

@@ -1,6 +1,6 @@
 """Shared pieces of the proof notebooks: Markdown rendering and field-of-view checks.
 
-Not a notebook itself. Everything here is pure: it renders :class:`~bvs_theory.prover.Finding`
+Not a notebook itself. Everything here is pure: it renders :class:`~bvs_theory.prove.prover.Finding`
 objects to Markdown + LaTeX and evaluates half-space conditions over an image.
 """
 
@@ -12,8 +12,8 @@ import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike
 
-from bvs_theory.camera import Intrinsics
-from bvs_theory.prover import Counterexample, Finding, ProofResult
+from bvs_theory.prove.prover import Counterexample, Finding, ProofResult
+from bvs_theory.vision.camera import Intrinsics
 
 __all__ = ["latex_block", "counterexample_md", "findings_md", "metrics_md", "assemble", "show",
            "halfspace_over_image", "general_orientation", "PAPER_INTRINSICS", "PAPER_POSES_MM_DEG",
@@ -42,7 +42,7 @@ def counterexample_md(ce: Counterexample | None) -> str:
         rows.append(f"| {chr(65 + i)} | " + " | ".join(f"{p[n]:.6g}" if n in p else "" for n in names)
                     + f" | {ce.values[i]:.6g} | {num} |")
     note = ("" if ce.numeric is None else
-            "\n\n*numeric*: the same quantity computed by the NumPy camera code (`bvs_theory.camera`).")
+            "\n\n*numeric*: the same quantity computed by the NumPy camera code (`bvs_theory.vision.camera`).")
     return f"Counterexample: {ce.text}.\n\n" + "\n".join(rows) + note + "\n"
 
 
@@ -169,9 +169,9 @@ def general_orientation(name: str, axis: str) -> tuple[Finding, str, list[tuple[
         For the paper's camera, aligned and misaligned by up to ±5° about its own axes:
         whether the half-space contains the whole image, and the worst margin.
     """
-    from bvs_theory.camera import camera1_rotation, camera2_rotation
-    from bvs_theory.prover import decide_identity
-    from bvs_theory.symbolic import AXES, CAMERA_CENTRES, PAPER_VALUES, TILTS, X_w, Y_w, Z_w
+    from bvs_theory.prove.prover import decide_identity
+    from bvs_theory.prove.symbolic import AXES, CAMERA_CENTRES, PAPER_VALUES, TILTS, X_w, Y_w, Z_w
+    from bvs_theory.vision.camera import camera1_rotation, camera2_rotation
 
     xc, yc, zc = _generic_frame()
     cam = int(name[1])

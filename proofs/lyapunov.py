@@ -41,11 +41,10 @@ import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory import symbolic as S
-from bvs_theory.features import feature_error5, features_of_pose, image_jacobian5
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, assemble, latex_block, show
-from bvs_theory.prover import (
+from bvs_theory.prove import symbolic as S
+from bvs_theory.prove.prover import (
     CONDITIONAL,
     PROVED,
     REFUTED,
@@ -56,6 +55,7 @@ from bvs_theory.prover import (
     combine,
     decide_identity,
 )
+from bvs_theory.vision.features import feature_error5, features_of_pose, image_jacobian5
 
 __all__ = ["ID", "prove", "lyapunov_vdot_terms", "generic_system"]
 

@@ -34,9 +34,9 @@ import time
 
 import sympy as sp
 
-from bvs_theory import symbolic as S
 from bvs_theory.proofs.common import assemble, general_orientation, latex_block, show
-from bvs_theory.prover import ProofResult, combine, decide_identity, point_monotonicity
+from bvs_theory.prove import symbolic as S
+from bvs_theory.prove.prover import ProofResult, combine, decide_identity, point_monotonicity
 
 __all__ = ["ID", "prove"]
 

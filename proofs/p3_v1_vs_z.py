@@ -39,10 +39,10 @@ from functools import lru_cache
 import numpy as np
 import sympy as sp
 
-from bvs_theory import symbolic as S
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 from bvs_theory.proofs.common import PAPER_POSES_MM_DEG, assemble, general_orientation, latex_block, show
-from bvs_theory.prover import Counterexample, ProofResult, combine, decide_identity, point_monotonicity
+from bvs_theory.prove import symbolic as S
+from bvs_theory.prove.prover import Counterexample, ProofResult, combine, decide_identity, point_monotonicity
 
 __all__ = ["ID", "prove", "approximation_error", "critical_tilt_deg"]
 

@@ -48,11 +48,11 @@ import time
 import numpy as np
 import sympy as sp
 
-from bvs_theory import symbolic as S
-from bvs_theory.features import image_jacobian5
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation, wrap_deg
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, wrap_deg
 from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, assemble, latex_block, show
-from bvs_theory.prover import CONDITIONAL, Finding, ProofResult, combine, decide_identity, decide_sign
+from bvs_theory.prove import symbolic as S
+from bvs_theory.prove.prover import CONDITIONAL, Finding, ProofResult, combine, decide_identity, decide_sign
+from bvs_theory.vision.features import image_jacobian5
 
 __all__ = ["ID", "prove", "rotation_rate_identity", "boundary_shift_deg"]
 

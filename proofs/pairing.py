@@ -21,7 +21,7 @@
 # projection of both markers (tool orientation as xyz Euler angles, offset $o$ symbolic), and in
 # closed form (point rows by differentiation; angle rows from the proved identities of P4 with the
 # line direction $n = R o$). The two agree with each other and with
-# `bvs_theory.features.image_jacobian5`. Entries that vanish identically and entries that vanish
+# `bvs_theory.vision.features.image_jacobian5`. Entries that vanish identically and entries that vanish
 # only at special poses are read off the closed form.
 
 # %%
@@ -35,11 +35,10 @@ import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory import symbolic as S
-from bvs_theory.features import SELECT5_NAMES, image_jacobian5
-from bvs_theory.geometry import euler_xyz_to_matrix, pose_mm_deg_to_position_rotation
+from bvs_theory.core.geometry import euler_xyz_to_matrix, pose_mm_deg_to_position_rotation
 from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, assemble, show
-from bvs_theory.prover import (
+from bvs_theory.prove import symbolic as S
+from bvs_theory.prove.prover import (
     PROVED,
     REFUTED,
     Counterexample,
@@ -49,6 +48,7 @@ from bvs_theory.prover import (
     decide_sign,
     factor_signs,
 )
+from bvs_theory.vision.features import SELECT5_NAMES, image_jacobian5
 
 __all__ = ["ID", "prove", "closed_form_jacobian", "brute_force_jacobian", "jacobian_function", "vanishing_table"]
 
@@ -142,9 +142,9 @@ def jacobian_function(which: str = "closed") -> Callable[..., NDArray[np.float64
     -------
     callable
         ``p1_m`` (3,) in m, ``euler_rad`` (3,) xyz Euler angles, ``offset_m`` (3,) p2 in the tool
-        frame, ``values`` camera symbols (default :data:`bvs_theory.symbolic.PAPER_VALUES`); the
+        frame, ``values`` camera symbols (default :data:`bvs_theory.prove.symbolic.PAPER_VALUES`); the
         result has rows (u1, u2, v1, th1, th2), columns (vx, vy, vz, wx, wz), in px/m, px/rad,
-        deg/m, deg/rad like :func:`bvs_theory.features.image_jacobian5`.
+        deg/m, deg/rad like :func:`bvs_theory.vision.features.image_jacobian5`.
     """
     if which not in ("closed", "brute"):
         raise ValueError(f"which must be 'closed' or 'brute', got {which!r}")
@@ -277,7 +277,7 @@ def prove() -> ProofResult:
     metrics = [("closed form vs image_jacobian5: max relative difference", err_closed),
                ("brute force vs image_jacobian5: max relative difference", err_brute), *metrics]
     seconds = time.perf_counter() - t0
-    assumptions = ("twist at p1 on world axes (as bvs_theory.features)", "a_x, a_y > 0, both markers in front",
+    assumptions = ("twist at p1 on world axes (as bvs_theory.vision.features)", "a_x, a_y > 0, both markers in front",
                    "generic tool orientation R (xyz Euler) and offset o")
     report = assemble(id=ID, title="the pairing of Figures 7-8", claim=CLAIM, paper_equation=PAPER_EQUATION,
                       verdict=verdict, condition=None, assumptions=assumptions, derivation=derivation,

@@ -1,6 +1,6 @@
 """Run the proof notebooks and render their results (the functions behind ``bvs prove``).
 
-The library does not depend on its notebooks: :mod:`bvs_theory.prover` (the verdict engine)
+The library does not depend on its notebooks: :mod:`bvs_theory.prove.prover` (the verdict engine)
 never imports this runner; ``bvs prove`` and ``bvs reproduce`` do. :func:`write_report` writes
 each derivation as Markdown, the results as ``proofs.json`` (read back by
 :func:`load_results_json`, e.g. by the claims ledger) and, with ``notebooks=True``, each
@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from bvs_theory.claims import text_table
-from bvs_theory.prover import ProofResult
+from bvs_theory.prove.claims import text_table
+from bvs_theory.prove.prover import ProofResult
 
 __all__ = ["PROOFS", "RESULTS_JSON", "proof_ids", "run_proofs", "format_table", "results_to_json",
            "load_results_json", "notebook_path", "execute_notebook", "write_report", "main"]

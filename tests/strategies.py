@@ -7,9 +7,9 @@ import copy
 import numpy as np
 from hypothesis import strategies as st
 
-from bvs_theory.camera import Intrinsics, bi_axial_rig
-from bvs_theory.geometry import rotation_from_vector
-from bvs_theory.methods import methods_for_level
+from bvs_theory.control.methods import methods_for_level
+from bvs_theory.core.geometry import rotation_from_vector
+from bvs_theory.vision.camera import Intrinsics, bi_axial_rig
 
 __all__ = ["finite", "euler_deg", "workspace_pose_mm_deg", "quaternion_to_matrix", "uniform_quaternion",
            "rotation_matrix", "misaligned_rig", "config_table", "near_shipped_table", "z_direction",
@@ -76,7 +76,7 @@ _GOALS_MM_DEG = ((680.3, -114.1, 269.5, 46.9, 89.2, 52.2), (333.4, -275.7, 408.6
 
 
 #: Joints of the arms config_table draws (Kd has one gain per joint; tests/test_config_property.py checks
-#: these against bvs_theory.robot.joint_count).
+#: these against bvs_theory.arm.robot.joint_count).
 ARM_DOF = {"puma560": 6, "denso_vs6556": 6, "ur5": 6, "panda": 7}
 
 

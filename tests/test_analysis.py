@@ -3,10 +3,10 @@
 import numpy as np
 import pytest
 
-from bvs_theory import analysis
-from bvs_theory.analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
-from bvs_theory.camera import Camera, Intrinsics, camera2_rotation
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.vision import analysis
+from bvs_theory.vision.analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pairing_along_path
+from bvs_theory.vision.camera import Camera, Intrinsics, camera2_rotation
 
 
 def test_fit_recovers_a_known_camera(monkeypatch):

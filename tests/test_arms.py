@@ -13,16 +13,17 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from bvs_theory.closedloop import CartesianStepError, cartesian_step, simulate, speed_limited_step
+from bvs_theory.arm.robot import load_robot
 from bvs_theory.config import load_config
+from bvs_theory.core.geometry import Rx, Rz, rotation_error_rad, rotation_from_vector
+from bvs_theory.engine.batch import simulate
+from bvs_theory.engine.lifecycle import CartesianStepError, cartesian_step, speed_limited_step
 from bvs_theory.experiments import CONFIGS
 from bvs_theory.experiments.table_accuracy import verdict
-from bvs_theory.geometry import Rx, Rz, rotation_error_rad, rotation_from_vector
-from bvs_theory.robot import load_robot
 
 DENSO = load_robot("denso_vs6556")
 H = np.pi / 2
-#: The specification's table (issue 10), typed independently of bvs_theory.robot:
+#: The specification's table (issue 10), typed independently of bvs_theory.arm.robot:
 #: theta offset, d (m), a (m), alpha, limits (deg), max speed (deg/s).
 SPEC = [(0.0, 0.335, 0.075, -H, (-170, 170), 262.5), (-H, 0.0, 0.270, 0.0, (-100, 135), 240.0),
         (0.0, 0.0, 0.090, -H, (-119, 166), 300.0), (0.0, 0.295, 0.0, H, (-190, 190), 300.0),
@@ -93,7 +94,7 @@ def test_denso_limits_speeds_and_estimated_dynamics():
     np.testing.assert_allclose(np.rad2deg(DENSO.upper), [s[4][1] for s in SPEC])
     np.testing.assert_allclose(np.rad2deg(DENSO.max_joint_speed), [s[5] for s in SPEC])
     assert sum(Y.mass for Y in DENSO.model.inertias) == pytest.approx(30.0)  # the assumed moving mass
-    from bvs_theory import robot
+    from bvs_theory.arm import robot
 
     assert "ESTIMATED" in robot.__doc__ and "denso_vs6556" in robot.__doc__
 
@@ -151,7 +152,7 @@ def exp_denso():
 def test_paper_exp_is_on_the_denso_with_the_placement_its_comments_claim(exp_denso):
     """The comments of paper_exp.toml: with the base at the origin J5 is ~9 deg from its limit at the
     start; at the shipped base every joint keeps >= 72 deg from its limits at both poses."""
-    from bvs_theory.closedloop import robot_from_config
+    from bvs_theory.engine.lifecycle import robot_from_config
     from bvs_theory.experiments.arms import joint_limit_margin_deg
 
     assert exp_denso.robot.model == "denso_vs6556"

@@ -13,16 +13,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import misaligned_rig
 
-import bvs_theory.batch as batch_module
-from bvs_theory.batch import simulate_batch
-from bvs_theory.camera import RigStack
-from bvs_theory.closedloop import simulate
+import bvs_theory.engine.batch as batch_module
+from bvs_theory.arm.dynamics import BatchRK4, pd_gravity_controller, simulate_dynamics
+from bvs_theory.arm.kinematics import BatchKinematics, kinetic_energy
+from bvs_theory.arm.robot import load_robot
 from bvs_theory.config import ConfigError, parse_config
-from bvs_theory.features import features
-from bvs_theory.integrate import BatchRK4, pd_gravity_controller, simulate_dynamics
-from bvs_theory.kinematics import BatchKinematics, kinetic_energy
-from bvs_theory.results import SimResult
-from bvs_theory.robot import load_robot
+from bvs_theory.engine.batch import simulate, simulate_batch
+from bvs_theory.engine.results import SimResult
+from bvs_theory.vision.camera import RigStack
+from bvs_theory.vision.features import features
 
 TORQUE = {"level": "torque", "rate_hz": 1000.0}
 #: Series that must agree (controller_us is wall time).
@@ -293,7 +292,7 @@ def test_batched_kinematics_leave_joints_off_the_tool_chain_at_zero():
 
 def test_tool_kinematics_falls_back_to_pinocchio_for_other_joints(monkeypatch):
     """An arm whose joints the batched kinematics does not know gets Pinocchio's numbers, at any batch size."""
-    import bvs_theory.kinematics as kinematics
+    import bvs_theory.arm.kinematics as kinematics
 
     robot = load_robot("ur5")
     q = np.array([robot.random_configuration(np.random.default_rng(k)) for k in range(20)])

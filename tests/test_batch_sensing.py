@@ -1,5 +1,5 @@
-"""The camera part of a lockstep batch (bvs_theory.batch, issue 11) against the serial sensing:
-the batched measurement (:func:`bvs_theory.sensing.measured_features`) against each run's own
+"""The camera part of a lockstep batch (bvs_theory.engine.batch, issue 11) against the serial sensing:
+the batched measurement (:func:`bvs_theory.vision.sensing.measured_features`) against each run's own
 Sensor and the noise model written out by hand, row selection of a RigStack, and the batch's
 vectorised convergence rule (``closedloop.Trackers``) against the rule written out for one run."""
 
@@ -14,12 +14,12 @@ from hypothesis import strategies as st
 from strategies import misaligned_rig
 from test_batch import TORQUE, _bench_speed, _scenario, _sensing, assert_same_run
 
-from bvs_theory.batch import simulate_batch
-from bvs_theory.camera import RigStack
-from bvs_theory.closedloop import Trackers, simulate
 from bvs_theory.config import SensingConfig
-from bvs_theory.features import FeatureResult, features, features_from_pixels
-from bvs_theory.sensing import Sensor, measured_features
+from bvs_theory.engine.batch import simulate, simulate_batch
+from bvs_theory.engine.lifecycle import Trackers
+from bvs_theory.vision.camera import RigStack
+from bvs_theory.vision.features import FeatureResult, features, features_from_pixels
+from bvs_theory.vision.sensing import Sensor, measured_features
 
 #: One sensor per way of measuring: noise + rounding + latency, noise at another frame rate,
 #: rounding alone, an ideal camera with latency, and a second sensor with the first one's seed

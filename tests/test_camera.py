@@ -8,7 +8,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 from strategies import PAPER_INTRINSICS, finite, misaligned_rig
 
-from bvs_theory.camera import (
+from bvs_theory.vision.camera import (
     Camera,
     Intrinsics,
     bi_axial_rig,

@@ -18,7 +18,7 @@ import pytest
 from conftest import PAPER_TOML, REPO
 from scipy.optimize import minimize
 
-from bvs_theory.certificate import (
+from bvs_theory.certify.certificate import (
     MARGIN_PX,
     M_of,
     assess,
@@ -31,8 +31,8 @@ from bvs_theory.certificate import (
 )
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, load_config, parse_config, read_toml
-from bvs_theory.features import PER_MM_DEG, feature_error5, features, image_jacobian5
-from bvs_theory.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
+from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
+from bvs_theory.vision.features import PER_MM_DEG, feature_error5, features, image_jacobian5
 
 EXP_TOML = REPO / "experiments" / "configs" / "paper_exp.toml"
 SIM_TOML = REPO / "experiments" / "configs" / "paper_sim.toml"
@@ -188,8 +188,8 @@ def test_signs_are_those_of_the_feature_differences_at_the_goal(exp, sim):
 def test_interval_enclosures_contain_the_float_model(exp):
     """Rigour of the verified mode's building block: on random small chart boxes, the features and
     T Js K S of points inside each box (float model) lie inside the box's interval enclosure."""
-    from bvs_theory.certificate import _problem
-    from bvs_theory.intervals import _chart, box_enclosures
+    from bvs_theory.certify.certificate import _problem
+    from bvs_theory.certify.intervals import _chart, box_enclosures
 
     cfg, _ = exp
     prob = _problem(cfg, "verified", 1)
@@ -317,7 +317,7 @@ def test_simulation_certificate_is_small_as_theory_predicts(exp, sim):
 def test_certified_start_converges_in_the_simulated_loop(exp):
     """The theorem in use: a start inside the experiment's certificate, noise-free, converges with DP
     at the Cartesian level (the arm executes it; the joint limits are far, THEORY §11's exclusions)."""
-    from bvs_theory.closedloop import simulate
+    from bvs_theory.engine.batch import simulate
 
     cfg, cert = exp
     goal = np.asarray(cfg.scenario.desired_pose)
@@ -337,7 +337,7 @@ def test_certified_start_converges_in_the_simulated_loop(exp):
 def test_latency_term_decides_the_level():
     """One ray whose M = 1.5 I everywhere: ||A||∞ = 0.5 (enough without latency) but A + L B B has rows
     0.5 + 2.25 (the delayed term): certified to the last sample with L = 0, not at all with L = 1."""
-    from bvs_theory.certificate_sampling import level_scan
+    from bvs_theory.certify.sampling import level_scan
 
     K = 4
     e = np.linspace(0.0, 3.0, K)[None, :, None] * np.ones((1, K, 5))
@@ -458,10 +458,10 @@ def test_certificate_sits_below_the_engine():
     import subprocess
     import sys
 
-    code = ("import sys, bvs_theory.certificate, bvs_theory.intervals; "
+    code = ("import sys, bvs_theory.certify.certificate, bvs_theory.certify.intervals; "
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('bvs_theory'))))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert "bvs_theory.certificate" in loaded
-    for forbidden in ("bvs_theory.closedloop", "bvs_theory.batch", "bvs_theory.sweep", "bvs_theory.experiments",
-                      "bvs_theory.proofs", "bvs_theory.cli", "bvs_theory.robot"):
+    assert "bvs_theory.certify.certificate" in loaded
+    for forbidden in ("bvs_theory.engine.lifecycle", "bvs_theory.engine.batch", "bvs_theory.sweep.engine", "bvs_theory.experiments",
+                      "bvs_theory.proofs", "bvs_theory.cli", "bvs_theory.arm.robot"):
         assert forbidden not in loaded

@@ -13,7 +13,10 @@ from hypothesis import given
 from hypothesis import strategies as st
 from scipy.optimize import brentq
 
-from bvs_theory.claims import (
+from bvs_theory.cli import main
+from bvs_theory.experiments import claims as L
+from bvs_theory.proofs import run_all
+from bvs_theory.prove.claims import (
     COLUMNS,
     CONDITIONAL,
     FAILS,
@@ -26,9 +29,6 @@ from bvs_theory.claims import (
     to_json,
     wilson_interval,
 )
-from bvs_theory.cli import main
-from bvs_theory.experiments import claims as L
-from bvs_theory.proofs import run_all
 
 # --- Wilson intervals ------------------------------------------------------------------------------
 
@@ -211,7 +211,7 @@ def test_lyapunov_fails_when_v_increases_beyond_the_measurement_error(evidence):
 
 def test_paper_numbers(evidence, monkeypatch):
     assert _rows(evidence)["paper-numbers"].verdict == NOT_REPRODUCIBLE  # the printed error vectors
-    from bvs_theory import analysis
+    from bvs_theory.vision import analysis
 
     printed = copy.deepcopy(analysis.PAPER_PRINTED)
     printed[("exp", "kp")]["s_error"] = (-0.1, -0.3, 0.1, 0.4, -0.5, 0.0)  # final - desired, as printed
@@ -321,8 +321,8 @@ def test_certified_region_is_open_without_the_proof_and_fails_on_a_certified_fai
     path = _write_parquet(tmp_path, "certified", rows)
     row = _rows(_with(evidence, results_dir=tmp_path, sweeps=L.load_evidence(tmp_path).sweeps))["certified-region"]
     assert row.verdict == OPEN and "10 certified DP runs, 0 noise-free" in row.evidence  # no stored spec: no budgets
-    from bvs_theory.sweep import SweepStore
-    from bvs_theory.sweep_spec import parse_spec
+    from bvs_theory.sweep.engine import SweepStore
+    from bvs_theory.sweep.spec import parse_spec
 
     spec = parse_spec({"sweep": {"base": "paper_exp.toml", "methods": ["dp"], "levels": ["cartesian"],
                                  "samples": 20, "seed": 0},

@@ -10,7 +10,7 @@ from conftest import PAPER_TOML
 from bvs_theory import __version__
 from bvs_theory.cli import main
 from bvs_theory.config import load_config
-from bvs_theory.features import features_of_pose
+from bvs_theory.vision.features import features_of_pose
 
 
 def run(capsys, *argv):
@@ -164,8 +164,8 @@ def test_neither_a_file_nor_shipped_names_the_choices(capsys, tmp_path, monkeypa
 
 
 def test_shipped_sweeps_and_designs_load_by_name_with_or_without_toml(tmp_path, monkeypatch):
-    from bvs_theory.design_spec import load_design
-    from bvs_theory.sweep_spec import load_spec
+    from bvs_theory.design.spec import load_design
+    from bvs_theory.sweep.spec import load_spec
 
     monkeypatch.chdir(tmp_path)
     assert load_spec("calibration.toml").table == load_spec("calibration").table

@@ -11,11 +11,11 @@ from conftest import REPO
 from hypothesis import given, settings
 from strategies import finite
 
-from bvs_theory.closedloop import simulate
 from bvs_theory.config import load_config, parse_config
-from bvs_theory.features import features, features_of_pose, image_jacobian5, select5
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, wrap_deg
-from bvs_theory.results import STATUSES, SimResult, to_jsonable
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, wrap_deg
+from bvs_theory.engine.batch import simulate
+from bvs_theory.engine.results import STATUSES, SimResult, to_jsonable
+from bvs_theory.vision.features import features, features_of_pose, image_jacobian5, select5
 
 CONFIGS = REPO / "experiments" / "configs"
 
@@ -151,8 +151,8 @@ def test_status_ik_failed_for_an_unreachable_start(exp_config):
     res = simulate(near_goal(exp_config, [0, -1500, 0, 0, 0, 0]), method="dp")
     assert res.status == "ik_failed" and "start-up" in res.message
     assert res.t_s.size == 0
-    from bvs_theory.closedloop import robot_from_config
-    from bvs_theory.ik import IKError, inverse_kinematics
+    from bvs_theory.arm.ik import IKError, inverse_kinematics
+    from bvs_theory.engine.lifecycle import robot_from_config
 
     start = near_goal(exp_config, [0, -1500, 0, 0, 0, 0]).scenario.initial_pose
     with pytest.raises(IKError):  # the start is out of the arm's reach
@@ -165,7 +165,7 @@ def test_status_joint_limit_when_kp_spins_the_wrist(sim_config):
     res = simulate(sim_config.with_controller(execution="pose"), method="kp-oracle")
     assert res.status == "joint_limit", res.message
     # The wrist (joint 6) ends closer to its limit than the joint motion of one more period.
-    from bvs_theory.closedloop import robot_from_config
+    from bvs_theory.engine.lifecycle import robot_from_config
 
     robot = robot_from_config(sim_config)
     room = np.minimum(res.q[-1] - robot.lower, robot.upper - res.q[-1])
@@ -208,7 +208,7 @@ def test_torque_level_vdot_matches_the_exact_expression_not_the_paper(exp_config
     assert np.all(paper <= 0)
     # Cross-check with the proofs issue's expression (bvs_theory.proofs.lyapunov), computed
     # independently from the robot's M, Mdot, C, the true image Jacobian and the recorded run.
-    from bvs_theory.closedloop import robot_from_config
+    from bvs_theory.engine.lifecycle import robot_from_config
     from bvs_theory.proofs.lyapunov import lyapunov_vdot_terms
 
     robot = robot_from_config(cfg)  # the config's arm (the Denso VS-6556, placed by its base)
@@ -232,8 +232,8 @@ def test_torque_level_applies_paper_eq28(exp_config):
     """The simulator's lean hot path applies exactly controllers.dp_torque (paper eq. 28)."""
     import dataclasses
 
-    from bvs_theory.closedloop import robot_from_config
-    from bvs_theory.controllers import dp_torque
+    from bvs_theory.control import dp_torque
+    from bvs_theory.engine.lifecycle import robot_from_config
 
     cfg = exp_config.with_controller(level="torque", rate_hz=1000.0)
     cfg = dataclasses.replace(cfg, scenario=dataclasses.replace(cfg.scenario, duration_s=0.3))
@@ -284,8 +284,8 @@ def test_unreachable_goal_is_warned(exp_config):
 
 def _final_errors(config, res):
     """Final position error (mm, per axis) and line-direction error (deg), from the arm's own FK."""
-    from bvs_theory.closedloop import robot_from_config
-    from bvs_theory.geometry import direction_error_rad
+    from bvs_theory.core.geometry import direction_error_rad
+    from bvs_theory.engine.lifecycle import robot_from_config
 
     p, R = robot_from_config(config).tool_pose(res.q[-1])
     p_star, R_star = pose_mm_deg_to_position_rotation(config.scenario.desired_pose)

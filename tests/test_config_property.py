@@ -2,7 +2,7 @@
 
 Hypothesis draws configurations over the whole valid range of every key (cameras, tilts,
 misalignment, markers, poses, rates, latency, noise, gains, arms, levels, methods); each run
-must end in one of :data:`~bvs_theory.results.STATUSES` or raise :class:`ConfigError` with a
+must end in one of :data:`~bvs_theory.engine.results.STATUSES` or raise :class:`ConfigError` with a
 one-line message, never another exception, and a converged run's summary has no NaN. Few
 examples by default; ``HYPOTHESIS_PROFILE=thorough`` draws many.
 
@@ -20,9 +20,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import ARM_DOF, config_table
 
-from bvs_theory.closedloop import simulate
+from bvs_theory.arm.robot import joint_count
 from bvs_theory.config import METHODS, ConfigError, parse_config
-from bvs_theory.robot import joint_count
+from bvs_theory.engine.batch import simulate
 
 EXAMPLES = 300 if os.environ.get("HYPOTHESIS_PROFILE") == "thorough" else 12
 

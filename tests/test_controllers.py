@@ -7,11 +7,11 @@ from hypothesis import strategies as st
 from strategies import finite
 
 from bvs_theory.config import SensingConfig
-from bvs_theory.controllers import dp_torque, saturate
-from bvs_theory.controllers.base import odometry_increment
-from bvs_theory.estimators import BroydenJacobian, KalmanJacobian, damped_pinv, jacobian_from_probes
-from bvs_theory.geometry import Rx, Ry, Rz, wrap_deg
-from bvs_theory.sensing import Sensor
+from bvs_theory.control import dp_torque, saturate
+from bvs_theory.control.base import odometry_increment
+from bvs_theory.control.estimators import BroydenJacobian, KalmanJacobian, damped_pinv, jacobian_from_probes
+from bvs_theory.core.geometry import Rx, Ry, Rz, wrap_deg
+from bvs_theory.vision.sensing import Sensor
 
 seeds = st.integers(0, 2**32 - 1)
 
@@ -140,7 +140,7 @@ def test_estimates_drift_without_excitation():
 
 def _frame(s5, p_m, R):
     """A Frame with the five controlled features placed in s = (u1, v1, th1, u2, v2, th2)."""
-    from bvs_theory.sensing import Frame
+    from bvs_theory.vision.sensing import Frame
 
     s = np.full(6, np.nan)
     s[[0, 3, 1, 2, 5]] = s5
@@ -150,7 +150,7 @@ def _frame(s5, p_m, R):
 def test_dp_law_is_paper_eq25_by_hand(paper_config):
     """Eq. 25: dx = -T K S e. K = (1, 2, 3, 4, 5), S = (+, -, -, +, -), e = (10, 10, -6, 2, -3), T = 0.1 s:
     dx = -0.1 * (10, -20, 18, 8, 15) = (-1, 2, -1.8, -0.8, -1.5) (mm, mm, mm, deg, deg)."""
-    from bvs_theory.controllers import ProbeResult, make_law
+    from bvs_theory.control import ProbeResult, make_law
 
     c = paper_config.with_controller(gain_per_s=(1.0, 2.0, 3.0, 4.0, 5.0)).controller
     probe = ProbeResult(np.array([1, -1, -1, 1, -1.0]), np.eye(5), np.ones(5))
@@ -178,7 +178,7 @@ def test_kalman_law_uses_q_and_r_as_configured(paper_config):
     J' = J + g (ds - J dr) dr^T with g = (p0 + q) / ((p0 + q) |dr|^2 + r). With q != r,
     swapping them changes g: p0 = 1, q = 0.5, r = 4, |dr|^2 = 4 -> g = 1.5 / 10 = 0.15
     (swapped: 5 / 20.5)."""
-    from bvs_theory.controllers import ProbeResult, make_law
+    from bvs_theory.control import ProbeResult, make_law
 
     c = paper_config.with_controller(kalman_p0=1.0, kalman_q=0.5, kalman_r=4.0, estimator_min_step=0.0).controller
     law = make_law("kp-kalman", ProbeResult(np.ones(5), np.eye(5), np.ones(5)), c)
@@ -202,7 +202,7 @@ def test_broyden_update_by_hand_with_alpha():
 
 
 def test_broyden_law_updates_with_the_configured_alpha(paper_config):
-    from bvs_theory.controllers import ProbeResult, make_law
+    from bvs_theory.control import ProbeResult, make_law
 
     c = paper_config.with_controller(broyden_alpha=0.5, estimator_min_step=0.0).controller
     law = make_law("kp-broyden", ProbeResult(np.ones(5), np.eye(5), np.ones(5)), c)
@@ -241,7 +241,7 @@ def test_sensor_noise_reaches_every_pixel_and_both_markers(paper_rig):
 
 def test_sensor_reports_the_robot_setpoint_but_sees_the_true_pose(paper_rig):
     """With "line" execution the arm reports its setpoint orientation; the cameras see the truth."""
-    from bvs_theory.features import features
+    from bvs_theory.vision.features import features
 
     p, R, R_reported = np.array([0.45, -0.3, 0.35]), np.eye(3), Rx(0.3)
     sensor = Sensor(paper_rig, [0, 0, 0.08], SensingConfig())

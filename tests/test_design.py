@@ -9,12 +9,20 @@ import tomllib
 import numpy as np
 import pytest
 
-from bvs_theory.certificate import assess, certify
+from bvs_theory.certify.certificate import assess, certify
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, load_config, parse_config
-from bvs_theory.design import DaskMap, Objective, SerialMap, count_starts, evaluate_config, optimise, run_design
-from bvs_theory.design_spec import candidate_table, load_design, parse_design, shipped_designs, task_sweep
-from bvs_theory.sweep_spec import draw_values, load_spec, to_toml
+from bvs_theory.design.designer import (
+    DaskMap,
+    Objective,
+    SerialMap,
+    count_starts,
+    evaluate_config,
+    optimise,
+    run_design,
+)
+from bvs_theory.design.spec import candidate_table, load_design, parse_design, shipped_designs, task_sweep
+from bvs_theory.sweep.spec import draw_values, load_spec, to_toml
 
 SAMPLES = 16  # certificate rays: small for speed; the CLI recount passes the same --samples
 

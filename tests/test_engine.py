@@ -19,18 +19,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import config_table
 
-from bvs_theory.batch import simulate_batch
-from bvs_theory.closedloop import execution_line, robot_from_config, simulate, start_run
-from bvs_theory.config import METHODS, ConfigError, load_config, parse_config
-from bvs_theory.estimators import BroydenJacobian, KalmanJacobian, damped_pinv, damped_pinv_apply
-from bvs_theory.execution import (
+from bvs_theory.arm.execution import (
     cartesian_steps,
     command_targets,
     joint_difference,
     kinematics_of,
     speed_limited_steps,
 )
-from bvs_theory.results import SimResult
+from bvs_theory.config import METHODS, ConfigError, load_config, parse_config
+from bvs_theory.control.estimators import BroydenJacobian, KalmanJacobian, damped_pinv, damped_pinv_apply
+from bvs_theory.engine.batch import simulate, simulate_batch
+from bvs_theory.engine.lifecycle import execution_line, robot_from_config, start_run
+from bvs_theory.engine.results import SimResult
 
 CONFIGS = REPO / "experiments" / "configs"
 #: Series compared between a batch and its serial runs (controller_us is wall time).
@@ -245,7 +245,7 @@ def test_stacked_damped_inverse_equals_the_svd_formula():
 @given(st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3).filter(lambda v: np.linalg.norm(v) > 1e-3))
 def test_the_lines_plane_basis_is_orthonormal_and_normal_to_it(v):
     """The Newton step's two rows (Duff et al. 2017) for any direction, the poles z = +-1 included."""
-    from bvs_theory.execution import _plane_basis
+    from bvs_theory.arm.execution import _plane_basis
 
     d = np.array([v, [0.0, 0.0, 1.0], [0.0, 0.0, -1.0], [1.0, 0.0, -0.0]])
     d /= np.linalg.norm(d, axis=1)[:, None]
@@ -259,9 +259,9 @@ def test_a_stack_of_kp_laws_equals_each_law_stepped_alone():
     most ticks and the same one again on some: stepped as two stacks (rows in a shuffled order, one row
     left out on some ticks) they give each law's own increments and, written back, its own estimate,
     update count and pairs."""
-    from bvs_theory.controllers.kp import BroydenLaw, KalmanLaw, PairGate
-    from bvs_theory.features import FeatureResult
-    from bvs_theory.sensing import Frame
+    from bvs_theory.control.kp import BroydenLaw, KalmanLaw, PairGate
+    from bvs_theory.vision.features import FeatureResult
+    from bvs_theory.vision.sensing import Frame
 
     def laws(seed):
         rng = np.random.default_rng(seed)

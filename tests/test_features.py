@@ -8,8 +8,9 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 from strategies import PAPER_INTRINSICS, finite, misaligned_rig, rotation_matrix, workspace_pose_mm_deg
 
-from bvs_theory.camera import bi_axial_rig
-from bvs_theory.features import (
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, skew, wrap_deg
+from bvs_theory.vision.camera import bi_axial_rig
+from bvs_theory.vision.features import (
     feature_error5,
     feature_rates,
     features,
@@ -19,7 +20,6 @@ from bvs_theory.features import (
     marker_points,
     select5,
 )
-from bvs_theory.geometry import pose_mm_deg_to_position_rotation, skew, wrap_deg
 
 OFFSET = np.array([0.0, 0.0, 0.08])
 PAPER_POSES = np.array([[242.8, -439.6, 368.7, 46.9, 36.0, 0.0], [680.3, -114.1, 269.5, 46.9, 89.2, 52.2],
@@ -67,7 +67,7 @@ def test_behind_camera_gives_null_features_and_event(paper_rig):
 
 def test_segment_angle_is_in_the_half_open_interval():
     """THEORY §4: th in (-180, 180]; a segment pointing to -u gives +180 even when dv is -0.0."""
-    from bvs_theory.features import features_from_pixels
+    from bvs_theory.vision.features import features_from_pixels
 
     uv = np.zeros((2, 2, 2, 2))
     uv[0, 0, 1] = (-5.0, -0.0)

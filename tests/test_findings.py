@@ -5,9 +5,9 @@ import json
 import numpy as np
 import pytest
 
-from bvs_theory.analysis import pairing_along_path
 from bvs_theory.experiments import findings
 from bvs_theory.experiments.runs import RunCache, read_csv
+from bvs_theory.vision.analysis import pairing_along_path
 
 
 @pytest.fixture(scope="module")

@@ -6,7 +6,7 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 from strategies import euler_deg, finite, rotation_matrix
 
-from bvs_theory.geometry import (
+from bvs_theory.core.geometry import (
     Rx,
     Ry,
     Rz,
@@ -116,7 +116,7 @@ def test_wrap_deg_in_place_keeps_the_half_open_interval():
 
 @given(rotation_matrix())
 def test_rotation_vector_inverts_rodrigues(R):
-    from bvs_theory.geometry import rotation_from_vector, rotation_vector
+    from bvs_theory.core.geometry import rotation_from_vector, rotation_vector
 
     w = rotation_vector(R)
     assert np.linalg.norm(w) <= np.pi + 1e-12
@@ -158,7 +158,7 @@ def test_rotations_agree_with_scipy():
     including angles within 1e-3 of pi (the symmetric-part branch)."""
     from scipy.spatial.transform import Rotation
 
-    from bvs_theory.geometry import rotation_from_vector, rotation_vector
+    from bvs_theory.core.geometry import rotation_from_vector, rotation_vector
 
     rng = np.random.default_rng(4)
     euler = rng.uniform([-np.pi, -np.pi / 2, -np.pi], [np.pi, np.pi / 2, np.pi], (200, 3))
@@ -176,7 +176,7 @@ def test_rotations_agree_with_scipy():
 
 @given(finite(-1e3, 1e3))
 def test_wrap_rad_range_and_equivalence(a):
-    from bvs_theory.geometry import wrap_rad
+    from bvs_theory.core.geometry import wrap_rad
 
     w = wrap_rad(a)
     assert -np.pi < w <= np.pi

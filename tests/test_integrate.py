@@ -1,4 +1,4 @@
-"""Tests of bvs_theory.integrate: zero-order hold, integrators, energy, events (issue 4)."""
+"""Tests of bvs_theory.arm.dynamics: zero-order hold, integrators, energy, events (issue 4)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import pinocchio as pin
 import pytest
 from scipy.integrate import solve_ivp
 
-from bvs_theory.integrate import DynamicsResult, pd_gravity_controller, simulate_dynamics
-from bvs_theory.robot import load_robot
+from bvs_theory.arm.dynamics import DynamicsResult, pd_gravity_controller, simulate_dynamics
+from bvs_theory.arm.robot import load_robot
 
 PUMA = load_robot("puma560")
 QN, QR = PUMA.named_poses["qn"], PUMA.named_poses["qr"]

@@ -14,11 +14,11 @@ from hypothesis import strategies as st
 from scipy.stats import binomtest
 from strategies import finite
 
-from bvs_theory.closedloop import simulate
 from bvs_theory.config import ConfigError, parse_config, read_toml
-from bvs_theory.controllers import PairGate, ProbeResult, frame_difference_variance, make_law
-from bvs_theory.features import feature_error5, features_from_pixels
-from bvs_theory.sweep_spec import draw_values, load_spec, run_config
+from bvs_theory.control import PairGate, ProbeResult, frame_difference_variance, make_law
+from bvs_theory.engine.batch import simulate
+from bvs_theory.sweep.spec import draw_values, load_spec, run_config
+from bvs_theory.vision.features import feature_error5, features_from_pixels
 
 EXP_TOML = REPO / "experiments" / "configs" / "paper_exp.toml"
 SENSING = REPO / "experiments" / "sweeps" / "sensing.toml"
@@ -159,11 +159,11 @@ def test_sensing_sweep_pairs_the_tunings():
 def test_frames_carry_the_measured_pixels():
     """The noise-aware laws read the segment length from the measured pixels (the tracker's output),
     which differ from the truth by the noise."""
-    from bvs_theory.sensing import Sensor
+    from bvs_theory.vision.sensing import Sensor
 
     config = _exp(noise_px=1.0)
     sensor = Sensor(config.rig(), config.markers.p2_offset_m, dataclasses.replace(config.sensing, seed=5))
-    from bvs_theory.geometry import pose_mm_deg_to_position_rotation
+    from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 
     frame = sensor.measure(0.0, *pose_mm_deg_to_position_rotation(config.scenario.desired_pose))
     s, _ = features_from_pixels(frame.uv_px[None], np.ones((1, 2), bool))
@@ -192,7 +192,7 @@ def _tuning_rows(dp_fails_at: float | None) -> list[dict]:
 def test_split_tunings_pairs_the_fixed_law_with_dp_on_the_same_draw():
     import pandas as pd
 
-    from bvs_theory.sweep_maps import paired_outcomes, split_tunings
+    from bvs_theory.sweep.maps import paired_outcomes, split_tunings
 
     table = split_tunings(pd.DataFrame(_tuning_rows(None)))
     assert sorted(table["method"].unique()) == ["dp", "kp-kalman", "kp-kalman (fixed)"]

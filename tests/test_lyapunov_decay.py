@@ -28,12 +28,13 @@ from hypothesis import HealthCheck, Phase, assume, find, given, settings
 from hypothesis import strategies as st
 from strategies import finite, near_shipped_table, z_direction
 
-from bvs_theory import closedloop
-from bvs_theory.certificate import assess, certify, goal_state
+from bvs_theory.certify.certificate import assess, certify, goal_state
 from bvs_theory.config import ConfigError, parse_config, read_toml
-from bvs_theory.features import PER_MM_DEG, feature_error5, features, image_jacobian5
-from bvs_theory.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
+from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
+from bvs_theory.engine import lifecycle as closedloop
+from bvs_theory.engine.batch import simulate
 from bvs_theory.proofs.lyapunov import lyapunov_vdot_terms
+from bvs_theory.vision.features import PER_MM_DEG, feature_error5, features, image_jacobian5
 
 EXP_TOML = REPO / "experiments" / "configs" / "paper_exp.toml"
 SIM_TOML = REPO / "experiments" / "configs" / "paper_sim.toml"
@@ -131,7 +132,7 @@ def _certified_run(data, *, speed_scales=(1.0,)):
     scale = data.draw(st.sampled_from(speed_scales), label="joint speed scale")
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(closedloop, "robot_from_config", _slowed_arm(scale))
-        result = closedloop.simulate(run_cfg)
+        result = simulate(run_cfg)
     assume(result.t_s.size > 1)  # the arm could not start (IK of the start): not the law's business
     return run_cfg, cert, result
 
@@ -197,7 +198,7 @@ def test_a_window_of_2L_plus_1_ticks_is_needed_with_latency():
     table["scenario"]["initial_pose"] = _pose_in_z_space(cfg, cert, np.array([-1.0, 0.3, 0.2, 0.0, 0.0]), 0.9).tolist()
     run_cfg = parse_config(table, source="paper_exp, fast translation")
     assert cert.latency_ticks == 1 and assess(cert, run_cfg).start_certified
-    result = closedloop.simulate(run_cfg)
+    result = simulate(run_cfg)
     z = np.max(np.abs(result.e) * cert.weights, axis=1)
     short = _windows(z, cert.latency_ticks + 1)
     assert np.any(short[1:] > short[:-1] * (1 + SLACK))

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from bvs_theory.analysis import pairing_along_path
 from bvs_theory.experiments import marker_sweep
 from bvs_theory.experiments.runs import RunCache, read_csv
+from bvs_theory.vision.analysis import pairing_along_path
 
 
 def test_with_marker_changes_only_the_marker(paper_config):

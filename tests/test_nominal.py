@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from conftest import REPO
 
-from bvs_theory.closedloop import simulate
 from bvs_theory.config import ConfigError, parse_config
+from bvs_theory.engine.batch import simulate
 
 EXP_TOML = REPO / "experiments" / "configs" / "paper_exp.toml"
 

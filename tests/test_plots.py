@@ -12,6 +12,7 @@ import pytest
 from matplotlib.figure import Figure
 
 from bvs_theory import plots
+from bvs_theory.core.geometry import wrap_deg
 from bvs_theory.experiments import (
     fig11_feature_errors,
     fig12_pose_errors,
@@ -21,7 +22,6 @@ from bvs_theory.experiments import (
     fig20_compare_paths,
 )
 from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, read_csv, scenario_results, write_csv
-from bvs_theory.geometry import wrap_deg
 
 REPO = Path(__file__).resolve().parents[1]
 UNIT = re.compile(r"\((px|deg|mm|s)\)")

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from bvs_theory import prover as P
 from bvs_theory.proofs import certificate as C
 from bvs_theory.proofs import run_all
+from bvs_theory.prove import prover as P
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,7 +36,7 @@ def test_verdict_is_proved_under_the_stated_condition(result):
 
 
 def test_verified_level_is_positive_and_below_the_sampled_one(result):
-    from bvs_theory.certificate import certify
+    from bvs_theory.certify.certificate import certify
     from bvs_theory.config import load_config
     from bvs_theory.experiments import CONFIGS
 

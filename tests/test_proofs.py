@@ -14,12 +14,12 @@ import sympy as sp
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from bvs_theory import prover as P
-from bvs_theory import symbolic as S
-from bvs_theory.camera import Intrinsics, bi_axial_rig
-from bvs_theory.features import features, image_jacobian5
-from bvs_theory.geometry import euler_xyz_to_matrix
+from bvs_theory.core.geometry import euler_xyz_to_matrix
 from bvs_theory.proofs import run_all
+from bvs_theory.prove import prover as P
+from bvs_theory.prove import symbolic as S
+from bvs_theory.vision.camera import Intrinsics, bi_axial_rig
+from bvs_theory.vision.features import features, image_jacobian5
 
 REPO = Path(__file__).resolve().parents[1]
 NOTEBOOKS = ["p1_u1_vs_x", "p2_u2_vs_y", "p3_v1_vs_z", "p4_line_angle", "lyapunov", "pairing"]
@@ -27,7 +27,7 @@ FAST_NOTEBOOKS = {"p1_u1_vs_x", "p2_u2_vs_y", "lyapunov"}
 
 
 def _numeric_delta(name: str, axis: str, point: dict[str, float]) -> float:
-    """Δf from the NumPy camera code alone (independent of bvs_theory.symbolic)."""
+    """Δf from the NumPy camera code alone (independent of bvs_theory.prove.symbolic)."""
     v = {**{str(k): val for k, val in S.PAPER_VALUES.items()}, **point}
     k = Intrinsics(v["a_x"], v["a_y"], v["u_0"], v["v_0"], 1024, 768)
     rig = bi_axial_rig(k, [v["x_1"], v["y_1"], v["z_1"]], [v["x_2"], v["y_2"], v["z_2"]], v["psi_1"], v["psi_2"])
@@ -171,7 +171,7 @@ def test_p3_condition_predicts_the_numeric_direction(p, t1, psi1, step):
 @given(st.tuples(st.floats(0.19, 0.73), st.floats(-0.49, -0.06), st.floats(0.22, 0.46)),
        st.floats(0.2, 2.9), st.floats(-math.pi, math.pi))
 def test_p4_perspective_direction_predicts_numeric_theta(p, polar, azimuth):
-    """sign dθ_i/dϕ = sign(Zc (p1 - t_i)·e_φ), checked by finite differences of bvs_theory.features."""
+    """sign dθ_i/dϕ = sign(Zc (p1 - t_i)·e_φ), checked by finite differences of bvs_theory.vision.features."""
     rig = S.rig_from_values({})
     h = 1e-5
 

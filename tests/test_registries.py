@@ -1,7 +1,7 @@
 """Registries, not if-chains (issue 16, item 5): a method and a sweep distribution are each added in one place.
 
 A method registered here (a law whose increment is zero) runs end to end through
-:func:`bvs_theory.closedloop.simulate` on a shipped configuration at the Cartesian level, is
+:func:`bvs_theory.engine.lifecycle.simulate` on a shipped configuration at the Cartesian level, is
 known to config validation, the sweep specs and the figures' labels and colours, and is
 refused at the torque level with a message saying which methods run there. A distribution
 registered here is parsed, validated and drawn by a sweep spec. Every registration is
@@ -18,14 +18,15 @@ from typing import Any
 import numpy as np
 import pytest
 
-from bvs_theory import methods as registry
-from bvs_theory import plots, sweep_spec
-from bvs_theory.closedloop import simulate
+from bvs_theory import plots
 from bvs_theory.config import ConfigError, load_config, parse_config, read_toml
-from bvs_theory.controllers import DecoupledLaw, make_law
+from bvs_theory.control import DecoupledLaw, make_law
+from bvs_theory.control import methods as registry
+from bvs_theory.control.methods import Method, UnknownMethodError
+from bvs_theory.engine.batch import simulate
 from bvs_theory.experiments import CONFIGS
-from bvs_theory.methods import Method, UnknownMethodError
-from bvs_theory.sweep_spec import DistributionKind, DrawContext, ParseContext
+from bvs_theory.sweep import spec as sweep_spec
+from bvs_theory.sweep.spec import DistributionKind, DrawContext, ParseContext
 
 SHIPPED = CONFIGS / "paper_exp.toml"
 ZERO = "test-zero"
@@ -158,7 +159,7 @@ def test_the_registry_refuses_bad_entries(register_method):
 
 def test_the_shipped_laws_come_from_the_registry(paper_config):
     """make_law dispatches through the registry: the DP entry builds DP with the probed signs and gains."""
-    from bvs_theory.controllers import ProbeResult
+    from bvs_theory.control import ProbeResult
 
     probe = ProbeResult(-np.ones(5), np.eye(5), np.ones(5))
     law = make_law("dp", probe, paper_config.controller)

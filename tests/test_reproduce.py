@@ -8,10 +8,10 @@ import json
 import numpy as np
 import pytest
 
+from bvs_theory.engine.results import SimResult
 from bvs_theory.experiments import fig11_feature_errors, fig12_pose_errors, runs, table_accuracy
 from bvs_theory.experiments.reproduce import ReproduceReport, expected_files, reproduce
 from bvs_theory.experiments.runs import RUNS, RunCache, read_csv
-from bvs_theory.results import SimResult
 
 DESIRED = np.array([680.3, -114.1, 269.5, 46.9, 89.2, 52.2])
 S_STAR = np.array([764.7, 460.0, -0.3, 298.4, 225.0, -86.5])

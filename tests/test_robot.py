@@ -1,4 +1,4 @@
-"""Tests of bvs_theory.robot: dynamics identities, Robotics Toolbox reference values,
+"""Tests of bvs_theory.arm.robot: dynamics identities, Robotics Toolbox reference values,
 kinematics, inverse kinematics and URDF export (issue 4)."""
 
 from __future__ import annotations
@@ -13,16 +13,16 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from bvs_theory.geometry import (
+from bvs_theory.arm.ik import IKError, inverse_kinematics, inverse_kinematics5
+from bvs_theory.arm.robot import PUMA560_DH, Robot, joint_count, load_robot
+from bvs_theory.arm.urdf import robot_to_urdf, urdf_text
+from bvs_theory.core.geometry import (
     Rx,
     Rz,
     direction_error_rad,
     pose_mm_deg_to_position_rotation,
     rotation_error_rad,
 )
-from bvs_theory.ik import IKError, inverse_kinematics, inverse_kinematics5
-from bvs_theory.robot import PUMA560_DH, Robot, joint_count, load_robot
-from bvs_theory.urdf import robot_to_urdf, urdf_text
 
 REF = json.loads((Path(__file__).parent / "data" / "puma560_rtb_reference.json").read_text())
 ROBOTS = {name: load_robot(name) for name in ("puma560", "denso_vs6556", "ur5", "kinova")}

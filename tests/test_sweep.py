@@ -14,11 +14,11 @@ import pandas as pd
 import pytest
 
 from bvs_theory.cli import main
-from bvs_theory.closedloop import simulate
 from bvs_theory.config import load_config
-from bvs_theory.sweep import SweepError, load_results, result_row, run_chunk, run_sweep
-from bvs_theory.sweep_maps import paired_outcomes, success_vs, wilson_interval, write_maps
-from bvs_theory.sweep_spec import parse_spec, to_toml
+from bvs_theory.engine.batch import simulate
+from bvs_theory.sweep.engine import SweepError, load_results, result_row, run_chunk, run_sweep
+from bvs_theory.sweep.maps import paired_outcomes, success_vs, wilson_interval, write_maps
+from bvs_theory.sweep.spec import parse_spec, to_toml
 
 SPEC = {
     "sweep": {"base": "paper_exp.toml", "methods": ["dp", "kp-broyden"], "levels": ["cartesian"], "samples": 3,
@@ -124,7 +124,7 @@ def test_resume_skips_stored_runs_and_refuses_another_spec(serial):
 def test_a_run_that_raises_becomes_an_error_row(monkeypatch):
     """A law that raises inside the chunk's lockstep batch: the batch's runs are run on their own, and only
     the runs of that law become error rows."""
-    from bvs_theory.controllers import kp
+    from bvs_theory.control import kp
 
     spec = parse_spec(SPEC)
 
@@ -221,7 +221,7 @@ def test_plot_redraws_the_maps_from_stored_rows(serial, capsys):
 def test_reproduce_stores_full_sweeps_where_the_claims_ledger_reads_them(tmp_path, monkeypatch):
     """``bvs reproduce --sweeps`` writes ``<out>/sweeps/<name>/results.parquet`` (shrunk here to stay fast)."""
     from bvs_theory.experiments import convergence_maps
-    from bvs_theory.sweep_spec import load_spec
+    from bvs_theory.sweep.spec import load_spec
 
     monkeypatch.setattr(convergence_maps, "load_spec", lambda path: convergence_maps.reduced(load_spec(path),
                                                                                            quick=True))
@@ -277,8 +277,8 @@ def test_log_uniform_scale_factors_are_binned_in_log():
 
 def test_torque_level_runs_of_a_chunk_go_through_one_lockstep_batch(monkeypatch):
     """The chunk's torque-level runs are one simulate_batch call, and each row equals serial simulate's."""
-    import bvs_theory.batch as batch
-    from bvs_theory.sweep_spec import run_config
+    import bvs_theory.engine.batch as batch
+    from bvs_theory.sweep.spec import run_config
 
     torque = dict(copy.deepcopy(SPEC), fixed={"scenario.duration_s": 0.5, "controller.hold_s": 0.1,
                                               "controller.rate_hz": 1000.0})

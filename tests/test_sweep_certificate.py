@@ -8,13 +8,13 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bvs_theory.certificate import assess, certify
-from bvs_theory.claims import CONDITIONAL, FAILS, HOLDS, MIN_CONDITION_DRAWS, sweep_verdict
+from bvs_theory.certify.certificate import assess, certify
 from bvs_theory.config import load_config
 from bvs_theory.experiments import CONFIGS
-from bvs_theory.sweep import NOT_CERTIFIED, ROW_COLUMNS, certificate_columns, run_chunk, run_sweep
-from bvs_theory.sweep_maps import ARM_FAILURES, certificate_check, row_budgets, success_vs_ratio, write_maps
-from bvs_theory.sweep_spec import load_spec, parse_spec, run_config, shipped_sweeps
+from bvs_theory.prove.claims import CONDITIONAL, FAILS, HOLDS, MIN_CONDITION_DRAWS, sweep_verdict
+from bvs_theory.sweep.engine import NOT_CERTIFIED, ROW_COLUMNS, certificate_columns, run_chunk, run_sweep
+from bvs_theory.sweep.maps import ARM_FAILURES, certificate_check, row_budgets, success_vs_ratio, write_maps
+from bvs_theory.sweep.spec import load_spec, parse_spec, run_config, shipped_sweeps
 
 #: Small noise-free starts around the experiment's goal with drawn camera misalignments (each draw its
 #: own certificate), DP and one KP law, plus a grid over the control rate (60 Hz: 2 ticks per frame;

@@ -10,8 +10,8 @@ import pytest
 
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, parse_config
-from bvs_theory.geometry import euler_xyz_to_matrix, pose_mm_deg_to_position_rotation, rotation_error_rad
-from bvs_theory.sweep_spec import (
+from bvs_theory.core.geometry import euler_xyz_to_matrix, pose_mm_deg_to_position_rotation, rotation_error_rad
+from bvs_theory.sweep.spec import (
     draw_values,
     load_spec,
     parse_spec,

@@ -11,10 +11,10 @@ import sympy as sp
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from bvs_theory import symbolic as S
-from bvs_theory.camera import camera1_rotation, camera2_rotation
-from bvs_theory.features import features
-from bvs_theory.geometry import Rx, Ry, Rz, euler_xyz_to_matrix
+from bvs_theory.core.geometry import Rx, Ry, Rz, euler_xyz_to_matrix
+from bvs_theory.prove import symbolic as S
+from bvs_theory.vision.camera import camera1_rotation, camera2_rotation
+from bvs_theory.vision.features import features
 
 angle = st.floats(-math.pi, math.pi, allow_nan=False)
 coord = st.floats(-3.0, 3.0, allow_nan=False)

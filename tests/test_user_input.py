@@ -16,9 +16,10 @@ from conftest import PAPER_TOML, REPO
 from hypothesis import given
 from strategies import finite
 
-from bvs_theory import closedloop
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, ControllerConfig, load_config
+from bvs_theory.engine import lifecycle as closedloop
+from bvs_theory.engine.batch import simulate
 
 CONFIGS = REPO / "experiments" / "configs"
 EXP = CONFIGS / "paper_exp.toml"
@@ -136,7 +137,7 @@ def test_torque_kd_is_sized_from_the_arm_and_checked_before_any_work(tmp_path, m
                   ('level = "cartesian"', 'level = "torque"\ntorque_kd = [20.0, 20.0]'))
     monkeypatch.setattr(closedloop, "inverse_kinematics", lambda *a, **k: pytest.fail("IK before validation"))
     with pytest.raises(ConfigError, match=r"torque_kd has 2 values, ur5 has 6 joints"):
-        closedloop.simulate(load_config(path))
+        simulate(load_config(path))
 
 
 PUMA = CONFIGS / "paper_exp_puma.toml"  # the 6-joint Puma560 at the Cartesian level
@@ -198,7 +199,7 @@ def test_no_convergence_before_the_controller_has_a_frame(tmp_path):
     first_frame_s = 40 / cfg.sensing.frame_rate_hz
     for level, rate in (("cartesian", None), ("torque", 1000.0)):
         run_cfg = cfg.with_controller(level=level, **({"rate_hz": rate} if rate else {}))
-        res = closedloop.simulate(run_cfg)
+        res = simulate(run_cfg)
         assert res.status == "converged", res.message
         assert res.time_to_converge_s >= first_frame_s - 1e-9
         assert res.t_s[-1] >= first_frame_s + cfg.controller.hold_s - 1e-9
@@ -224,7 +225,7 @@ def test_pixel_noise_does_not_keep_a_run_at_the_goal_from_converging(tmp_path):
                   ("initial_pose = [257.7, -190.3, 406.0, -68.3, 35.3, 166.4]",
                    "initial_pose = [333.4, -275.7, 408.6, -91.8, 35.5, 175.0]"),
                   ("pixel_noise_px = 0.3", "pixel_noise_px = 2.0"), ("[controller]", "[controller]\nhold_s = 0.5"))
-    res = closedloop.simulate(load_config(path).with_controller(method="kp-nominal"))
+    res = simulate(load_config(path).with_controller(method="kp-nominal"))
     measured_inside = np.all(np.abs(res.e_measured) < res.metadata["tolerance"], axis=1)
     assert not measured_inside.any()  # the premise: the controller never measures convergence
     assert res.status == "converged", res.message

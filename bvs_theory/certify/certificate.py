@@ -1,0 +1,576 @@
+"""Certified convergence region of the Cartesian-level DP law (THEORY §11).
+
+The law ``dx_k = -T K S e_{k-L}`` (then :func:`~bvs_theory.control.saturate`) in the
+weighted error ``z = D e`` is ``z_{k+1} = z_k - M̄_k z_{k-L}`` with ``M(y) = T D Js(y) K S D⁻¹``.
+If ``q = ||A + L B B||∞ < 1`` (or ``q = rho + L mu² < 1``), A and B the elementwise suprema of
+``|I - M diag(alpha)|`` and ``|M|`` over ``Omega_c`` (the connected component of the goal in
+``{||D e||∞ <= c}``) and over the saturation corners ``alpha``, every start at rest in
+``Omega_c`` converges, the window maximum of ``||z||∞`` falling per ``2L+1`` ticks by the factor
+``1 - alpha_min (1 - q)``.
+
+Public API (stable; the sweeps, the proof notebook and the properties call it):
+
+* :func:`certify` ``(config, *, method="sampled", samples=DEFAULT_SAMPLES, seed=0) -> Certificate``;
+* :func:`assess` ``(cert, config, pose_mm_deg=None) -> Assessment``: is a start certified, its
+  ratio ``||D e(y0)||∞ / c*`` and its tick bound; :func:`start_ratio` and :func:`ticks_bound`
+  are its two parts;
+* :func:`latency_ticks`, :func:`certificate_key` (the cache key of the inputs :func:`certify`
+  reads), :func:`M_of`, :func:`perron_weights`, :func:`goal_state`.
+
+State ``y = (p1, d)``: the tool point (m, world frame) and the unit direction of the marker line
+p1 -> p2 (world frame); rotation about the line changes no feature. Steps and Jacobian columns are
+``(X, Y, Z [mm], rot X, rot Z [deg])``: a translation of p1 and a rotation about world x / z at
+p1, as the law commands them. Errors and the weights follow ``(u1, u2, v1, th1, th2)``
+(px, px, px, deg, deg). The sampled mode is an *over-estimate* of c* (it checks samples of
+Omega_c, not all of it); the verified mode (:mod:`bvs_theory.certify.intervals`) is a lower bound.
+
+The tick bound of a start uses q of the smallest profiled region containing it
+(:attr:`Certificate.profile`): the nested Omega_c' (c' < c*) are certified too, with smaller q.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from bvs_theory.certify.sampling import (
+    MARGIN_PX,
+    GoalState,
+    Level,
+    Samples,
+    apply_step,
+    join_marches,
+    level_scan,
+    march,
+    norm_forms,
+    radii,
+    suprema,
+    unit_directions,
+)
+from bvs_theory.config import Config, ConfigError
+from bvs_theory.core.geometry import cross3, pose_mm_deg_to_position_rotation, rotation_from_vector
+from bvs_theory.vision.camera import Rig
+from bvs_theory.vision.features import PER_MM_DEG, SELECT5_NAMES, feature_error5, features, image_jacobian5
+
+__all__ = ["DEFAULT_SAMPLES", "MARGIN_PX", "METHODS", "Certificate", "Assessment", "GoalState", "certify",
+           "assess", "start_ratio", "ticks_bound", "latency_ticks", "certificate_key", "M_of", "perron_weights",
+           "goal_state", "apply_step", "level_scan"]
+
+#: Rays from the goal a sampled certificate marches by default.
+DEFAULT_SAMPLES = 64
+METHODS = ("sampled", "verified")
+_LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of the first pass
+_LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
+_PERRON_EPS = (1e-2, 0.1)  # Perron weights of P + eps rho E
+_FIXED_POINT_ITERATIONS = 1
+_POINT_SCALES = (0.3, 0.1)
+
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class Certificate:
+    """The certificate of one config (THEORY §11); every field is a ``--json`` key.
+
+    Attributes
+    ----------
+    law : str
+        ``"dp, cartesian"`` whatever the config's own method and level.
+    weights : ndarray (5,)
+        ``d_i`` (1/px, 1/px, 1/px, 1/deg, 1/deg) in the order u1, u2, v1, th1, th2; ``min_i d_i tol_i = 1``.
+    A, B : ndarray (5, 5)
+        Elementwise suprema of ``|I - M diag(alpha)|`` and ``|M|`` over Omega_c (z coordinates).
+    rho, mu : float
+        ``sup ||I - M diag(alpha)||∞`` and ``sup ||M||∞`` over Omega_c (pointwise norms).
+    latency_ticks : int
+        L, the age in control ticks of the error the law uses.
+    condition : str
+        ``"elementwise"`` (``q = ||A + L B B||∞``) or ``"norm"`` (``q = rho + L mu²``): the smaller.
+    contraction : float
+        q at the level (at the goal when there is no certificate).
+    level : float
+        c* in tolerances (0 if there is no certificate).
+    method : str
+        ``"sampled"`` (an over-estimate of c*) or ``"verified"`` (a lower bound).
+    samples : int
+        Rays from the goal that were marched.
+    radius_mm, radius_deg : dict
+        ``{"overall", "X", "Y", "Z"}`` (mm) and ``{"overall", "rot X", "rot Z"}`` (deg): the largest
+        sampled translation of p1 / rotation of the line (about axes normal to it; per axis about
+        world x, z) that stays in Omega_c. Capped at 1000 mm and 90 deg. Sampled (41 points per path
+        to 2.5 x the linearised radius) in both modes: a verified certificate verifies the level, not
+        the radii.
+    signs : ndarray (5,)
+        S: signs of the diagonal of Js at the goal.
+    alpha_min : float
+        Smallest saturation scale of a step inside Omega_c (translation or rotation).
+    reason : str or None
+        Why there is no certificate (None when there is one).
+    limit : str
+        What bounded the level (the first violation found, with its pose).
+    goal_pose_mm_deg : ndarray (6,)
+    key : str
+        :func:`certificate_key` of the config it was made for.
+    profile : dict
+        ``{"level", "contraction", "alpha_min"}``: lists, q and alpha_min of the nested regions
+        Omega_c' for increasing levels c' <= c* (the last is c* itself). Omega_c' is certified with its
+        own q; :func:`ticks_bound` uses the smallest profiled c' at or above a start's level.
+    """
+
+    law: str
+    weights: NDArray[np.float64]
+    A: NDArray[np.float64]
+    B: NDArray[np.float64]
+    rho: float
+    mu: float
+    latency_ticks: int
+    condition: str
+    contraction: float
+    level: float
+    method: str
+    samples: int
+    radius_mm: dict[str, float]
+    radius_deg: dict[str, float]
+    signs: NDArray[np.float64]
+    alpha_min: float
+    reason: str | None
+    limit: str
+    goal_pose_mm_deg: NDArray[np.float64]
+    key: str
+    profile: dict[str, list[float]]
+
+    @property
+    def certified(self) -> bool:
+        """A certificate exists (level > 0)."""
+        return self.level > 0
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field as JSON-ready plain types (lists, floats, str, None); every key always present."""
+        out: dict[str, Any] = {}
+        for name in self.__dataclass_fields__:
+            value = getattr(self, name)
+            if isinstance(value, np.ndarray):
+                value = value.tolist()
+            elif isinstance(value, dict):
+                value = {k: (list(map(float, v)) if isinstance(v, list | tuple) else float(v))
+                         for k, v in value.items()}
+            elif isinstance(value, np.generic):
+                value = value.item()
+            out[name] = value
+        return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class Assessment:
+    """Whether a start pose is certified: ``start_ratio = ||D e(y0)||∞ / c*`` (inf without a certificate
+    or for a start not seen), ``start_certified``, ``ticks_bound`` (None unless certified) and ``reason``."""
+
+    start_ratio: float
+    start_certified: bool
+    ticks_bound: int | None
+    reason: str | None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"start_ratio": self.start_ratio, "start_certified": self.start_certified,
+                "ticks_bound": self.ticks_bound, "start_reason": self.reason}
+
+
+def latency_ticks(rate_hz: float, frame_rate_hz: float, latency_frames: int) -> int:
+    """L = m latency_frames + m - 1, m = rate_hz / frame_rate_hz control ticks per frame (THEORY §11).
+
+    Raises
+    ------
+    ValueError
+        The control rate is not a whole multiple (>= 1) of the frame rate: the age of the error
+        then varies from tick to tick and no constant L describes it.
+    """
+    if not (rate_hz > 0 and frame_rate_hz > 0) or latency_frames < 0 or int(latency_frames) != latency_frames:
+        raise ValueError(f"rates must be > 0 and latency_frames an integer >= 0, got {rate_hz}, {frame_rate_hz}, "
+                         f"{latency_frames}")
+    ratio = rate_hz / frame_rate_hz
+    m = round(ratio)
+    if m < 1 or abs(ratio - m) > 1e-9 * ratio:
+        raise ValueError(f"[controller] rate_hz = {rate_hz:g} is not a whole multiple of [sensing] frame_rate_hz = "
+                         f"{frame_rate_hz:g}: the certificate needs a constant latency in ticks")
+    return int(m * latency_frames + m - 1)
+
+
+def certificate_key(config: Config) -> str:
+    """A hash of exactly what :func:`certify` reads from ``config`` (cameras, markers, goal, DP gains,
+    rates, latency, saturation, tolerance): equal keys, equal certificates (for a given method, samples
+    and seed). The sweeps cache certificates by it."""
+    c, s = config.controller, config.sensing
+    goal = None if config.scenario is None else list(config.scenario.desired_pose)
+    inputs = {"camera1": repr(config.camera1), "camera2": repr(config.camera2),
+              "p2": list(config.markers.p2_offset_mm), "goal": goal, "gain": list(c.gain_per_s),
+              "rate": c.rate_hz, "frame_rate": s.frame_rate_hz, "latency": s.latency_frames,
+              "speed": c.max_speed_mm_s, "rate_deg": c.max_rate_deg_s, "tol": list(c.tolerance), "margin": MARGIN_PX}
+    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def goal_state(config: Config) -> GoalState:
+    """The goal of ``config`` as a state; :class:`ConfigError` if absent or not visible with :data:`MARGIN_PX`."""
+    if config.scenario is None:
+        raise ConfigError(f"{config.source}: section [scenario] is missing: the certificate needs desired_pose")
+    p, R = pose_mm_deg_to_position_rotation(config.scenario.desired_pose)
+    res = features(config.rig(), p, R, config.markers.p2_offset_m, margin_px=MARGIN_PX)
+    if not res.valid[0]:
+        detail = "; ".join(str(e["detail"]) for e in res.events(0)) or "too close to an image edge"
+        raise ConfigError(f"[scenario] desired_pose is not visible in both cameras with a {MARGIN_PX:g} px margin: "
+                          f"{detail}")
+    off = config.markers.p2_offset_m
+    return GoalState(p, R, R @ off / np.linalg.norm(off), res.s[0])
+
+
+def _rotation_taking(a: NDArray, b: NDArray) -> NDArray:
+    """Rotations (N, 3, 3) taking unit vectors ``a`` (3,) to ``b`` (N, 3) by the shortest arc."""
+    axis = cross3(np.broadcast_to(a, b.shape), b)
+    sin_a = np.linalg.norm(axis, axis=-1)
+    cos_a = b @ a
+    w = axis * (np.arctan2(sin_a, cos_a) / np.where(sin_a > 1e-15, sin_a, 1.0))[:, None]
+    flip = (sin_a <= 1e-15) & (cos_a < 0)  # antiparallel: half a turn about any normal axis
+    if flip.any():
+        normal = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+        w[flip] = np.pi * normal / np.linalg.norm(normal)
+    return rotation_from_vector(w)
+
+
+def M_of(rig: Rig, p1_m: ArrayLike, d: ArrayLike, p2_offset_m: ArrayLike, *, period_s: float,
+         gain_per_s: ArrayLike, signs: ArrayLike, weights: ArrayLike) -> NDArray[np.float64]:
+    """``M(y) = T D Js(y) K S D⁻¹`` of N states ``y = (p1, d)`` (THEORY §11).
+
+    Parameters
+    ----------
+    rig : Rig
+    p1_m : array_like, shape (N, 3)
+        Tool point, m, world frame.
+    d : array_like, shape (N, 3)
+        Unit direction p1 -> p2, world frame. The tool orientation used is the shortest rotation
+        taking the tool-frame offset direction to ``d`` (rotation about the line changes no feature).
+    p2_offset_m : array_like, shape (3,)
+    period_s : float
+        T = 1 / rate_hz.
+    gain_per_s, signs, weights : array_like, shape (5,)
+        K (mm/px/s, deg/deg/s), the diagonal of S, D (1/px, 1/deg).
+
+    Returns
+    -------
+    M : ndarray, shape (N, 5, 5)
+        Dimensionless; rows u1, u2, v1, th1, th2; columns X, Y, Z, rot X, rot Z.
+    """
+    off = np.asarray(p2_offset_m, dtype=float)
+    p = np.atleast_2d(np.asarray(p1_m, dtype=float))
+    dd = np.atleast_2d(np.asarray(d, dtype=float))
+    R = _rotation_taking(off / np.linalg.norm(off), dd / np.linalg.norm(dd, axis=-1, keepdims=True))
+    return _scaled(image_jacobian5(rig, p, R, off) * PER_MM_DEG, period_s, gain_per_s, signs, weights)
+
+
+def _scaled(Js: NDArray, period_s: float, gain_per_s: ArrayLike, signs: ArrayLike, weights: ArrayLike) -> NDArray:
+    w = np.asarray(weights, dtype=float)
+    ks = np.asarray(gain_per_s, dtype=float) * np.asarray(signs, dtype=float)
+    return period_s * (w[:, None] * Js) * (ks / w)[None, :]
+
+
+def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDArray[np.float64]:
+    """Weights D (5,) that make ``||D P D⁻¹||∞`` the Perron root of ``P + eps rho E`` (THEORY §11).
+
+    ``P`` (5, 5) >= 0 in unweighted coordinates (``P = A0 + L B0 B0``, A0 and B0 the suprema with
+    D = I); E is the all-ones matrix in tolerance units (``z = e / tol``) and rho the Perron root of
+    P there. ``eps > 0`` makes the matrix positive, so its Perron vector v > 0 exists and D = diag(1/v)
+    attains ``||D (P + eps rho E) D⁻¹||∞ = its Perron root <= rho + 5 eps rho``: slightly off the
+    infimum ``rho(P)``, which a block-triangular P does not attain; ``eps = inf`` gives ``D = 1/tol``.
+    Normalised so that ``min_i d_i tol_i = 1``.
+    """
+    tol = np.asarray(tolerance, dtype=float)
+    if np.isinf(eps):
+        return 1.0 / tol
+    Pt = np.asarray(P, dtype=float) * (tol[None, :] / tol[:, None])  # diag(1/tol) P diag(tol)
+    rho = max(float(np.max(np.abs(np.linalg.eigvals(Pt)))), 1e-300)
+    values, vectors = np.linalg.eig(Pt + eps * rho / 5.0)
+    v = np.abs(vectors[:, int(np.argmax(values.real))].real)
+    d = 1.0 / (np.maximum(v, 1e-300) * tol)
+    return d / np.min(d * tol)
+
+
+# --- certify ----------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class _Problem:
+    """The validated inputs of a certificate."""
+
+    rig: Rig
+    goal: GoalState
+    off: NDArray
+    T: float
+    gain: NDArray
+    signs: NDArray
+    tol: NDArray
+    L: int
+    speed: float  # mm/s
+    rate: float  # deg/s
+    Js0: NDArray  # (5, 5) at the goal, per mm / deg
+    key: str
+    goal_pose: NDArray  # (6,) mm, deg
+
+
+def _problem(config: Config, method: str, samples: int) -> _Problem:
+    """Validate before any work; :class:`ValueError` / :class:`ConfigError` with the bad input named."""
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
+        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
+    c, s = config.controller, config.sensing
+    L = latency_ticks(c.rate_hz, s.frame_rate_hz, s.latency_frames)
+    goal = goal_state(config)
+    off = config.markers.p2_offset_m
+    rig = config.rig()
+    Js0 = image_jacobian5(rig, goal.p_m, goal.R, off)[0] * PER_MM_DEG
+    diag = np.diagonal(Js0)
+    if np.any(diag == 0):
+        name = SELECT5_NAMES[int(np.argmin(diag != 0))]
+        raise ConfigError(f"[scenario] desired_pose: the paired sensitivity of {name} is exactly 0 there: no sign S")
+    T = 1.0 / c.rate_hz
+    return _Problem(rig, goal, off, T, np.asarray(c.gain_per_s, float), np.sign(diag), np.asarray(c.tolerance, float),
+                    L, c.max_speed_mm_s, c.max_rate_deg_s, Js0, certificate_key(config),
+                    np.asarray(config.scenario.desired_pose, float))
+
+
+def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_SAMPLES, seed: int = 0) -> Certificate:
+    """Certify the Cartesian-level DP law of ``config`` (THEORY §11).
+
+    Reads the cameras (``config.rig()``), the markers, ``[scenario] desired_pose``, ``[controller]
+    gain_per_s``, ``rate_hz``, ``tolerance``, ``max_speed_mm_s``, ``max_rate_deg_s`` and ``[sensing]
+    frame_rate_hz``, ``latency_frames``; the config's own method and level are ignored (the law is
+    ``"dp, cartesian"``). Same config, seed and samples: same certificate.
+
+    Sampled mode: ``samples`` rays from the goal (the 10 axis directions and the 32 corners of the
+    cube first, then seeded uniform ones) in linearised z-space, ``y = y* ⊕ t (D Js(y*))⁻¹ u`` with
+    ``||u||∞ = 1``, marched on a geometric grid of t (0.05 to 3000) and then a linear one up to 1.5 x
+    the level found on it; a sample's level is the running maximum of ``||D e||∞`` along its ray (the
+    ray's points up to it are in the same component); c* is the largest sampled level below which
+    every sample meets ``q < 1`` with the running suprema (and the saturation of that level), no ray
+    has left the view with :data:`MARGIN_PX` and ``c < 180 d_th``. Cost: 2 marches of ``samples x 44``
+    states (features; ``image_jacobian5`` only where a scan reaches, :meth:`Samples.fill`) and 9 level
+    scans; about 0.1 s of CPU with the default 64 rays on a loaded 2-core machine
+    (``benchmarks/bench_certificate.py``).
+
+    Weights (the fixed point D -> Omega_c -> A, B -> D of THEORY §11, one step): D0 = the Perron
+    weights of the goal's ``|I - M| + L |M||M|``; its region is sampled; from that region's A0, B0,
+    candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1}) with the point
+    weights scaled by 0.3 and 0.1 (four candidates; the unscaled ones and eps = inf, D = 1/tol, were
+    dropped: they never won on the shipped configs and seven variants of them, see the commit log),
+    scored on the same samples by the region's size ``sum_i
+    log(c / (d_i tol_i))``; the best is sampled again on its own rays, and of D0 and it the one with the
+    larger region (each scored on its own rays) is kept. **A sampled level over-estimates c*.**
+
+    Verified mode: the sampled certificate's D, then :func:`bvs_theory.certify.intervals.verified_level`
+    (interval bounds over boxes covering Omega_c), a lower bound on c*.
+
+    Raises
+    ------
+    ValueError
+        Unknown ``method``, ``samples < 1``, rates not whole multiples.
+    ConfigError
+        No ``[scenario]``, or the goal is not visible in both cameras with :data:`MARGIN_PX`.
+    """
+    prob = _problem(config, method, samples)
+    rng = np.random.default_rng(seed)
+    K_S = prob.gain * prob.signs
+    X0 = prob.T * prob.Js0 * K_S[None, :]
+    absX = np.abs(X0)
+    P0 = np.abs(np.eye(5) - X0) + prob.L * absX @ absX
+    d = perron_weights(P0, prob.tol)
+    u = unit_directions(samples, rng)
+    sam, scan = _sample(prob, d, u)
+    best = (_volume(scan, d, prob.tol), d, sam, scan)
+    for _ in range(_FIXED_POINT_ITERATIONS):
+        d_new = _best_weights(sam, d, scan, prob)
+        if d_new is None:
+            break
+        d = d_new
+        sam, scan = _sample(prob, d, u)  # Omega_c of the new weights, sampled on its own rays
+        if _volume(scan, d, prob.tol) > best[0]:
+            best = (_volume(scan, d, prob.tol), d, sam, scan)
+    _, d, sam, scan = best  # the joined scan of _sample carries the profile already
+    if method == "verified":
+        from bvs_theory.certify.intervals import verified_level
+
+        ver = verified_level(prob, d, scan, sam)
+        return _certificate(prob, d, ver, None, "verified", samples, rng)
+    return _certificate(prob, d, scan, sam, "sampled", samples, rng)
+
+
+def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False, level_hint: float | None = None) -> Level:
+    return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile,
+                      fill=sam.fill, done=sam.done, level_hint=level_hint)
+
+
+def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
+    """March the rays ``u`` (R, 5) for weights ``d``: geometric in t, then linear up to 1.5 x the level."""
+    K_S = prob.gain * prob.signs
+    directions = np.linalg.solve(d[:, None] * prob.Js0, u.T).T  # (R, 5): mm, deg per unit of t
+    sam = march(prob.rig, prob.goal, prob.off, directions[:, None, :] * _LEVELS_COARSE[None, :, None], K_S, prob.T)
+    scan = _scan(sam, d, prob)
+    t_fine = np.linspace(0.0, 1.5 * max(scan.c, _LEVELS_COARSE[0]), _LEVELS_FINE + 1)[1:]
+    fine = march(prob.rig, prob.goal, prob.off, directions[:, None, :] * t_fine[None, :, None], K_S, prob.T)
+    order = np.argsort(np.concatenate([_LEVELS_COARSE, t_fine]), kind="stable")
+    sam = join_marches(sam, fine).reordered(order)
+    return sam, _scan(sam, d, prob, profile=True, level_hint=scan.c if scan.c > 0 else None)
+
+
+def _volume(lev: Level, w: NDArray, tol: NDArray) -> float:
+    """log of the region's size in e-space, ``prod_i c / d_i`` in tolerances (-inf without a level)."""
+    return -math.inf if lev.c <= 0 else 5 * math.log(lev.c) - float(np.sum(np.log(w * tol)))
+
+
+def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDArray | None:
+    """One step of the fixed point D -> Omega_c -> A0, B0 -> D (THEORY §11) on the samples of D.
+
+    A0, B0: the suprema on the sampled Omega_c (at the goal alone without a level), unweighted.
+    Candidates: :func:`perron_weights` of ``A0 + L B0 B0`` for each eps of :data:`_PERRON_EPS`, each
+    also with the three point weights scaled by :data:`_POINT_SCALES` (u1, u2, v1 hardly move th1, th2:
+    lighter point weights cost little in q and widen the region in position). Returns the candidate
+    with the largest :func:`_volume` if it beats ``d``'s, else None.
+    """
+    if scan.c > 0:
+        A0, B0 = scan.A * (d[None, :] / d[:, None]), scan.B * (d[None, :] / d[:, None])
+    else:
+        first = np.zeros_like(sam.ok)
+        first[:, 0] = sam.ok[:, 0]
+        X0 = sam.fill_where(first)
+        A0, B0 = np.max(np.abs(np.eye(5) - X0), axis=0), np.max(np.abs(X0), axis=0)
+    P0 = A0 + prob.L * B0 @ B0
+    sam.fill(np.flatnonzero(sam.ok))  # the candidates reach most samples: compute the rest at once
+    best, best_volume = None, _volume(scan, d, prob.tol)
+    for eps in _PERRON_EPS:
+        base = perron_weights(P0, prob.tol, eps)
+        for scale in _POINT_SCALES:
+            w = base * np.array([scale, scale, scale, 1.0, 1.0])
+            w = w / np.min(w * prob.tol)
+            vol = _volume(_scan(sam, w, prob), w, prob.tol)
+            if vol > best_volume + 1e-9:
+                best, best_volume = w, vol
+    return best
+
+
+def _certificate(prob: _Problem, d: NDArray, lev: Any, sam: Samples | None, method: str, samples: int,
+                 rng: np.random.Generator) -> Certificate:
+    if lev.c > 0:
+        X_in = sam.fill_where(lev.inside) if sam is not None else None
+        rho, mu = (lev.rho, lev.mu) if X_in is None else norm_forms(X_in, d, lev.alpha_t, lev.alpha_r)
+        q_norm = rho + prob.L * mu**2
+        condition, q = ("norm", q_norm) if q_norm < lev.q else ("elementwise", lev.q)
+        reason = None
+    else:  # report the goal's own numbers
+        X0 = (prob.T * prob.Js0 * (prob.gain * prob.signs)[None, :])[None]
+        A, B, qg = suprema(X0, X0, np.abs(X0), np.ones(1), np.ones(1), d, prob.L)
+        rho, mu = norm_forms(X0, d, 1.0, 1.0)
+        condition, q = ("norm", rho + prob.L * mu**2) if rho + prob.L * mu**2 < qg[0] else ("elementwise", float(qg[0]))
+        reason = f"no certified level: {lev.limit}" if q < 1 else (
+            f"q = {q:.4f} >= 1 at the goal itself (row "
+            f"{SELECT5_NAMES[int(np.argmax(np.sum(A[0] + prob.L * B[0] @ B[0], axis=-1)))]})")
+        lev = Level(0.0, A[0], B[0], float(qg[0]), 1.0, 1.0, np.zeros((1, 1), bool), lev.limit)
+    radius_mm, radius_deg = radii(prob.rig, prob.goal, prob.off, d, lev.c, prob.Js0, rng)
+    profile = [p for p in lev.profile if p[0] < lev.c] + ([(lev.c, float(q), min(lev.alpha_t, lev.alpha_r))]
+                                                          if lev.c > 0 else [])
+    return Certificate(law="dp, cartesian", weights=d, A=lev.A, B=lev.B, rho=float(rho), mu=float(mu),
+                       latency_ticks=prob.L, condition=condition, contraction=float(q), level=float(lev.c),
+                       method=method, samples=int(samples), radius_mm=radius_mm, radius_deg=radius_deg,
+                       signs=prob.signs.copy(), alpha_min=float(min(lev.alpha_t, lev.alpha_r)), reason=reason,
+                       limit=lev.limit, goal_pose_mm_deg=prob.goal_pose.copy(), key=prob.key,
+                       profile={"level": [p[0] for p in profile], "contraction": [p[1] for p in profile],
+                                "alpha_min": [p[2] for p in profile]})
+
+
+# --- starts -----------------------------------------------------------------------------------
+
+_PATH_POINTS = 64
+
+
+def ticks_bound(cert: Certificate, ratio: float) -> int | None:
+    """Ticks until a certified start at ``ratio`` is within tolerance (THEORY §11, issue 17):
+    ``(2L+1) ceil(log(ratio c*) / -log(1 - alpha_min (1 - q)))``, 0 when ``ratio c* <= 1`` (already
+    within tolerance), None without a certificate or for ``ratio > 1`` (or not finite).
+
+    q and alpha_min are those of the smallest profiled region Omega_c' with ``c' >= ratio c*``
+    (:attr:`Certificate.profile`): a start at rest there stays in Omega_c', certified with its own q,
+    never larger than the certificate's ``contraction``.
+    """
+    if cert.level <= 0 or not (math.isfinite(ratio) and 0 <= ratio <= 1):
+        return None
+    x = ratio * cert.level
+    if x <= 1.0:
+        return 0
+    levels = cert.profile["level"] or [cert.level]
+    j = min(int(np.searchsorted(levels, x * (1 - 1e-12), side="left")), len(levels) - 1)
+    q = cert.profile["contraction"][j] if cert.profile["level"] else cert.contraction
+    alpha = cert.profile["alpha_min"][j] if cert.profile["level"] else cert.alpha_min
+    if q >= 1:
+        return None
+    factor = 1.0 - alpha * (1.0 - q)
+    if factor <= 0:
+        return 2 * cert.latency_ticks + 1
+    return (2 * cert.latency_ticks + 1) * math.ceil(math.log(x) / -math.log(factor))
+
+
+def start_ratio(cert: Certificate, config: Config, pose_mm_deg: ArrayLike) -> float:
+    """``||D e(y0)||∞ / c*`` of a pose (mm, deg); inf without a certificate or for a pose not seen."""
+    return _assess(cert, config, pose_mm_deg)[0]
+
+
+def assess(cert: Certificate, config: Config, pose_mm_deg: ArrayLike | None = None) -> Assessment:
+    """Is a start at rest at ``pose_mm_deg`` (default: ``[scenario] initial_pose``) certified?
+
+    Certified when ``ratio = ||D e(y0)||∞ / c* <= 1``, the start is in Omega_c (checked on
+    64 points of the straight state path from the goal: p1 on the segment, the line direction on
+    the great circle, every point seen with the margin and at level <= c*: a sampled check of the
+    connected component, for a verified certificate too) and the signs of Js's diagonal at the start
+    are S.
+    ``config`` must be the one the certificate was made for (:func:`certificate_key`).
+    """
+    ratio, ok, why = _assess(cert, config, pose_mm_deg)
+    return Assessment(start_ratio=ratio, start_certified=ok, ticks_bound=ticks_bound(cert, ratio) if ok else None,
+                      reason=why)
+
+
+def _assess(cert: Certificate, config: Config, pose_mm_deg: ArrayLike | None) -> tuple[float, bool, str | None]:
+    if certificate_key(config) != cert.key:
+        raise ValueError("the certificate was made for another config (cameras, markers, goal, gains, rates "
+                         "or limits differ): certify this config first")
+    if pose_mm_deg is None:
+        if config.scenario is None:
+            raise ConfigError(f"{config.source}: section [scenario] is missing (initial_pose)")
+        pose_mm_deg = config.scenario.initial_pose
+    pose = np.asarray(pose_mm_deg, dtype=float)
+    if pose.shape != (6,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"a start pose is 6 finite numbers (X, Y, Z mm, psi, theta, phi deg), got {pose.tolist()}")
+    goal = goal_state(config)
+    rig, off = config.rig(), config.markers.p2_offset_m
+    p0, R0 = pose_mm_deg_to_position_rotation(pose)
+    d0 = R0 @ off / np.linalg.norm(off)
+    t = np.linspace(0.0, 1.0, _PATH_POINTS + 1)
+    axis = np.cross(goal.d, d0)
+    angle = math.atan2(float(np.linalg.norm(axis)), float(goal.d @ d0))
+    w = axis / max(float(np.linalg.norm(axis)), 1e-300) * angle
+    p = goal.p_m + t[:, None] * (p0 - goal.p_m)
+    R = rotation_from_vector(t[:, None] * w) @ goal.R
+    R[-1] = R0
+    res = features(rig, p, R, off, margin_px=MARGIN_PX)
+    z = np.max(np.abs(feature_error5(res.s, goal.s)) * cert.weights, axis=-1)
+    if not res.valid[-1]:
+        return math.inf, False, "the start is not seen in both cameras with the margin"
+    if cert.level <= 0:
+        return math.inf, False, "no certificate"
+    ratio = float(z[-1] / cert.level)
+    if ratio > 1:
+        return ratio, False, f"ratio {ratio:.3g} > 1"
+    if not (res.valid.all() and np.all(z <= cert.level)):
+        return ratio, False, "the straight path from the goal leaves Omega_c: not in its connected component"
+    signs = np.sign(np.diagonal(image_jacobian5(rig, p0, R0, off)[0]))
+    if not np.array_equal(signs, cert.signs):
+        return ratio, False, f"the signs of Js's diagonal at the start {signs.tolist()} differ from S"
+    return ratio, True, None

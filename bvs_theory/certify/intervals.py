@@ -1,0 +1,391 @@
+"""Verified level of the DP certificate: interval bounds over boxes covering Omega_c (THEORY §11).
+
+What is verified, and how (:func:`verified_level`):
+
+* Chart. A state is ``xi = (dp [mm] (3), w (2))``: ``p1 = p* + dp``, the line direction
+  ``n(w) = (d* + w1 a + w2 b) / sqrt(1 + |w|²)`` (gnomonic chart about the goal's direction d*,
+  a, b orthonormal and normal to d*: a bijection of R² onto the open hemisphere around d*), and
+  ``p2 = p1 + l n(w)``. The features depend on (p1, p2) only.
+* Boxes. A box ``Y`` of the chart (from the sampled region at the candidate level, inflated) is split
+  into sub-boxes; on each, outward-rounded interval arithmetic (every operation rounded one ulp
+  outwards with ``numpy.nextafter``; IEEE-754 operations are correctly rounded, so the enclosures
+  are rigorous) encloses the pixels, the depths, the errors e (the angle errors from the exact
+  corner extremes of atan2 on a rectangle in the right half plane after rotating by -th*), and
+  the entries of ``X = T Js K S`` (natural interval extension of the analytic image Jacobian of
+  :func:`bvs_theory.vision.features.image_jacobian`, the same formulas).
+* Covering. A sub-box whose enclosure has ``max_i d_i |e_i| > c`` everywhere is outside the level
+  set and dropped; the rest (kept boxes) cover ``{||D e||∞ <= c} ∩ Y``. If no kept box touches the
+  boundary of Y, the level set has no point on that boundary, so the connected component of the goal,
+  Omega_c, lies inside the kept boxes. Kept boxes must have both markers in front of both cameras and
+  inside both images with :data:`~bvs_theory.certify.certificate.MARGIN_PX`.
+* Bound. A and B are the elementwise maxima over kept boxes of the upper bounds of
+  ``|I - X diag(alpha)|`` (alpha at the four saturation corners; convex in X_ii and alpha) and
+  ``|X|``, weighted by D; the level is verified when ``||A + L B B||∞ < 1 - 1e-9`` (the margin covers
+  the rounding of the float constants T K S and of the final 5 x 5 products) or ``rho + L mu² < 1 - 1e-9``.
+* Splitting. Boxes touching the boundary, not proven visible, or with the largest per-box q are bisected
+  along their widest side (relative to Y), up to a box budget; on failure the level is shrunk by 0.6
+  and Y re-derived (the first level tried keeps half the goal's margin in the sampled q);
+  after a few tries the verified level is 0.
+
+Not done: the mean-value form (the enclosures are natural extensions refined by splitting only), so
+the verified level is conservative; the chart map's rigour rests on the gnomonic bijection.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+from numpy.typing import NDArray
+
+if TYPE_CHECKING:
+    from bvs_theory.certify.certificate import _Problem
+    from bvs_theory.certify.sampling import Level, Samples
+
+__all__ = ["Iv", "VerifiedLevel", "verified_level", "box_enclosures"]
+
+_MAX_BOXES = 120_000
+_ROUNDS = 14
+_TRIES = 5
+_SHRINK = 0.6
+_GROW = 1.25
+_Q_MARGIN = 1e-9
+
+
+class Iv:
+    """Intervals ``[lo, hi]`` on arrays, every operation rounded outwards by one ulp."""
+
+    __slots__ = ("hi", "lo")
+
+    def __init__(self, lo: NDArray | float, hi: NDArray | float | None = None) -> None:
+        lo = np.asarray(lo, dtype=float)
+        hi = lo if hi is None else np.asarray(hi, dtype=float)
+        self.lo = np.where(np.isnan(lo), -np.inf, lo)
+        self.hi = np.where(np.isnan(hi), np.inf, hi)
+
+    @staticmethod
+    def _out(lo: NDArray, hi: NDArray) -> Iv:
+        return Iv(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
+
+    def __add__(self, o: Iv | float) -> Iv:
+        if isinstance(o, Iv):
+            return Iv._out(self.lo + o.lo, self.hi + o.hi)
+        return Iv._out(self.lo + o, self.hi + o)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> Iv:
+        return Iv(-self.hi, -self.lo)
+
+    def __sub__(self, o: Iv | float) -> Iv:
+        return self + (-o)
+
+    def __rsub__(self, o: float) -> Iv:
+        return (-self) + o
+
+    def __mul__(self, o: Iv | float) -> Iv:
+        if isinstance(o, Iv):
+            p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
+            p = np.where(np.isnan(p), 0.0, p)  # 0 * inf: the factors' bounds are finite where it matters
+            return Iv._out(p.min(axis=0), p.max(axis=0))
+        o = float(o)
+        return Iv._out(self.lo * o, self.hi * o) if o >= 0 else Iv._out(self.hi * o, self.lo * o)
+
+    __rmul__ = __mul__
+
+    def recip(self) -> Iv:
+        """``1 / x``; the whole line where the interval contains 0."""
+        ok = (self.lo > 0) | (self.hi < 0)
+        lo = np.where(ok, 1.0 / np.where(ok, self.hi, 1.0), -np.inf)
+        hi = np.where(ok, 1.0 / np.where(ok, self.lo, 1.0), np.inf)
+        return Iv._out(lo, hi)
+
+    def __truediv__(self, o: Iv) -> Iv:
+        return self * o.recip()
+
+    def sqr(self) -> Iv:
+        a, b = self.lo * self.lo, self.hi * self.hi
+        lo = np.where((self.lo <= 0) & (self.hi >= 0), 0.0, np.minimum(a, b))
+        return Iv._out(lo, np.maximum(a, b))
+
+    def sqrt(self) -> Iv:
+        return Iv._out(np.sqrt(np.maximum(self.lo, 0.0)), np.sqrt(np.maximum(self.hi, 0.0)))
+
+    def mag(self) -> NDArray:
+        """Upper bound of ``|x|``."""
+        return np.maximum(np.abs(self.lo), np.abs(self.hi))
+
+    def mig(self) -> NDArray:
+        """Lower bound of ``|x|``."""
+        return np.where((self.lo <= 0) & (self.hi >= 0), 0.0, np.minimum(np.abs(self.lo), np.abs(self.hi)))
+
+
+def _dot(row: NDArray, v: list[Iv]) -> Iv:
+    """``sum_j row_j v_j`` for float coefficients."""
+    out = v[0] * float(row[0])
+    for coef, x in zip(row[1:], v[1:], strict=True):
+        out = out + x * float(coef)
+    return out
+
+
+def _cross(r: list[Iv], g: list[Iv]) -> list[Iv]:
+    return [r[1] * g[2] - r[2] * g[1], r[2] * g[0] - r[0] * g[2], r[0] * g[1] - r[1] * g[0]]
+
+
+def _angle_error(du: Iv, dv: Iv, theta_star_rad: float) -> Iv:
+    """Enclosure (deg) of ``wrap(atan2(dv, du) - th*)``: rotate by -th*; on a rectangle in the right half
+    plane atan2 is monotone in each coordinate, so its range is spanned by the corners (padded by 1e-9
+    deg for atan2's last-digit error and the float rotation). Elsewhere [-180, 180]."""
+    c, s = math.cos(theta_star_rad), math.sin(theta_star_rad)
+    x = du * c + dv * s
+    y = dv * c - du * s
+    ok = x.lo > 0
+    corners = np.stack([np.arctan2(y.lo, x.lo), np.arctan2(y.lo, x.hi), np.arctan2(y.hi, x.lo),
+                        np.arctan2(y.hi, x.hi)])
+    lo = np.where(ok, np.degrees(corners.min(axis=0)) - 1e-9, -180.0)
+    hi = np.where(ok, np.degrees(corners.max(axis=0)) + 1e-9, 180.0)
+    return Iv(lo, hi)
+
+
+@dataclass(frozen=True, eq=False)
+class _Boxes:
+    """Per box: ``e`` (5 Iv), ``X`` (5 x 5 Iv of T Js K S), ``visible`` (n,) proven."""
+
+    e: list[Iv]
+    X: list[list[Iv]]
+    visible: NDArray
+
+
+def box_enclosures(prob: _Problem, lo: NDArray, hi: NDArray) -> _Boxes:
+    """Interval enclosures over chart boxes ``[lo, hi]`` (n, 5): the errors, ``T Js K S`` and visibility."""
+    from bvs_theory.certify.sampling import MARGIN_PX
+
+    g = prob.goal
+    a, b = _normal_basis(g.d)
+    ell = float(np.linalg.norm(prob.off))
+    xi = [Iv(lo[:, k], hi[:, k]) for k in range(5)]
+    p1 = [xi[k] * 1e-3 + float(g.p_m[k]) for k in range(3)]
+    s = (xi[3].sqr() + xi[4].sqr() + 1.0).sqrt()
+    n = [(xi[3] * float(a[k]) + xi[4] * float(b[k]) + float(g.d[k])) / s for k in range(3)]
+    p2 = [p1[k] + n[k] * ell for k in range(3)]
+    visible = np.ones(lo.shape[0], dtype=bool)
+    zero = Iv(np.zeros(lo.shape[0]))
+    s_star = prob.goal.s
+    e: list[Iv] = [zero] * 5
+    rows: list[list[Iv]] = [[zero] * 5 for _ in range(5)]
+    # Feature slots (u1, u2, v1, th1, th2): camera 1 gives u1 (0), v1 (2), th1 (3); camera 2 u2 (1), th2 (4).
+    slots = (((0, 0), (2, 1), 3, 2), ((1, 3), None, 4, 5))
+    for cam, (u_slot, v_slot, th_slot, th_index) in zip(prob.rig.cameras, slots, strict=True):
+        Rw, t, k = np.asarray(cam.R_wc), np.asarray(cam.t_wc_m), cam.intrinsics
+        pc = []
+        for P in (p1, p2):  # Pc = R_wc^T (P - t), pixels and visibility of both markers
+            dP = [P[j] - float(t[j]) for j in range(3)]
+            Xc, Yc, Zc = (_dot(Rw[:, m], dP) for m in range(3))
+            iz = Zc.recip()
+            u, v = Xc * iz * k.ax_px + k.u0_px, Yc * iz * k.ay_px + k.v0_px
+            visible &= (Zc.lo > 0) & (u.lo >= MARGIN_PX) & (u.hi <= k.width_px - MARGIN_PX)
+            visible &= (v.lo >= MARGIN_PX) & (v.hi <= k.height_px - MARGIN_PX)
+            pc.append((Xc, Yc, Zc, iz, u, v))
+        X1, Y1, Z1, iz1, u1, v1 = pc[0]
+        xn, yn = X1 * iz1, Y1 * iz1
+        gu = [(xn * (-float(Rw[j, 2])) + float(Rw[j, 0])) * iz1 * k.ax_px for j in range(3)]  # du/dp1 (px/m)
+        gv = [(yn * (-float(Rw[j, 2])) + float(Rw[j, 1])) * iz1 * k.ay_px for j in range(3)]
+        e[u_slot[0]] = u1 - float(s_star[u_slot[1]])
+        rows[u_slot[0]] = [*gu, zero, zero]
+        if v_slot is not None:
+            e[v_slot[0]] = v1 - float(s_star[v_slot[1]])
+            rows[v_slot[0]] = [*gv, zero, zero]
+        # The segment's image direction without the cancellation of u(p2) - u(p1): with nc = R_wc^T n,
+        # (du, dv) = l / (Z1 Z2) (a / ..., b / ...), a = ax (ncx Z1 - X1 ncz), b = ay (ncy Z1 - Y1 ncz), and
+        # l / (Z1 Z2) > 0 in front of the camera, so th = atan2(b, a). A translation moves p1 and p2 alike
+        # (n fixed); a rotation w about world x or z moves n by w x n with p1 fixed.
+        nc = [_dot(Rw[:, m], n) for m in range(3)]
+        a_ = (nc[0] * Z1 - X1 * nc[2]) * k.ax_px
+        b_ = (nc[1] * Z1 - Y1 * nc[2]) * k.ay_px
+        da = [(nc[0] * float(Rw[j, 2]) - nc[2] * float(Rw[j, 0])) * k.ax_px for j in range(3)]
+        db = [(nc[1] * float(Rw[j, 2]) - nc[2] * float(Rw[j, 1])) * k.ay_px for j in range(3)]
+        for axis in (0, 2):
+            wn = _cross([Iv(np.full(lo.shape[0], float(axis == m))) for m in range(3)], n)  # e_axis x n
+            dnc = [_dot(Rw[:, m], wn) for m in range(3)]
+            da.append((dnc[0] * Z1 - X1 * dnc[2]) * k.ax_px)
+            db.append((dnc[1] * Z1 - Y1 * dnc[2]) * k.ay_px)
+        ir2 = (a_.sqr() + b_.sqr()).recip()
+        e[th_slot] = _angle_error(a_, b_, math.radians(float(s_star[th_index])))
+        rows[th_slot] = [(a_ * db[j] - b_ * da[j]) * ir2 * (180.0 / math.pi) for j in range(5)]
+    per_mm_deg = (1e-3, 1e-3, 1e-3, math.pi / 180, math.pi / 180)
+    col = [prob.T * float(prob.gain[j] * prob.signs[j]) * per_mm_deg[j] for j in range(5)]
+    X = [[rows[i][j] * col[j] for j in range(5)] for i in range(5)]
+    return _Boxes(e, X, visible)
+
+
+def _normal_basis(d: NDArray) -> tuple[NDArray, NDArray]:
+    a = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    return a, np.cross(d, a)
+
+
+def _chart(prob: _Problem, pose_mm_deg: NDArray) -> NDArray:
+    """Chart coordinates (n, 5) of poses (n, 6)."""
+    from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
+
+    p, R = pose_mm_deg_to_position_rotation(pose_mm_deg)
+    n = R @ (prob.off / np.linalg.norm(prob.off))
+    a, b = _normal_basis(prob.goal.d)
+    dn = n @ prob.goal.d
+    return np.column_stack([(p - prob.goal.p_m) * 1e3, (n @ a) / dn, (n @ b) / dn])
+
+
+@dataclass(frozen=True, eq=False)
+class VerifiedLevel:
+    """The verified level and its bounds (the fields :func:`bvs_theory.certify.certificate._certificate` reads)."""
+
+    c: float
+    A: NDArray
+    B: NDArray
+    q: float
+    alpha_t: float
+    alpha_r: float
+    rho: float
+    mu: float
+    limit: str
+    boxes: int
+    profile: tuple[tuple[float, float, float], ...] = ()
+
+
+def _bounds(bx: _Boxes, d: NDArray, alpha: NDArray, L: int) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+    """Per box: A_box, B_box (n, 5, 5) weighted; q_box, rho_box, mu_box (n,)."""
+    n = bx.visible.shape[0]
+    B = np.empty((n, 5, 5))
+    A = np.empty((n, 5, 5))
+    scale = d[:, None] / d[None, :]
+    for i in range(5):
+        for j in range(5):
+            x = bx.X[i][j]
+            B[:, i, j] = x.mag() * scale[i, j]
+            if i == j:
+                A[:, i, i] = np.maximum.reduce([np.abs(1 - x.lo), np.abs(1 - x.hi), np.abs(1 - alpha[i] * x.lo),
+                                                np.abs(1 - alpha[i] * x.hi)])
+            else:
+                A[:, i, j] = B[:, i, j]
+    q = np.max(np.sum(A + L * (B @ B), axis=-1), axis=-1)
+    mu = np.max(np.sum(B, axis=-1), axis=-1)
+    rho = np.max(np.sum(A, axis=-1), axis=-1)  # the corner maxima of each row: an upper bound of its norm
+    return A, B, q, rho, mu
+
+
+def verified_level(prob: _Problem, d: NDArray, sampled: Level, sam: Samples) -> VerifiedLevel:
+    """A level ``c <= c*_sampled`` verified by boxes, for the weights ``d`` of the sampled certificate.
+
+    The first level tried is the largest profiled sampled level whose sampled q leaves at least half
+    the goal's margin ``1 - q(goal)`` (room for the enclosures' overestimation); then x 0.6 per try
+    until one is verified, then x 1.25 while it still verifies (never above the sampled level).
+    ``sam`` are the sampled certificate's rays (they size the chart box Y at each tried level).
+    """
+    limit = "no sampled level to verify"
+    c = 0.0
+    if sampled.c > 0:
+        levels = [p for p in sampled.profile if p[0] <= sampled.c] or [(sampled.c, sampled.q, 1.0)]
+        target = 1 - 0.5 * (1 - levels[0][1])
+        c = max([p[0] for p in levels if p[1] <= target] or [levels[0][0]])
+    best = None
+    for _ in range(_TRIES if c > 0 else 0):  # down by 0.6 until one level is verified
+        best, limit = _try(prob, d, c, sam)
+        if best is not None:
+            break
+        c *= _SHRINK
+    while best is not None and best.c < sampled.c:  # then up by 1.25 while it still verifies
+        c = min(best.c * _GROW, sampled.c)
+        better, _ = _try(prob, d, c, sam)
+        if better is None:
+            break
+        best = better
+    if best is not None:
+        return dataclasses.replace(best, limit=f"verified at {best.c:.4g} ({best.boxes} boxes); sampled level "
+                                               f"{sampled.c:.4g}")
+    return VerifiedLevel(0.0, np.full((5, 5), np.nan), np.full((5, 5), np.nan), math.nan, 1.0, 1.0, math.nan,
+                         math.nan, limit, 0)
+
+
+def _try(prob: _Problem, d: NDArray, c: float, sam: Samples) -> tuple[VerifiedLevel | None, str]:
+    from bvs_theory.certify.sampling import alphas
+
+    a_t, a_r = (float(x[0]) for x in alphas(np.array([c]), d, prob.gain, prob.speed, prob.rate))
+    result, why = _verify_at(prob, d, c, np.array([a_t, a_t, a_t, a_r, a_r]), sam)
+    if result is None:
+        return None, why
+    A, B, q, rho, mu, boxes = result
+    return VerifiedLevel(c, A, B, q, a_t, a_r, rho, mu, "", boxes, ((c, q, min(a_t, a_r)),)), ""
+
+
+def _verify_at(prob: _Problem, d: NDArray, c: float, alpha: NDArray, sam: Samples):
+    z = np.where(sam.ok, np.max(np.abs(sam.e) * d, axis=-1), np.inf)
+    lev = np.maximum.accumulate(z, axis=1)
+    inside = sam.ok & (lev <= c)
+    pts = _chart(prob, sam.pose[inside]) if inside.any() else np.zeros((1, 5))
+    # Omega_c is close to the parallelotope (D J)^-1 [-c, c]^5 near the goal (J = de/dxi there, central
+    # differences in floats: this only sizes Y; the covering checks it).
+    h = np.array([1e-3, 1e-3, 1e-3, 1e-6, 1e-6])
+    steps = np.concatenate([np.diag(h), -np.diag(h)])
+    with np.errstate(all="ignore"):
+        ez = box_enclosures(prob, steps, steps).e
+    e_mid = np.array([[0.5 * (x.lo[k] + x.hi[k]) for x in ez] for k in range(10)])  # (10, 5)
+    J = ((e_mid[:5] - e_mid[5:]) / (2 * h[:, None])).T  # (5 errors, 5 chart coordinates)
+    linear = c * np.sum(np.abs(np.linalg.inv(d[:, None] * J)), axis=1)
+    half = np.maximum(np.maximum(np.max(np.abs(pts), axis=0), linear) * 1.5, 1e-9)
+    for _grow in range(3):
+        result, why = _cover(prob, d, c, alpha, -half, half)
+        if why != "boundary":
+            return result, why
+        half = half * 1.5
+    return None, f"level {c:.4g}: the kept boxes reach the boundary of the chart box"
+
+
+def _cover(prob: _Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yhi: NDArray):
+    """Split [Ylo, Yhi] until the bound holds (returns (A, B, q, rho, mu, boxes), "") or fails (None, why)."""
+    per = 4
+    grid = np.stack(np.meshgrid(*[np.arange(per)] * 5, indexing="ij"), axis=-1).reshape(-1, 5)
+    width = (Yhi - Ylo) / per
+    lo, hi = Ylo + grid * width, Ylo + (grid + 1) * width
+    with np.errstate(all="ignore"):
+        for _ in range(_ROUNDS):
+            bx = box_enclosures(prob, lo, hi)
+            out = np.max(np.stack([bx.e[i].mig() * d[i] for i in range(5)]), axis=0) > c
+            lo, hi = lo[~out], hi[~out]
+            bx = _Boxes([Iv(x.lo[~out], x.hi[~out]) for x in bx.e],
+                        [[Iv(x.lo[~out], x.hi[~out]) for x in row] for row in bx.X], bx.visible[~out])
+            if lo.shape[0] == 0:
+                return None, f"level {c:.4g}: no box kept (the goal's box was dropped)"
+            touching = np.any((lo <= Ylo) | (hi >= Yhi), axis=1)
+            A, B, _, rho, mu = _bounds(bx, d, alpha, prob.L)
+            Ag, Bg = A.max(axis=0), B.max(axis=0)
+            q_elem = float(np.max(np.sum(Ag + prob.L * Bg @ Bg, axis=-1)))
+            q_norm = float(rho.max() + prob.L * mu.max() ** 2)
+            if not touching.any() and bx.visible.all() and min(q_elem, q_norm) < 1 - _Q_MARGIN:
+                return (Ag, Bg, min(q_elem, q_norm), float(rho.max()), float(mu.max()), lo.shape[0]), ""
+            rel = (hi - lo) / (Yhi - Ylo)
+            row = int(np.argmax(np.sum(Ag + prob.L * Bg @ Bg, axis=-1)))  # the binding row
+            row_sum = np.sum(A[:, row] + prob.L * (B[:, row] @ Bg), axis=-1)
+            split = touching | ~bx.visible | (row_sum >= np.quantile(row_sum, 0.7))
+            if touching.any() and np.all(rel[touching].max(axis=1) < 1 / 64):
+                return None, "boundary"
+            if 2 * lo.shape[0] + split.sum() > _MAX_BOXES:
+                why = ("a marker may leave an image" if not bx.visible.all() else
+                       f"q = {min(q_elem, q_norm):.4f} >= 1 on the boxes")
+                return None, f"level {c:.4g}: {why} at the box budget ({lo.shape[0]} boxes)"
+            lo, hi = _bisect(lo, hi, split, Yhi - Ylo)
+    return None, f"level {c:.4g}: not verified after {_ROUNDS} rounds of splitting"
+
+
+def _bisect(lo: NDArray, hi: NDArray, which: NDArray, extent: NDArray) -> tuple[NDArray, NDArray]:
+    """Bisect the boxes ``which`` along their widest side relative to ``extent``."""
+    k = np.argmax((hi[which] - lo[which]) / extent, axis=1)
+    mid = 0.5 * (lo[which, k] + hi[which, k]) if which.any() else np.zeros(0)
+    lo1, hi1 = lo[which].copy(), hi[which].copy()
+    lo2, hi2 = lo[which].copy(), hi[which].copy()
+    rows = np.arange(lo1.shape[0])
+    hi1[rows, k] = mid
+    lo2[rows, k] = mid
+    return np.concatenate([lo[~which], lo1, lo2]), np.concatenate([hi[~which], hi1, hi2])
