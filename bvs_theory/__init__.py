@@ -52,7 +52,16 @@ _HOMES = {
     "register_method": "bvs_theory.control.methods",
 }
 
-__all__ = ["__version__", *_HOMES]
+__all__ = [
+    "__version__",
+    "load_config", "Config", "ConfigError",
+    "simulate", "simulate_batch", "SimResult", "Status",
+    "certify", "assess", "Certificate",
+    "run_sweep", "load_results", "load_spec", "SweepSpec",
+    "run_design", "load_design", "DesignSpec",
+    "features", "features_of_pose",
+    "METHODS", "Method", "register_method",
+]
 
 
 def __getattr__(name: str) -> Any:

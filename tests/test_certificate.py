@@ -462,6 +462,6 @@ def test_certificate_sits_below_the_engine():
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('bvs_theory'))))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
     assert "bvs_theory.certify.certificate" in loaded
-    for forbidden in ("bvs_theory.engine.lifecycle", "bvs_theory.engine.batch", "bvs_theory.sweep.engine", "bvs_theory.experiments",
-                      "bvs_theory.proofs", "bvs_theory.cli", "bvs_theory.arm.robot"):
+    for forbidden in ("bvs_theory.engine.lifecycle", "bvs_theory.engine.batch", "bvs_theory.sweep.engine",
+                      "bvs_theory.experiments", "bvs_theory.proofs", "bvs_theory.cli", "bvs_theory.arm.robot"):
         assert forbidden not in loaded

@@ -30,7 +30,6 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import NDArray
 
-from bvs_theory.core.version import __version__
 from bvs_theory.arm.dynamics import simulate_dynamics
 from bvs_theory.arm.execution import (
     CartesianStepError,
@@ -46,6 +45,7 @@ from bvs_theory.config import Config, ConfigError, check_arm
 from bvs_theory.control import ProbeResult, dp_torque_from_wrench, dp_wrench
 from bvs_theory.control.estimators import jacobian_from_probes
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation
+from bvs_theory.core.version import __version__
 from bvs_theory.engine.results import SimResult, Status
 from bvs_theory.vision.camera import RigStack
 from bvs_theory.vision.features import TWIST5, feature_error5, feature_rates, features, select5

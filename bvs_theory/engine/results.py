@@ -17,8 +17,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bvs_theory.core.version import __version__
 from bvs_theory.core.geometry import direction_error_rad, pose_mm_deg_to_position_rotation, rotation_error_rad
+from bvs_theory.core.version import __version__
 
 __all__ = ["STATUSES", "PAPER_BOUNDS", "SimResult", "Status", "to_jsonable"]
 

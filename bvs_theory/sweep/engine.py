@@ -53,8 +53,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
-from bvs_theory.core.version import __version__
 from bvs_theory.config import Config, ConfigError
+from bvs_theory.core.version import __version__
 from bvs_theory.engine.results import PAPER_BOUNDS, STATUSES, SimResult
 from bvs_theory.sweep.spec import SweepSpec, draw_values, parse_spec, run_config, run_key, to_toml
 
