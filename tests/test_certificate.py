@@ -188,14 +188,14 @@ def test_signs_are_those_of_the_feature_differences_at_the_goal(exp, sim):
 def test_interval_enclosures_contain_the_float_model(exp):
     """Rigour of the verified mode's building block: on random small chart boxes, the features and
     T Js K S of points inside each box (float model) lie inside the box's interval enclosure."""
-    from bvs_theory.certify.certificate import _problem
-    from bvs_theory.certify.intervals import _chart, box_enclosures
+    from bvs_theory.certify.intervals import box_enclosures, chart
+    from bvs_theory.certify.problem import make_problem
 
     cfg, _ = exp
-    prob = _problem(cfg, "verified", 1)
+    prob = make_problem(cfg, "verified", 1)
     rng = np.random.default_rng(11)
     centre = np.asarray(cfg.scenario.desired_pose)
-    xi = _chart(prob, centre[None] + np.concatenate([rng.uniform(-20, 20, (8, 3)), rng.uniform(-5, 5, (8, 3))], 1))
+    xi = chart(prob, centre[None] + np.concatenate([rng.uniform(-20, 20, (8, 3)), rng.uniform(-5, 5, (8, 3))], 1))
     half = np.array([0.5, 0.5, 0.5, 2e-3, 2e-3])
     lo, hi = xi - half, xi + half
     with np.errstate(all="ignore"):

@@ -30,8 +30,6 @@ The tick bound of a start uses q of the smallest profiled region containing it
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -39,10 +37,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.certify.sampling import (
+from bvs_theory.certify.intervals import verified_level
+from bvs_theory.certify.problem import (
+    CERTIFICATE_METHODS,
     MARGIN_PX,
     GoalState,
     Level,
+    Problem,
+    certificate_key,
+    goal_state,
+    latency_ticks,
+    make_problem,
+)
+from bvs_theory.certify.sampling import (
     Samples,
     apply_step,
     join_marches,
@@ -64,7 +71,7 @@ __all__ = ["DEFAULT_SAMPLES", "MARGIN_PX", "METHODS", "Certificate", "Assessment
 
 #: Rays from the goal a sampled certificate marches by default.
 DEFAULT_SAMPLES = 64
-METHODS = ("sampled", "verified")
+METHODS = CERTIFICATE_METHODS
 _LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of the first pass
 _LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
 _PERRON_EPS = (1e-2, 0.1)  # Perron weights of P + eps rho E
@@ -179,53 +186,6 @@ class Assessment:
                 "ticks_bound": self.ticks_bound, "start_reason": self.reason}
 
 
-def latency_ticks(rate_hz: float, frame_rate_hz: float, latency_frames: int) -> int:
-    """L = m latency_frames + m - 1, m = rate_hz / frame_rate_hz control ticks per frame (THEORY §11).
-
-    Raises
-    ------
-    ValueError
-        The control rate is not a whole multiple (>= 1) of the frame rate: the age of the error
-        then varies from tick to tick and no constant L describes it.
-    """
-    if not (rate_hz > 0 and frame_rate_hz > 0) or latency_frames < 0 or int(latency_frames) != latency_frames:
-        raise ValueError(f"rates must be > 0 and latency_frames an integer >= 0, got {rate_hz}, {frame_rate_hz}, "
-                         f"{latency_frames}")
-    ratio = rate_hz / frame_rate_hz
-    m = round(ratio)
-    if m < 1 or abs(ratio - m) > 1e-9 * ratio:
-        raise ValueError(f"[controller] rate_hz = {rate_hz:g} is not a whole multiple of [sensing] frame_rate_hz = "
-                         f"{frame_rate_hz:g}: the certificate needs a constant latency in ticks")
-    return int(m * latency_frames + m - 1)
-
-
-def certificate_key(config: Config) -> str:
-    """A hash of exactly what :func:`certify` reads from ``config`` (cameras, markers, goal, DP gains,
-    rates, latency, saturation, tolerance): equal keys, equal certificates (for a given method, samples
-    and seed). The sweeps cache certificates by it."""
-    c, s = config.controller, config.sensing
-    goal = None if config.scenario is None else list(config.scenario.desired_pose)
-    inputs = {"camera1": repr(config.camera1), "camera2": repr(config.camera2),
-              "p2": list(config.markers.p2_offset_mm), "goal": goal, "gain": list(c.gain_per_s),
-              "rate": c.rate_hz, "frame_rate": s.frame_rate_hz, "latency": s.latency_frames,
-              "speed": c.max_speed_mm_s, "rate_deg": c.max_rate_deg_s, "tol": list(c.tolerance), "margin": MARGIN_PX}
-    return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:16]
-
-
-def goal_state(config: Config) -> GoalState:
-    """The goal of ``config`` as a state; :class:`ConfigError` if absent or not visible with :data:`MARGIN_PX`."""
-    if config.scenario is None:
-        raise ConfigError(f"{config.source}: section [scenario] is missing: the certificate needs desired_pose")
-    p, R = pose_mm_deg_to_position_rotation(config.scenario.desired_pose)
-    res = features(config.rig(), p, R, config.markers.p2_offset_m, margin_px=MARGIN_PX)
-    if not res.valid[0]:
-        detail = "; ".join(str(e["detail"]) for e in res.events(0)) or "too close to an image edge"
-        raise ConfigError(f"[scenario] desired_pose is not visible in both cameras with a {MARGIN_PX:g} px margin: "
-                          f"{detail}")
-    off = config.markers.p2_offset_m
-    return GoalState(p, R, R @ off / np.linalg.norm(off), res.s[0])
-
-
 def _rotation_taking(a: NDArray, b: NDArray) -> NDArray:
     """Rotations (N, 3, 3) taking unit vectors ``a`` (3,) to ``b`` (N, 3) by the shortest arc."""
     axis = cross3(np.broadcast_to(a, b.shape), b)
@@ -298,47 +258,6 @@ def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDA
 
 # --- certify ----------------------------------------------------------------------------------
 
-@dataclass(frozen=True, eq=False)
-class _Problem:
-    """The validated inputs of a certificate."""
-
-    rig: Rig
-    goal: GoalState
-    off: NDArray
-    T: float
-    gain: NDArray
-    signs: NDArray
-    tol: NDArray
-    L: int
-    speed: float  # mm/s
-    rate: float  # deg/s
-    Js0: NDArray  # (5, 5) at the goal, per mm / deg
-    key: str
-    goal_pose: NDArray  # (6,) mm, deg
-
-
-def _problem(config: Config, method: str, samples: int) -> _Problem:
-    """Validate before any work; :class:`ValueError` / :class:`ConfigError` with the bad input named."""
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
-    if isinstance(samples, bool) or not isinstance(samples, int | np.integer) or samples < 1:
-        raise ValueError(f"samples must be an integer >= 1, got {samples!r}")
-    c, s = config.controller, config.sensing
-    L = latency_ticks(c.rate_hz, s.frame_rate_hz, s.latency_frames)
-    goal = goal_state(config)
-    off = config.markers.p2_offset_m
-    rig = config.rig()
-    Js0 = image_jacobian5(rig, goal.p_m, goal.R, off)[0] * PER_MM_DEG
-    diag = np.diagonal(Js0)
-    if np.any(diag == 0):
-        name = SELECT5_NAMES[int(np.argmin(diag != 0))]
-        raise ConfigError(f"[scenario] desired_pose: the paired sensitivity of {name} is exactly 0 there: no sign S")
-    T = 1.0 / c.rate_hz
-    return _Problem(rig, goal, off, T, np.asarray(c.gain_per_s, float), np.sign(diag), np.asarray(c.tolerance, float),
-                    L, c.max_speed_mm_s, c.max_rate_deg_s, Js0, certificate_key(config),
-                    np.asarray(config.scenario.desired_pose, float))
-
-
 def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_SAMPLES, seed: int = 0) -> Certificate:
     """Certify the Cartesian-level DP law of ``config`` (THEORY §11).
 
@@ -377,7 +296,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     ConfigError
         No ``[scenario]``, or the goal is not visible in both cameras with :data:`MARGIN_PX`.
     """
-    prob = _problem(config, method, samples)
+    prob = make_problem(config, method, samples)
     rng = np.random.default_rng(seed)
     K_S = prob.gain * prob.signs
     X0 = prob.T * prob.Js0 * K_S[None, :]
@@ -397,19 +316,18 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
             best = (_volume(scan, d, prob.tol), d, sam, scan)
     _, d, sam, scan = best  # the joined scan of _sample carries the profile already
     if method == "verified":
-        from bvs_theory.certify.intervals import verified_level
 
         ver = verified_level(prob, d, scan, sam)
         return _certificate(prob, d, ver, None, "verified", samples, rng)
     return _certificate(prob, d, scan, sam, "sampled", samples, rng)
 
 
-def _scan(sam: Samples, d: NDArray, prob: _Problem, profile: bool = False, level_hint: float | None = None) -> Level:
+def _scan(sam: Samples, d: NDArray, prob: Problem, profile: bool = False, level_hint: float | None = None) -> Level:
     return level_scan(sam.e, sam.X, sam.ok, sam.pose, d, prob.gain, prob.L, prob.speed, prob.rate, profile=profile,
                       fill=sam.fill, done=sam.done, level_hint=level_hint)
 
 
-def _sample(prob: _Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
+def _sample(prob: Problem, d: NDArray, u: NDArray) -> tuple[Samples, Level]:
     """March the rays ``u`` (R, 5) for weights ``d``: geometric in t, then linear up to 1.5 x the level."""
     K_S = prob.gain * prob.signs
     directions = np.linalg.solve(d[:, None] * prob.Js0, u.T).T  # (R, 5): mm, deg per unit of t
@@ -427,7 +345,7 @@ def _volume(lev: Level, w: NDArray, tol: NDArray) -> float:
     return -math.inf if lev.c <= 0 else 5 * math.log(lev.c) - float(np.sum(np.log(w * tol)))
 
 
-def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDArray | None:
+def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: Problem) -> NDArray | None:
     """One step of the fixed point D -> Omega_c -> A0, B0 -> D (THEORY §11) on the samples of D.
 
     A0, B0: the suprema on the sampled Omega_c (at the goal alone without a level), unweighted.
@@ -457,7 +375,7 @@ def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: _Problem) -> NDAr
     return best
 
 
-def _certificate(prob: _Problem, d: NDArray, lev: Any, sam: Samples | None, method: str, samples: int,
+def _certificate(prob: Problem, d: NDArray, lev: Any, sam: Samples | None, method: str, samples: int,
                  rng: np.random.Generator) -> Certificate:
     if lev.c > 0:
         X_in = sam.fill_where(lev.inside) if sam is not None else None
@@ -473,7 +391,8 @@ def _certificate(prob: _Problem, d: NDArray, lev: Any, sam: Samples | None, meth
         reason = f"no certified level: {lev.limit}" if q < 1 else (
             f"q = {q:.4f} >= 1 at the goal itself (row "
             f"{SELECT5_NAMES[int(np.argmax(np.sum(A[0] + prob.L * B[0] @ B[0], axis=-1)))]})")
-        lev = Level(0.0, A[0], B[0], float(qg[0]), 1.0, 1.0, np.zeros((1, 1), bool), lev.limit)
+        lev = Level(c=0.0, A=A[0], B=B[0], q=float(qg[0]), alpha_t=1.0, alpha_r=1.0, inside=np.zeros((1, 1), bool),
+                    limit=lev.limit)
     radius_mm, radius_deg = radii(prob.rig, prob.goal, prob.off, d, lev.c, prob.Js0, rng)
     profile = [p for p in lev.profile if p[0] < lev.c] + ([(lev.c, float(q), min(lev.alpha_t, lev.alpha_r))]
                                                           if lev.c > 0 else [])

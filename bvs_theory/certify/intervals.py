@@ -36,16 +36,15 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
 
-if TYPE_CHECKING:
-    from bvs_theory.certify.certificate import _Problem
-    from bvs_theory.certify.sampling import Level, Samples
+from bvs_theory.certify.problem import MARGIN_PX, Level, Problem
+from bvs_theory.certify.sampling import Samples, alphas
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 
-__all__ = ["Iv", "VerifiedLevel", "verified_level", "box_enclosures"]
+__all__ = ["Iv", "verified_level", "box_enclosures", "chart"]
 
 _MAX_BOXES = 120_000
 _ROUNDS = 14
@@ -159,9 +158,8 @@ class _Boxes:
     visible: NDArray
 
 
-def box_enclosures(prob: _Problem, lo: NDArray, hi: NDArray) -> _Boxes:
+def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray) -> _Boxes:
     """Interval enclosures over chart boxes ``[lo, hi]`` (n, 5): the errors, ``T Js K S`` and visibility."""
-    from bvs_theory.certify.sampling import MARGIN_PX
 
     g = prob.goal
     a, b = _normal_basis(g.d)
@@ -227,32 +225,14 @@ def _normal_basis(d: NDArray) -> tuple[NDArray, NDArray]:
     return a, np.cross(d, a)
 
 
-def _chart(prob: _Problem, pose_mm_deg: NDArray) -> NDArray:
+def chart(prob: Problem, pose_mm_deg: NDArray) -> NDArray:
     """Chart coordinates (n, 5) of poses (n, 6)."""
-    from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 
     p, R = pose_mm_deg_to_position_rotation(pose_mm_deg)
     n = R @ (prob.off / np.linalg.norm(prob.off))
     a, b = _normal_basis(prob.goal.d)
     dn = n @ prob.goal.d
     return np.column_stack([(p - prob.goal.p_m) * 1e3, (n @ a) / dn, (n @ b) / dn])
-
-
-@dataclass(frozen=True, eq=False)
-class VerifiedLevel:
-    """The verified level and its bounds (the fields :func:`bvs_theory.certify.certificate._certificate` reads)."""
-
-    c: float
-    A: NDArray
-    B: NDArray
-    q: float
-    alpha_t: float
-    alpha_r: float
-    rho: float
-    mu: float
-    limit: str
-    boxes: int
-    profile: tuple[tuple[float, float, float], ...] = ()
 
 
 def _bounds(bx: _Boxes, d: NDArray, alpha: NDArray, L: int) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
@@ -276,7 +256,7 @@ def _bounds(bx: _Boxes, d: NDArray, alpha: NDArray, L: int) -> tuple[NDArray, ND
     return A, B, q, rho, mu
 
 
-def verified_level(prob: _Problem, d: NDArray, sampled: Level, sam: Samples) -> VerifiedLevel:
+def verified_level(prob: Problem, d: NDArray, sampled: Level, sam: Samples) -> Level:
     """A level ``c <= c*_sampled`` verified by boxes, for the weights ``d`` of the sampled certificate.
 
     The first level tried is the largest profiled sampled level whose sampled q leaves at least half
@@ -305,26 +285,26 @@ def verified_level(prob: _Problem, d: NDArray, sampled: Level, sam: Samples) -> 
     if best is not None:
         return dataclasses.replace(best, limit=f"verified at {best.c:.4g} ({best.boxes} boxes); sampled level "
                                                f"{sampled.c:.4g}")
-    return VerifiedLevel(0.0, np.full((5, 5), np.nan), np.full((5, 5), np.nan), math.nan, 1.0, 1.0, math.nan,
-                         math.nan, limit, 0)
+    return Level(c=0.0, A=np.full((5, 5), np.nan), B=np.full((5, 5), np.nan), q=math.nan, alpha_t=1.0, alpha_r=1.0,
+                 limit=limit)
 
 
-def _try(prob: _Problem, d: NDArray, c: float, sam: Samples) -> tuple[VerifiedLevel | None, str]:
-    from bvs_theory.certify.sampling import alphas
+def _try(prob: Problem, d: NDArray, c: float, sam: Samples) -> tuple[Level | None, str]:
 
     a_t, a_r = (float(x[0]) for x in alphas(np.array([c]), d, prob.gain, prob.speed, prob.rate))
     result, why = _verify_at(prob, d, c, np.array([a_t, a_t, a_t, a_r, a_r]), sam)
     if result is None:
         return None, why
     A, B, q, rho, mu, boxes = result
-    return VerifiedLevel(c, A, B, q, a_t, a_r, rho, mu, "", boxes, ((c, q, min(a_t, a_r)),)), ""
+    return Level(c=c, A=A, B=B, q=q, alpha_t=a_t, alpha_r=a_r, rho=rho, mu=mu, limit="", boxes=boxes,
+                 profile=((c, q, min(a_t, a_r)),)), ""
 
 
-def _verify_at(prob: _Problem, d: NDArray, c: float, alpha: NDArray, sam: Samples):
+def _verify_at(prob: Problem, d: NDArray, c: float, alpha: NDArray, sam: Samples):
     z = np.where(sam.ok, np.max(np.abs(sam.e) * d, axis=-1), np.inf)
     lev = np.maximum.accumulate(z, axis=1)
     inside = sam.ok & (lev <= c)
-    pts = _chart(prob, sam.pose[inside]) if inside.any() else np.zeros((1, 5))
+    pts = chart(prob, sam.pose[inside]) if inside.any() else np.zeros((1, 5))
     # Omega_c is close to the parallelotope (D J)^-1 [-c, c]^5 near the goal (J = de/dxi there, central
     # differences in floats: this only sizes Y; the covering checks it).
     h = np.array([1e-3, 1e-3, 1e-3, 1e-6, 1e-6])
@@ -343,7 +323,7 @@ def _verify_at(prob: _Problem, d: NDArray, c: float, alpha: NDArray, sam: Sample
     return None, f"level {c:.4g}: the kept boxes reach the boundary of the chart box"
 
 
-def _cover(prob: _Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yhi: NDArray):
+def _cover(prob: Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yhi: NDArray):
     """Split [Ylo, Yhi] until the bound holds (returns (A, B, q, rho, mu, boxes), "") or fails (None, why)."""
     per = 4
     grid = np.stack(np.meshgrid(*[np.arange(per)] * 5, indexing="ij"), axis=-1).reshape(-1, 5)

@@ -15,28 +15,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bvs_theory.certify.problem import MARGIN_PX, GoalState, Level
 from bvs_theory.core.geometry import matrix_to_euler_xyz, rotation_from_vector
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, SELECT5_NAMES, feature_error5, features, image_jacobian5
 
-__all__ = ["MARGIN_PX", "GoalState", "Samples", "Level", "apply_step", "unit_directions", "march", "join_marches",
+__all__ = ["Samples", "apply_step", "unit_directions", "march", "join_marches",
            "alphas", "suprema", "level_scan", "norm_forms", "radii"]
 
-#: Omega_c must keep both markers this far inside both images (px).
-MARGIN_PX = 5.0
 _AXIS_NAMES = ("X", "Y", "Z")
 _FIRST_BLOCK = 256  # samples (in level order) whose X a scan computes first
 _PROFILE_POINTS = 12  # levels c' <= c* at which q is kept (the tick bound of a start uses its own level)
-
-
-@dataclass(frozen=True, eq=False)
-class GoalState:
-    """The goal of a config: ``p_m`` (3,), ``R`` (3, 3), ``d`` (3,) the unit line direction, ``s`` (6,)."""
-
-    p_m: NDArray[np.float64]
-    R: NDArray[np.float64]
-    d: NDArray[np.float64]
-    s: NDArray[np.float64]
 
 
 def apply_step(goal: GoalState, delta: ArrayLike) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
@@ -161,19 +150,6 @@ def suprema(Xmax: NDArray, Xmin: NDArray, Xabs: NDArray, a_t: NDArray, a_r: NDAr
     return A, B, q
 
 
-@dataclass(frozen=True, eq=False)
-class Level:
-    c: float
-    A: NDArray
-    B: NDArray
-    q: float
-    alpha_t: float
-    alpha_r: float
-    inside: NDArray  # (R, K) samples in Omega_c
-    limit: str
-    profile: tuple[tuple[float, float, float], ...] = ()  # (c', q, alpha_min) for levels c' <= c
-
-
 def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, gain: NDArray, L: int,
                max_speed_mm_s: float, max_rate_deg_s: float, *, profile: bool = False,
                fill: Callable[[NDArray], None] | None = None, done: NDArray | None = None,
@@ -281,7 +257,7 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
     why = min(limits, key=lambda x: x[0])[1]
     if lo < 0:
         A, B, q, a_t, a_r = at(0) if n else (np.full((5, 5), np.nan),) * 2 + (math.nan, 1.0, 1.0)
-        return Level(0.0, A, B, q, 1.0, 1.0, np.zeros_like(ok), why)
+        return Level(c=0.0, A=A, B=B, q=q, alpha_t=1.0, alpha_r=1.0, inside=np.zeros_like(ok), limit=why)
     A, B, q, a_t, a_r = at(lo)
     c = float(levs[lo])
     kept: list[tuple[float, float, float]] = []
@@ -291,7 +267,8 @@ def level_scan(e: NDArray, X: NDArray, ok: NDArray, pose: NDArray, d: NDArray, g
         js = js[js >= 0]
         _, _, qs, ats, ars = suprema_at(js)
         kept = [(float(levs[j]), float(qj), float(min(tj, rj))) for j, qj, tj, rj in zip(js, qs, ats, ars, strict=True)]
-    return Level(c, A, B, q, a_t, a_r, valid & (lev <= c), why, tuple(kept))
+    return Level(c=c, A=A, B=B, q=q, alpha_t=a_t, alpha_r=a_r, inside=valid & (lev <= c), limit=why,
+                 profile=tuple(kept))
 
 
 def _q_one(level: float, hi: NDArray, lo: NDArray, scale: NDArray, L: int, speed_per_level: float,
