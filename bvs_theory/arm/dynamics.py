@@ -28,6 +28,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from operator import le
+from typing import Protocol
 
 import numpy as np
 import pinocchio as pin
@@ -35,8 +36,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from bvs_theory.arm.robot import Robot
 
-__all__ = ["BatchRK4", "Controller", "DynamicsResult", "StopCondition", "pd_gravity_controller",
-           "simulate_dynamics"]
+__all__ = ["BatchRK4", "ColumnStepper", "Controller", "DynamicsResult", "SerialColumns", "StepEvent",
+           "StopCondition", "column_stepper", "pd_gravity_controller", "simulate_dynamics"]
 
 Array = NDArray[np.float64]
 #: ``controller(t_s, q (nq,), dq (nv,)) -> tau (nv,) N m``, called once per control sample.
@@ -96,7 +97,11 @@ def pd_gravity_controller(robot: Robot, q_des: ArrayLike, Kp: ArrayLike, Kd: Arr
     return controller
 
 
-class _Event(Exception):
+class StepEvent(Exception):
+    """What ends a run inside a step: ``status`` (``"diverged"`` or ``"joint_limit"``), ``message``, and the
+    failing state: time ``t`` s, ``q`` (nq,), ``dq`` (nv,) rad/s; ``n_rhs`` the forward-dynamics calls of the
+    step up to it."""
+
     def __init__(self, status: str, message: str, t: float, q: Array, dq: Array) -> None:
         super().__init__(message)
         self.status, self.message, self.t, self.q, self.dq = status, message, t, q, dq
@@ -105,16 +110,16 @@ class _Event(Exception):
 
 def _check(t: float, q: Array, dq: Array, lo: list[float], hi: list[float], vmax2: float,
            limits: bool) -> None:
-    """Raise :class:`_Event` on divergence or a limit violation (Python floats: fastest here)."""
+    """Raise :class:`StepEvent` on divergence or a limit violation (Python floats: fastest here)."""
     ql = q.tolist()
     if dq.dot(dq) <= vmax2 and math.isfinite(sum(ql)) and (not limits or (all(map(le, lo, ql))
                                                                           and all(map(le, ql, hi)))):
         return  # the common case, in as few calls as possible
     if not (float(dq @ dq) <= vmax2 and math.isfinite(sum(ql))):
-        raise _Event("diverged", f"non-finite or runaway state at t = {t:.6g} s", t, q, dq)
+        raise StepEvent("diverged", f"non-finite or runaway state at t = {t:.6g} s", t, q, dq)
     # Finite and not runaway, so (the fast path failed) limits are checked and one is violated.
     bad = [i for i, (y, a, b) in enumerate(zip(ql, lo, hi, strict=True)) if not a <= y <= b]
-    raise _Event("joint_limit", f"q[{bad}] = {[round(ql[i], 4) for i in bad]} outside the "
+    raise StepEvent("joint_limit", f"q[{bad}] = {[round(ql[i], 4) for i in bad]} outside the "
                  f"limits at t = {t:.6g} s", t, q, dq)
 
 
@@ -184,7 +189,7 @@ def simulate_dynamics(robot: Robot, q0: ArrayLike, dq0: ArrayLike, controller: C
             n_rhs += n
             if bar is not None:
                 bar.update()
-    except _Event as ev:
+    except StepEvent as ev:
         status, message, k = ev.status, ev.message, k + 1
         n_rhs += ev.n_rhs
         Q[k], V[k], ts = ev.q, ev.dq, np.append(ts[:k], ev.t)
@@ -213,13 +218,14 @@ def _rk4_tableau(h: float) -> tuple[Array, Array, Array, Array]:
 
 
 class BatchRK4:
-    """The RK4 fast path of :func:`simulate_dynamics` for N runs of one arm in lockstep.
+    """The RK4 of :func:`simulate_dynamics` for N runs of one arm in lockstep (a :class:`ColumnStepper`).
 
     One RK4 stage of all runs is one ``pinocchio.abaInParallel`` call; states are (nv, N)
     arrays (column i = run i; Fortran order, as Pinocchio's batched calls take them). The
-    tableau is the serial stepper's and the events are those of :func:`_check`, checked after
-    every step, so that each run follows its serial trajectory. Arms with ``nq == nv`` and no
-    friction only (the serial fast path's case).
+    tableau is the serial stepper's (:func:`_rk4_tableau`) and the events are those of :func:`_check`,
+    checked after every step, so that each run follows its serial trajectory. Arms with ``nq == nv``
+    and no friction only (the others: :class:`SerialColumns`). ``pool``: the arm's ``pin.ModelPool``,
+    the batched calls' scratch space.
 
     Parameters
     ----------
@@ -253,7 +259,7 @@ class BatchRK4:
                     and np.minimum.reduce(np.minimum(q - self._lo, self._hi - q), axis=None) >= 0.0
                     and (self._finite_limits or np.isfinite(q.sum(axis=0)).all()))
 
-    def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, _Event]]:
+    def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, StepEvent]]:
         """Advance all columns over one control period with ``tau`` (nv, N) held.
 
         Returns the new ``q``, ``v`` (nv, N) and the events, by column: a column whose run
@@ -268,7 +274,7 @@ class BatchRK4:
         aba, pool = pin.abaInParallel, self.pool
         S2, S3, S4, SF = self._tableau
         tau = np.asfortranarray(tau)
-        events: dict[int, _Event] = {}
+        events: dict[int, StepEvent] = {}
         # The state to fall back on: with several RK4 steps per period, the buffer q, v are in is written again.
         q0, v0 = (q, v) if self.n_sub == 1 else (q.copy(), v.copy())
         state = self._state
@@ -292,7 +298,7 @@ class BatchRK4:
                     try:
                         _check(t + (i + 1) * self.h, q[:, col], v[:, col], self._lo_l, self._hi_l, self._vmax2,
                                True)
-                    except _Event as ev:
+                    except StepEvent as ev:
                         events.setdefault(int(col), ev)
             if events:
                 cols = list(events)
@@ -303,66 +309,56 @@ class BatchRK4:
 
 
 def _rk4_stepper(robot: Robot, n_sub: int, h: float, limits: bool, vmax2: float) -> Stepper:
-    """Classical RK4 on (q, dq) with the torque ``tau`` held; the hot path of the simulator."""
+    """Classical RK4 on (q, dq) with the torque ``tau`` held; the hot path of the simulator.
+
+    The stages and the update are :func:`_rk4_tableau`'s products with the rows (q, v, a1..a4), as in
+    :class:`BatchRK4`. On a plain-vector arm the q row is q itself; with ``nq != nv`` it is zero, the
+    products give the tangent offsets from q, and each stage's configuration is ``pin.integrate(q, offset)``.
+    Friction, if any, is added to ``tau`` at each stage's rates.
+    """
     model, data, aba, integ = robot.model, robot.data, pin.aba, pin.integrate
-    lo, hi, h2, h6 = robot.lower.tolist(), robot.upper.tolist(), 0.5 * h, h / 6.0
-    fr = robot.friction
+    lo, hi = robot.lower.tolist(), robot.upper.tolist()
+    fr, lie = robot.friction, robot.nq != robot.nv
+    # Rows of W: q (or 0), v, a1..a4. Each RK4 stage (q_i, v_i) and the update are one 2 x 6
+    # product with W (fewer NumPy calls than elementwise updates: this is the hot loop).
+    W = np.zeros((6, robot.nv))  # zeros: 0 * (NaN garbage) in a stage product is NaN
+    # The products as bound ndarray.dot methods: np.dot dispatches through Python first.
+    S2, S3, S4, SF = (S.dot for S in _rk4_tableau(h))
+    X2, X3, X4 = np.empty((2, robot.nv)), np.empty((2, robot.nv)), np.empty((2, robot.nv))  # stages 2-4
+    (q2, v2), (q3, v3), (q4, v4) = X2, X3, X4  # views: each product below refills them in place
+    if fr is None:
+        def acc(q: Array, v: Array, tau: Array) -> Array:
+            return aba(model, data, q, v, tau)
+    else:
+        def acc(q: Array, v: Array, tau: Array) -> Array:
+            return aba(model, data, q, v, tau + fr.torque(v))
+    if lie:
+        def at(q: Array, offset: Array) -> Array:
+            return integ(model, q, offset)
+    else:
+        def at(q: Array, row: Array) -> Array:
+            return row
 
-    if fr is None and robot.nq == robot.nv:  # fast path: plain vectors, no friction
-        # Rows of W: q, v, a1..a4. Each RK4 stage (q_i, v_i) and the update are one 2 x 6
-        # product with W (fewer NumPy calls than elementwise updates: this is the hot loop).
-        W = np.zeros((6, robot.nv))  # zeros: 0 * (NaN garbage) in a stage product is NaN
-        # The products as bound ndarray.dot methods: np.dot dispatches through Python first.
-        S2, S3, S4, SF = (S.dot for S in _rk4_tableau(h))
-        X2, X3, X4 = np.empty((2, robot.nv)), np.empty((2, robot.nv)), np.empty((2, robot.nv))  # stages 2-4
-        (q2, v2), (q3, v3), (q4, v4) = X2, X3, X4  # views: each product below refills them in place
-
-        def step(t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, int]:
-            for i in range(n_sub):
-                W[0], W[1] = q, v
-                W[2] = aba(model, data, q, v, tau)
-                S2(W, out=X2)
-                W[3] = aba(model, data, q2, v2, tau)
-                S3(W, out=X3)
-                W[4] = aba(model, data, q3, v3, tau)
-                S4(W, out=X4)
-                W[5] = aba(model, data, q4, v4, tau)
-                x = SF(W)  # a new array: the caller keeps q and v
-                q, v = x[0], x[1]
-                try:
-                    _check(t + (i + 1) * h, q, v, lo, hi, vmax2, limits)
-                except _Event as ev:
-                    ev.n_rhs = 4 * (i + 1)
-                    raise
-            return q, v, 4 * n_sub
-
-        return step
-
-    def acc(q: Array, v: Array, tau: Array) -> Array:
-        return aba(model, data, q, v, tau if fr is None else tau + fr.torque(v))
-
-    def add(q: Array, dv: Array) -> Array:
-        return q + dv if robot.nq == robot.nv else integ(model, q, dv)
-
-    def step_generic(t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, int]:
+    def step(t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, int]:
         for i in range(n_sub):
-            a1 = acc(q, v, tau)
-            v2 = v + h2 * a1
-            a2 = acc(add(q, h2 * v), v2, tau)
-            v3 = v + h2 * a2
-            a3 = acc(add(q, h2 * v2), v3, tau)
-            v4 = v + h * a3
-            a4 = acc(add(q, h * v3), v4, tau)
-            q = add(q, h6 * (v + 2.0 * (v2 + v3) + v4))
-            v = v + h6 * (a1 + 2.0 * (a2 + a3) + a4)
+            W[0], W[1] = (0.0 if lie else q), v
+            W[2] = acc(q, v, tau)
+            S2(W, out=X2)
+            W[3] = acc(at(q, q2), v2, tau)
+            S3(W, out=X3)
+            W[4] = acc(at(q, q3), v3, tau)
+            S4(W, out=X4)
+            W[5] = acc(at(q, q4), v4, tau)
+            x = SF(W)  # a new array: the caller keeps q and v
+            q, v = at(q, x[0]), x[1]
             try:
                 _check(t + (i + 1) * h, q, v, lo, hi, vmax2, limits)
-            except _Event as ev:
+            except StepEvent as ev:
                 ev.n_rhs = 4 * (i + 1)
                 raise
         return q, v, 4 * n_sub
 
-    return step_generic
+    return step
 
 
 def _ivp_stepper(robot: Robot, T: float, method: str, rtol: float, atol: float, limits: bool,
@@ -383,7 +379,7 @@ def _ivp_stepper(robot: Robot, T: float, method: str, rtol: float, atol: float, 
         tau = state["tau"] if fr is None else state["tau"] + fr.torque(v)
         a = aba(model, data, config(x), v, tau)
         if not (float(v @ v) <= vmax2 and math.isfinite(float(a @ a))):  # stop solve_ivp at once
-            raise _Event("diverged", f"non-finite or runaway state at t = {t:.6g} s", t, config(x), v.copy())
+            raise StepEvent("diverged", f"non-finite or runaway state at t = {t:.6g} s", t, config(x), v.copy())
         return np.concatenate((v, a))
 
     def limit_event(t: float, x: Array) -> float:
@@ -401,7 +397,7 @@ def _ivp_stepper(robot: Robot, T: float, method: str, rtol: float, atol: float, 
         try:
             with np.errstate(all="ignore"):
                 sol = solve_ivp(rhs, (t, t + T), x0, method=method, rtol=rtol, atol=atol, events=events)
-        except _Event as ev:
+        except StepEvent as ev:
             ev.n_rhs = count[0]
             raise
         x, t_end = sol.y[:, -1], float(sol.t[-1])
@@ -410,13 +406,82 @@ def _ivp_stepper(robot: Robot, T: float, method: str, rtol: float, atol: float, 
         qn, vn = config(x).copy(), x[nv:].copy()
         try:
             if sol.status == -1:
-                raise _Event("diverged", f"solve_ivp failed at t = {t_end:.6g} s: {sol.message}", t_end, qn, vn)
+                raise StepEvent("diverged", f"solve_ivp failed at t = {t_end:.6g} s: {sol.message}", t_end, qn, vn)
             _check(t_end, qn, vn, lo_l, hi_l, vmax2, False)
             if sol.status == 1:
-                raise _Event("joint_limit", f"a joint reached its limit at t = {t_end:.6g} s", t_end, qn, vn)
-        except _Event as ev:
+                raise StepEvent("joint_limit", f"a joint reached its limit at t = {t_end:.6g} s", t_end, qn, vn)
+        except StepEvent as ev:
             ev.n_rhs = count[0]
             raise
         return qn, vn, count[0]
 
     return step
+
+
+class ColumnStepper(Protocol):
+    """What the lockstep torque loop advances its runs with: the state of N runs as columns.
+
+    ``pool`` is the ``pinocchio.ModelPool`` of the arm (one ``pin.Data`` per worker thread) for the
+    loop's batched Pinocchio calls (``rneaInParallel``: the gravity torques).
+    """
+
+    pool: pin.ModelPool
+
+    def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, StepEvent]]:
+        """Advance the columns of ``q`` (nq, N), ``v`` (nv, N) rad/s over one control period from ``t`` s
+        with ``tau`` (nv, N) N m held: the new ``q``, ``v`` (Fortran order) and the events by column (a
+        column with an event keeps its state from before the period; the event holds the failing state)."""
+        ...
+
+
+class SerialColumns:
+    """A :class:`ColumnStepper` that advances each column with :func:`simulate_dynamics`'s serial stepper:
+    the RK4 of :func:`_rk4_stepper` (any arm: ``nq != nv``, friction) or a
+    :func:`scipy.integrate.solve_ivp` method (:func:`_ivp_stepper`), one column after the other.
+
+    Parameters
+    ----------
+    robot : Robot (``robot.data`` is used, as by :func:`simulate_dynamics`).
+    period_s : the control period T, s.
+    method : ``"rk4"`` (``n_sub`` steps of ``T / n_sub``) or a ``solve_ivp`` method name (``rtol``, ``atol``).
+    n_sub : RK4 steps per control period.
+    max_speed_rad_s : ``|dq|`` above it counts as divergence.
+    """
+
+    def __init__(self, robot: Robot, period_s: float, method: str = "rk4", *, n_sub: int = 1, rtol: float = 1e-8,
+                 atol: float = 1e-10, max_speed_rad_s: float = 1e3) -> None:
+        self.robot = robot
+        self.pool = pin.ModelPool(robot.model, 2)
+        vmax2 = max_speed_rad_s**2
+        self._step = (_rk4_stepper(robot, n_sub, period_s / n_sub, True, vmax2) if method == "rk4"
+                      else _ivp_stepper(robot, period_s, method, rtol, atol, True, vmax2))
+
+    def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, StepEvent]]:
+        """:meth:`ColumnStepper.step`, column by column."""
+        q_new, v_new = np.empty(q.shape, order="F"), np.empty(v.shape, order="F")
+        tau = np.asfortranarray(tau)
+        events: dict[int, StepEvent] = {}
+        one = self._step
+        for col in range(q.shape[1]):
+            try:
+                q_new[:, col], v_new[:, col], _ = one(t, q[:, col], v[:, col], tau[:, col])
+            except StepEvent as ev:
+                events[col] = ev
+                q_new[:, col], v_new[:, col] = q[:, col], v[:, col]
+        return q_new, v_new, events
+
+
+def column_stepper(robot: Robot, period_s: float, n_runs: int, *, method: str = "rk4", dt_s: float = 1e-3
+                   ) -> BatchRK4 | SerialColumns:
+    """The stepper of ``n_runs`` runs of ``robot`` in lockstep: :class:`BatchRK4` where it applies and pays
+    (RK4, ``nq == nv``, no friction, more than one run: a batched call costs about two serial ones),
+    else :class:`SerialColumns` (one run, another arm or integrator).
+
+    ``dt_s`` (s) must divide ``period_s`` (s) an integer number of times (RK4 only).
+    """
+    n_sub = round(period_s / dt_s) if method == "rk4" else 1
+    if method == "rk4" and (n_sub < 1 or abs(n_sub * dt_s - period_s) > 1e-9 * period_s):
+        raise ValueError(f"dt_s = {dt_s} must divide control_period_s = {period_s} an integer number of times")
+    if method == "rk4" and n_runs > 1 and robot.nq == robot.nv and robot.friction is None:
+        return BatchRK4(robot, n_sub, period_s / n_sub)
+    return SerialColumns(robot, period_s, method, n_sub=n_sub)

@@ -284,6 +284,21 @@ class ArmKinematics:
             p[i], R[i] = placement.translation, placement.rotation
         return ToolKinematics(p, R, J)
 
+    def joint_torque(self, q: Array, wrench: Array) -> Array:
+        """``J(q)^T wrench`` (nv, n) N m of configurations as columns ``q`` (nq, n) and wrenches (n, 6) (N, N m)
+        on the twist's axes at the tool point: Pinocchio's ``computeFrameJacobian`` per column for a few
+        (or an arm the batched kinematics does not support), :meth:`BatchKinematics.joint_torque` for more."""
+        n = q.shape[1]
+        if self.batch is not None and n > self.SMALL:
+            return self.batch.joint_torque(q, wrench)
+        robot = self.robot
+        model, data, fid, lwa = robot.model, robot.data, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
+        jacobian = pin.computeFrameJacobian
+        tau = np.empty((robot.nv, n), order="F")
+        for i in range(n):
+            tau[:, i] = wrench[i].dot(jacobian(model, data, q[:, i], fid, lwa))
+        return tau
+
 
 _KINEMATICS: weakref.WeakKeyDictionary[Robot, ArmKinematics] = weakref.WeakKeyDictionary()
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -13,8 +13,8 @@ from bvs_theory.core.geometry import rotation_vector
 from bvs_theory.vision.features import feature_error5
 from bvs_theory.vision.sensing import Frame
 
-__all__ = ["CartesianLaw", "LawStack", "ProbeResult", "frame_increment", "frame_increments", "increments",
-           "odometry_increment", "saturate", "stack_laws"]
+__all__ = ["CartesianLaw", "EstimatorRecord", "LawStack", "ProbeResult", "frame_increment", "frame_increments",
+           "increments", "odometry_increment", "saturate", "stack_laws"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -41,6 +41,22 @@ class ProbeResult:
     segment_px: NDArray[np.float64] = field(default_factory=lambda: np.full(2, np.nan))
 
 
+@dataclass(frozen=True, eq=False)
+class EstimatorRecord:
+    """What an estimating law kept of its run, for :func:`~bvs_theory.vision.analysis.estimator_diagnostics`.
+
+    Attributes
+    ----------
+    pairs : sequence of :class:`~bvs_theory.control.kp.PairRecord`
+        The pairs of frames the law looked at, in order.
+    noise_var : ndarray, shape (5,), or None
+        The noise variance of a frame difference the law assumed (px^2, deg^2); None: no noise model.
+    """
+
+    pairs: Sequence[Any]
+    noise_var: NDArray[np.float64] | None
+
+
 class CartesianLaw(Protocol):
     """A law that returns a Cartesian increment per control period, for one run or many at once.
 
@@ -48,7 +64,24 @@ class CartesianLaw(Protocol):
     together (a lockstep batch: the arithmetic on arrays over runs); :meth:`step` is the batch of one.
     A class may also offer ``stack(laws) -> LawStack``: the laws' state held as arrays for a whole
     run (what a lockstep loop uses, :func:`stack_laws`), written back at its end.
+
+    What the engine reads of a law besides its increments: :attr:`J`, :meth:`keep_records` and
+    :meth:`estimator_record`, through its :class:`LawStack`. A registered method's law that has only
+    :meth:`step` is run through :func:`stack_laws`' adapter, which gives it the defaults (no Jacobian,
+    no record).
     """
+
+    #: The image Jacobian (5, 5) the law used last (px or deg per mm or deg); NaN for a law that has none (DP).
+    J: NDArray[np.float64]
+
+    def keep_records(self, keep: bool) -> None:
+        """Whether the law keeps what its estimator looked at (:meth:`estimator_record`); a sweep, which
+        reads no diagnostics, turns it off. A law without an estimator ignores it."""
+        ...
+
+    def estimator_record(self) -> EstimatorRecord | None:
+        """What the law's estimator looked at; None for a law without one, or one told not to keep it."""
+        ...
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
         """Increment ``dx`` (5,) (mm, mm, mm, deg, deg) for error ``e`` (5,) measured in ``frame``."""
@@ -66,6 +99,14 @@ class LawStack(Protocol):
 
     #: The laws' image Jacobians (M, 5, 5), NaN for a law that has none.
     J: NDArray[np.float64]
+
+    def keep_records(self, keep: bool) -> None:
+        """:meth:`CartesianLaw.keep_records` of every law of the stack."""
+        ...
+
+    def estimator_record(self, row: int) -> EstimatorRecord | None:
+        """:meth:`CartesianLaw.estimator_record` of the law ``row`` (after :meth:`finish`)."""
+        ...
 
     def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
              period_s: float) -> NDArray[np.float64]:
@@ -87,7 +128,11 @@ def stack_laws(laws: Sequence[CartesianLaw]) -> LawStack:
 
 
 class _StepEach:
-    """:class:`LawStack` of laws without array state: their ``step_many`` (or ``step``) on the rows asked for."""
+    """:class:`LawStack` of laws without array state: their ``step_many`` (or ``step``) on the rows asked for.
+
+    Also the adapter of a registered method's law that has only ``step``: its Jacobian is NaN and it
+    keeps no record, where it does not declare :attr:`CartesianLaw.J` or :meth:`CartesianLaw.estimator_record`.
+    """
 
     def __init__(self, laws: list[CartesianLaw]) -> None:
         self.laws = laws
@@ -95,6 +140,15 @@ class _StepEach:
     @property
     def J(self) -> NDArray[np.float64]:
         return np.array([getattr(law, "J", np.full((5, 5), np.nan)) for law in self.laws], dtype=float)
+
+    def keep_records(self, keep: bool) -> None:
+        for law in self.laws:
+            if hasattr(law, "keep_records"):
+                law.keep_records(keep)
+
+    def estimator_record(self, row: int) -> EstimatorRecord | None:
+        law = self.laws[row]
+        return law.estimator_record() if hasattr(law, "estimator_record") else None
 
     def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
              period_s: float) -> NDArray[np.float64]:

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from bvs_theory.control.base import EstimatorRecord
 from bvs_theory.vision.features import TWIST5
 from bvs_theory.vision.sensing import Frame
 
@@ -34,6 +35,17 @@ class DecoupledLaw:
 
     signs: NDArray[np.float64]
     gain_per_s: NDArray[np.float64]
+
+    @property
+    def J(self) -> NDArray[np.float64]:
+        """No image Jacobian: NaN (5, 5)."""
+        return np.full((5, 5), np.nan)
+
+    def keep_records(self, keep: bool) -> None:
+        """No estimator: nothing to keep."""
+
+    def estimator_record(self) -> EstimatorRecord | None:
+        return None
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
         return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
@@ -59,6 +71,12 @@ class _DecoupledStack:
     @property
     def J(self) -> NDArray[np.float64]:
         return np.full((self.gain_signs.shape[0], 5, 5), np.nan)  # no image Jacobian
+
+    def keep_records(self, keep: bool) -> None:
+        pass
+
+    def estimator_record(self, row: int) -> EstimatorRecord | None:
+        return None
 
     def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
              period_s: float) -> NDArray[np.float64]:

@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.control.base import increments
+from bvs_theory.control.base import EstimatorRecord, increments
 from bvs_theory.control.estimators import BroydenJacobian, KalmanJacobian, damped_pinv_apply, damped_pinvs
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, image_jacobian5
@@ -171,6 +171,16 @@ class _EstimatedLaw:
     def J(self) -> NDArray[np.float64]:
         return self.estimator.J
 
+    def keep_records(self, keep: bool) -> None:
+        """Whether looked-at pairs are kept in :attr:`pairs`."""
+        self.keep_pairs = keep
+
+    def estimator_record(self) -> EstimatorRecord | None:
+        """The pairs looked at and the noise variance the gate assumed; None if the pairs are not kept."""
+        if not self.keep_pairs:
+            return None
+        return EstimatorRecord(self.pairs, None if self.gate is None else self.gate.var)
+
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
         return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
 
@@ -230,6 +240,13 @@ class EstimatedStack:
     def J(self) -> NDArray[np.float64]:
         """The estimates (M, 5, 5)."""
         return self.estimators.J
+
+    def keep_records(self, keep: bool) -> None:
+        for law in self.laws:
+            law.keep_records(keep)
+
+    def estimator_record(self, row: int) -> EstimatorRecord | None:
+        return self.laws[row].estimator_record()
 
     def step(self, rows: NDArray[np.intp], e: NDArray[np.float64], frames: Sequence[Frame],
              period_s: float) -> NDArray[np.float64]:
@@ -307,7 +324,14 @@ class OracleLaw:
     def __init__(self, rig: Rig, p2_offset_m: ArrayLike, lambda_per_s: float, damping: float) -> None:
         self.rig, self.p2_offset_m = rig, np.asarray(p2_offset_m, dtype=float)
         self.lambda_per_s, self.damping = lambda_per_s, damping
+        #: The true image Jacobian at the last frame's odometry (5, 5); NaN before the first.
         self.J = np.full((5, 5), np.nan)
+
+    def keep_records(self, keep: bool) -> None:
+        """No estimator: nothing to keep."""
+
+    def estimator_record(self) -> EstimatorRecord | None:
+        return None
 
     def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
         return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]

@@ -6,14 +6,13 @@ together (:mod:`bvs_theory.engine.lockstep`), so that each operation is one call
 
 :func:`simulate_batch` takes any list of configs: Cartesian or torque level, mixed methods,
 latencies, rates, noise, cameras, markers and starts. It groups the configs that can run
-together (:func:`batch_key`: the arm and the control rate; at the torque level also the RK4
-step) and runs each group in lockstep; a torque-level config with another integrator than RK4
-runs on its own (:func:`bvs_theory.engine.lifecycle.simulate`). Start-up (IK, probing) runs per run
+together (:func:`batch_key`: the level, the arm and the control rate; at the torque level also the
+integrator and its RK4 step) and runs each group in lockstep. Start-up (IK, probing) runs per run
 with the serial code, before the loop; post-processing per run after it
 (:func:`~bvs_theory.engine.lifecycle.finish_run`). A run that ends leaves its batch with its partial
-results. Each result equals the serial :func:`~bvs_theory.engine.lifecycle.simulate` of its config,
-which is the batch of one (same status, message and samples; the torque level's states equal to
-round-off: the batched ABA and kinematics differ from Pinocchio's serial calls by ~1e-15).
+results. Each result equals :func:`simulate` of its config, which is the batch of one (same status,
+message and samples; the torque level's states equal to round-off: the batched ABA and kinematics
+differ from Pinocchio's serial calls by ~1e-15).
 """
 
 from __future__ import annotations
@@ -24,8 +23,7 @@ import time
 from collections.abc import Sequence
 from typing import Literal
 
-from bvs_theory.arm.dynamics import BatchRK4
-from bvs_theory.arm.kinematics import BatchKinematics
+from bvs_theory.arm.dynamics import column_stepper
 from bvs_theory.arm.robot import Robot
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.engine.lifecycle import (
@@ -34,8 +32,6 @@ from bvs_theory.engine.lifecycle import (
     check_config,
     finish_run,
     robot_from_config,
-    run_torque,
-    start_run,
     start_runs,
 )
 from bvs_theory.engine.lockstep import CartesianLockstep, TorqueLockstep
@@ -44,15 +40,15 @@ from bvs_theory.engine.results import SimResult
 __all__ = ["batch_key", "run_group", "simulate", "simulate_batch"]
 
 
-def batch_key(config: Config) -> tuple | None:
-    """What the configs of one lockstep group share: the level, the arm and the control rate (and the
-    RK4 step at the torque level); None for a config that runs on its own (torque level, not RK4)."""
+def batch_key(config: Config) -> tuple:
+    """What the configs of one lockstep group share: the level, the arm and the level's control rate
+    (:attr:`~bvs_theory.config.ControllerConfig.control_rate_hz`); at the torque level also the
+    integrator and its RK4 step (None for a ``solve_ivp`` method)."""
     c = config.controller
+    key = (c.level, dataclasses.astuple(config.robot), c.control_rate_hz)
     if c.level == "cartesian":
-        return ("cartesian", dataclasses.astuple(config.robot), c.rate_hz)
-    if c.integrator != "rk4":
-        return None
-    return ("torque", dataclasses.astuple(config.robot), c.torque_rate_hz, c.rk4_step_s)
+        return key
+    return (*key, c.integrator, c.rk4_step_s if c.integrator == "rk4" else None)
 
 
 def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record: Record = "series",
@@ -84,7 +80,6 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record:
     """
     configs = list(configs)
     groups: dict[tuple, list[int]] = {}
-    alone: list[int] = []
     robots: dict[tuple, Robot] = {}
     refused: dict[int, ConfigError] = {}
     for i, cfg in enumerate(configs):  # every config checked before any work
@@ -99,10 +94,8 @@ def simulate_batch(configs: Sequence[Config], *, progress: bool = False, record:
                 raise ConfigError(f"config {i} ({cfg.source}): {exc}") from None
             refused[i] = exc
             continue
-        (alone.append(i) if key is None else groups.setdefault(key, []).append(i))
+        groups.setdefault(key, []).append(i)
     results: list[SimResult | ConfigError | None] = [refused.get(i) for i in range(len(configs))]
-    for i in alone:
-        results[i] = simulate(configs[i], progress=progress, record=record)
     for key, members in groups.items():
         robot = robots[dataclasses.astuple(configs[members[0]].robot)]
         size = _group_size([configs[i] for i in members], robot.nv, key[0], record, max_batch)
@@ -128,9 +121,8 @@ def run_group(configs: list[Config], robot: Robot, *, progress: bool = False, re
         loop = CartesianLockstep(group, started, robot, record)
     else:
         c = group[0].controller
-        n_sub = round((1.0 / c.torque_rate_hz) / c.rk4_step_s)
-        loop = TorqueLockstep(group, started, robot, BatchKinematics(robot), BatchRK4(robot, n_sub, c.rk4_step_s),
-                              record)
+        stepper = column_stepper(robot, 1.0 / c.control_rate_hz, len(group), method=c.integrator, dt_s=c.rk4_step_s)
+        loop = TorqueLockstep(group, started, robot, stepper, record)
     ended = loop.run(progress)
     share = (time.perf_counter() - wall) / len(running)
     for i, (series, status, message) in zip(running, ended, strict=True):
@@ -149,20 +141,13 @@ def simulate(config: Config, *, method: str | None = None, level: str | None = N
 
     ``method`` and ``level`` override the ``[controller]`` keys. A failing run stops cleanly
     and keeps its partial results; its ``status`` says why (:class:`bvs_theory.engine.results.Status`).
-    A Cartesian-level run is the batch of one of :func:`bvs_theory.engine.batch.simulate_batch`.
+    A run of either level is the batch of one of :func:`simulate_batch` (:func:`run_group`).
     """
     changes = {k: v for k, v in (("method", method), ("level", level)) if v is not None}
     if changes:
         config = config.with_controller(**changes)
     robot = check_config(config)
-    if config.controller.level == "cartesian":
-        return run_group([config], robot, progress=progress, record=record)[0]
-    start = start_run(config, robot)
-    if isinstance(start, SimResult):
-        return start
-    series, status, message = run_torque(config, start, progress)
-    start.meta["wall_time_s"] = time.perf_counter() - start.wall
-    return finish_run(config, robot, series, start, status, message, record)
+    return run_group([config], robot, progress=progress, record=record)[0]
 
 
 def _memory_limit_bytes() -> int:
@@ -176,7 +161,7 @@ def _group_size(configs: list[Config], nv: int, level: str, record: Record, max_
     Records per run and tick: at the Cartesian level ``nq + nv + 37`` floats (``nq`` with ``final``),
     at the torque level ``3 nv + 25`` (``nq`` with ``final``), up to the longest duration.
     """
-    rate = (configs[0].controller.rate_hz if level == "cartesian" else configs[0].controller.torque_rate_hz)
+    rate = configs[0].controller.control_rate_hz
     samples = max(round(cfg.scenario.duration_s * rate) for cfg in configs) + 1
     per_tick = nv if record == "final" else (2 * nv + 37 if level == "cartesian" else 3 * nv + 25)
     per_run, limit = 8 * per_tick * samples, _memory_limit_bytes()

@@ -14,9 +14,7 @@ after; it gives the signs S for DP and the initial Jacobian for KP), the tick lo
 runs (:mod:`bvs_theory.engine.lockstep`: sense, law, execute or integrate, the convergence rule
 :class:`Trackers`), and :func:`finish_run` (status, the derived series, the result). The
 desired features ``s*`` are those of the desired pose (teaching by showing). :func:`simulate` is
-the batch of one (:func:`bvs_theory.engine.batch.simulate_batch`); a torque-level run on its own
-integrates with :func:`bvs_theory.arm.dynamics.simulate_dynamics` (any integrator), calling the same
-law, rule and messages.
+the batch of one (:func:`bvs_theory.engine.batch.simulate_batch`) at both levels.
 """
 
 from __future__ import annotations
@@ -27,10 +25,8 @@ from dataclasses import dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
-import pinocchio as pin
 from numpy.typing import NDArray
 
-from bvs_theory.arm.dynamics import simulate_dynamics
 from bvs_theory.arm.execution import (
     CartesianStepError,
     cartesian_step,
@@ -42,7 +38,7 @@ from bvs_theory.arm.ik import IKError, inverse_kinematics
 from bvs_theory.arm.kinematics import kinematics_of, kinetic_energy, tool_kinematics
 from bvs_theory.arm.robot import Robot, load_robot
 from bvs_theory.config import Config, ConfigError, check_arm
-from bvs_theory.control import ProbeResult, dp_torque_from_wrench, dp_wrench
+from bvs_theory.control import ProbeResult
 from bvs_theory.control.estimators import jacobian_from_probes
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation
 from bvs_theory.core.version import __version__
@@ -53,7 +49,7 @@ from bvs_theory.vision.sensing import Sensor, measured_features
 
 __all__ = ["CartesianStepError", "ProbeLostError", "Record", "RunSeries", "Started", "Trackers", "cartesian_step",
            "check_config", "converged_since", "execution_line", "finish_run", "probe_many",
-           "robot_from_config", "run_torque", "speed_limited_step", "start_run", "start_runs"]
+           "robot_from_config", "speed_limited_step", "start_run", "start_runs"]
 
 _TWIST5 = np.array(TWIST5)
 _NO_ROT_Y = np.isin(np.arange(6), TWIST5).astype(float)  # (1, 1, 1, 1, 0, 1)
@@ -394,71 +390,3 @@ def finish_run(config: Config, robot: Robot, series: RunSeries, start: Started, 
                      controller_us=series.us, J_hat=series.J, s_star=np.asarray(start.s_star),
                      desired_pose_mm_deg=np.asarray(config.scenario.desired_pose, float), signs=start.probe.signs,
                      J0=start.probe.J0, status=status, message=message, time_to_converge_s=converge, metadata=meta)
-
-
-def run_torque(config: Config, start: Started, progress: bool) -> tuple[RunSeries, Status, str]:
-    """One torque-level run with :func:`~bvs_theory.arm.dynamics.simulate_dynamics` (any integrator)."""
-    c, robot, sensor, probe, s_star, kd = (config.controller, start.robot, start.sensor, start.probe, start.s_star,
-                                           start.kd)
-    kp = np.asarray(c.torque_kp)
-    tracker = Trackers(np.asarray(c.tolerance, dtype=float)[None], np.array([c.hold_s]))
-    one = np.zeros(1, dtype=int)
-    us: list[float] = []  # controller time of each tick
-    # The frame the controller uses changes at 50 Hz: s_meas is recorded as (first tick, s) at each change.
-    s_changes: list[tuple[int, NDArray]] = [(0, np.full(6, np.nan))]
-    state: dict[str, Any] = {"stop": None, "message": ""}
-    # The frame the law last used and its wrench's product ``w J`` (= (J^T w)^T, the same BLAS product).
-    held: list[Any] = [None, np.zeros(6).dot]
-    # Hot path (1 kHz): Pinocchio called directly, the camera only at frame and delivery times.
-    model, data, fid, lwa = robot.model, robot.data, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
-    gravity, jacobian, perf = pin.computeGeneralizedGravity, pin.computeFrameJacobian, time.perf_counter
-    record_us = us.append
-
-    def sense(t: float, q: NDArray) -> None:
-        if not sensor.due(t):
-            sensor.deliver(t)
-            return
-        taken = sensor.capture(t, *robot.tool_pose(q))
-        if state["stop"] is None and not taken.valid:
-            state["stop"], state["message"] = Status.FEATURE_LOST, feature_lost_message(t, taken.true_events())
-            return
-        frame = sensor.latest  # the true errors now and when the controller's latest frame was taken
-        e = feature_error5(np.array([taken.true_s] if frame is None else [taken.true_s, frame.true_s]),
-                           s_star)
-        e_seen = np.full((1, 5), np.nan) if frame is None else e[1:]
-        if state["stop"] is None and tracker.update(one, t, e[:1], e_seen)[0]:
-            state["stop"], state["message"] = Status.CONVERGED, converged_message(config)
-
-    def controller(t: float, q: NDArray, dq: NDArray) -> NDArray:
-        if t >= sensor.wake_s:
-            sense(t, q)
-        t0 = perf()
-        frame = sensor.latest
-        if frame is not held[0]:
-            # The controller's error of a new frame; the wrench Kp S e changes with it (50 Hz), J every tick.
-            held[:] = frame, dp_wrench(feature_error5(frame.s, s_star), probe.signs, kp).dot
-            s_changes.append((len(us), frame.s))
-        tau = dp_torque_from_wrench(gravity(model, data, q), dq, held[1](jacobian(model, data, q, fid, lwa)), kd)
-        record_us((perf() - t0) * 1e6)
-        return tau
-
-    res = simulate_dynamics(robot, start.q0, np.zeros(robot.nv), controller, control_period_s=1.0 / c.torque_rate_hz,
-                            duration_s=config.scenario.duration_s, method=c.integrator, dt_s=c.rk4_step_s,
-                            stop=lambda t, q, dq: state["stop"], progress=progress)
-    if res.status.startswith("stopped:"):
-        status, message = state["stop"], state["message"]
-    elif res.status == "completed":
-        status, message = Status.TIMEOUT, timeout_message(config)
-    else:
-        status, message = Status(res.status), res.message  # joint_limit, diverged: the integrator's event
-    # The last sample (the end of the run, or the sample at which it stopped) has no controller call:
-    # it keeps the frame the controller last had, and no controller time.
-    n = res.t.size
-    missing = max(n - len(us), 0)
-    s_meas = np.empty((n, 6))
-    for (k, s), (k_next, _) in zip(s_changes, s_changes[1:] + [(n, None)], strict=True):
-        s_meas[k:k_next] = s
-    series = RunSeries(t=res.t, q=res.q, dq=res.dq, tau=res.tau, s_meas=s_meas, dx=np.full((n, 5), np.nan),
-                       us=np.array(us[:n] + [np.nan] * missing), J=np.full((n, 5, 5), np.nan),
-                       seen_s=float(tracker.seen_s[0]))
-    return series, status, message

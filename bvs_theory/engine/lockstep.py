@@ -11,14 +11,17 @@ Both levels follow the serial event order of one run, for every active run at on
   every remaining run's command (:func:`~bvs_theory.arm.execution.speed_limited_steps`: the Newton steps
   and the uniform joint-speed scaling on all of them) and the joint-limit check.
 * :class:`TorqueLockstep`: at tick k the camera (frame due or delivered), the law
-  (``tau = g - Kd dq - J^T Kp S e``: gravity one ``rneaInParallel`` call, the Jacobian from the
-  batched kinematics), then the RK4 step of all runs (:class:`~bvs_theory.arm.dynamics.BatchRK4`:
-  one ``abaInParallel`` call per stage).
+  (``tau = g - Kd dq - J^T Kp S e``: gravity one ``rneaInParallel`` call, ``J^T Kp S e`` from the
+  arm's kinematics), then the step of all runs over the control period by a
+  :class:`~bvs_theory.arm.dynamics.ColumnStepper` (:class:`~bvs_theory.arm.dynamics.BatchRK4`: one
+  ``abaInParallel`` call per RK4 stage; :class:`~bvs_theory.arm.dynamics.SerialColumns`: the serial
+  integrators column by column). One run (:func:`~bvs_theory.engine.batch.simulate`) is the batch of one.
 
 A run that ends (converged, joint limit, feature lost, command not executed, diverged, timeout)
 leaves the batch with its samples; the others go on. Each run keeps its own sensor, law and
 tracker state (arrays indexed by run), so runs never see each other's frames or estimates. The
-statuses, messages and the convergence rule are :mod:`bvs_theory.engine.lifecycle`'s.
+statuses, messages and the convergence rule are :mod:`bvs_theory.engine.lifecycle`'s; the stop rule
+(feature lost, converged, timeout) of both levels is :meth:`LockstepRuns.judge`.
 """
 
 from __future__ import annotations
@@ -30,9 +33,9 @@ import numpy as np
 import pinocchio as pin
 from tqdm import tqdm
 
-from bvs_theory.arm.dynamics import BatchRK4
+from bvs_theory.arm.dynamics import ColumnStepper
 from bvs_theory.arm.execution import joint_difference, kinematics_of, speed_limited_steps, within_limits
-from bvs_theory.arm.kinematics import BatchKinematics, ToolKinematics
+from bvs_theory.arm.kinematics import ToolKinematics
 from bvs_theory.arm.robot import Robot
 from bvs_theory.config import Config
 from bvs_theory.control import dp_torque_from_wrench, dp_wrench, make_law, saturate
@@ -55,10 +58,12 @@ from bvs_theory.vision.camera import RigStack
 from bvs_theory.vision.features import feature_error5, features
 from bvs_theory.vision.sensing import Frame, Sensor, measured_features
 
-__all__ = ["CartesianLockstep", "TorqueLockstep"]
+__all__ = ["CartesianLockstep", "LockstepRuns", "TorqueLockstep"]
 
 #: What a loop returns per run: its series, status and message.
 Ended = tuple[RunSeries, Status, str]
+#: Why a run ends: its status and message.
+Reason = tuple[Status, str]
 
 
 def _take_frames(sensors: Sequence[Sensor], runs: np.ndarray, due: np.ndarray, t: float, rigs: RigStack,
@@ -88,9 +93,12 @@ def _take_frames(sensors: Sequence[Sensor], runs: np.ndarray, due: np.ndarray, t
     return taken, valid, true_s
 
 
-class _Runs:
+class LockstepRuns:
     """What the loops of both levels hold per run: its config, sensor and convergence rule, the stacked
-    cameras (a RigStack), marker offsets (R, 3) and desired features (R, 6)."""
+    cameras (a RigStack), marker offsets (R, 3) and desired features (R, 6); the control period
+    ``period`` (s, of the level's rate :attr:`~bvs_theory.config.ControllerConfig.control_rate_hz`, shared
+    by the runs) and each run's tick count ``n_ticks`` (R,); and the stop rule of both levels
+    (:meth:`judge`)."""
 
     def __init__(self, configs: list[Config], starts: list[Started]) -> None:
         self.configs = configs
@@ -100,9 +108,37 @@ class _Runs:
         self.rigs = RigStack(tuple(s.rig for s in self.sensors))
         self.offsets = np.stack([s.p2_offset_m for s in self.sensors])
         self.s_star = np.stack([s.s_star for s in starts])
+        self.period = 1.0 / configs[0].controller.control_rate_hz
+        self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.control_rate_hz) for cfg in configs])
+
+    def judge(self, t: float, runs: np.ndarray, due: np.ndarray, valid: np.ndarray, taken: Sequence[Frame | None],
+              true_s: np.ndarray, e_seen: np.ndarray | None, last: np.ndarray) -> tuple[np.ndarray, dict[int, Reason]]:
+        """The stop rule at ``t`` of the runs ``runs`` (A,), in the serial order: a frame taken now that lost a
+        marker (``due`` and not ``valid``): feature lost; else the convergence rule (:class:`Trackers`) on the
+        valid frames taken now: converged; else the run's last tick (``last``): timeout.
+
+        ``due``, ``valid``, ``last`` bool (A,); ``taken`` the frames taken now (None where none); ``true_s``
+        (A, 6) their noise-free features; ``e_seen`` (A, 5) the true error when each controller's latest
+        frame was taken (NaN: no frame yet; None when no frame is due). Returns whether each run ends, and
+        the status and message of those that do, by column.
+        """
+        reasons: dict[int, Reason] = {}
+        for col in np.flatnonzero(due & ~valid).tolist():
+            reasons[col] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
+        judged = np.flatnonzero(due & valid)  # the tracker judges valid frames only
+        if judged.size:
+            at = runs[judged]
+            e_true = feature_error5(true_s[judged], self.s_star[at])
+            for col in judged[self.trackers.update(at, t, e_true, e_seen[judged])].tolist():
+                reasons[col] = (Status.CONVERGED, converged_message(self.configs[runs[col]]))
+        for col in np.flatnonzero(last).tolist():
+            reasons.setdefault(col, (Status.TIMEOUT, timeout_message(self.configs[runs[col]])))
+        stop = np.zeros(runs.size, dtype=bool)
+        stop[list(reasons)] = True
+        return stop, reasons
 
 
-class CartesianLockstep(_Runs):
+class CartesianLockstep(LockstepRuns):
     """The Cartesian-level loop of runs that share the arm and the control rate (THEORY §6).
 
     Per run (index 0..R-1): its sensor, its law (from :func:`~bvs_theory.control.make_law`), its
@@ -115,14 +151,9 @@ class CartesianLockstep(_Runs):
         n = len(configs)
         self.robot, self.record = robot, record
         self.kinematics = kinematics_of(robot)
-        self.period = 1.0 / configs[0].controller.rate_hz
-        self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.rate_hz) for cfg in configs])
         self.laws = [make_law(cfg.controller.method, s.probe, cfg.controller, rig=s.sensor.rig,
                               p2_offset_m=s.sensor.p2_offset_m, believed_rig=cfg.believed_rig(),
                               noise_px=cfg.law_noise_px) for cfg, s in zip(configs, starts, strict=True)]
-        for law in self.laws:
-            if hasattr(law, "keep_pairs"):
-                law.keep_pairs = record == "series"
         # The laws of each class as one stack (their state as arrays); run r is row row_of[r] of stack kind[r].
         classes = list(dict.fromkeys(type(law) for law in self.laws))
         self.kind = np.array([classes.index(type(law)) for law in self.laws])
@@ -132,6 +163,7 @@ class CartesianLockstep(_Runs):
             members = np.flatnonzero(self.kind == c)
             self.row_of[members] = np.arange(members.size)
             self.stacks.append(stack_laws([self.laws[r] for r in members.tolist()]))
+            self.stacks[-1].keep_records(record == "series")  # a sweep reads no estimator diagnostics
         self.max_speed = np.array([cfg.controller.max_speed_mm_s for cfg in configs])
         self.max_rate = np.array([cfg.controller.max_rate_deg_s for cfg in configs])
         lines = [execution_line(cfg) for cfg in configs]
@@ -186,7 +218,11 @@ class CartesianLockstep(_Runs):
                 values["s_meas"] = np.array([no_s if f is None else f.s for f in frames])
             self._record(k, active, values)
             self.last[active] = k
-            stop = self._judge(k, t, active, due, taken, valid, true_s, frames, ended)
+            stop, reasons = self.judge(t, active, due, valid, taken, true_s,
+                                       self._seen_errors(active, frames) if due.any() else None,
+                                       self.n_ticks[active] == k)
+            for col, reason in reasons.items():
+                ended[int(active[col])] = reason
             go = ~stop
             active, dx, p_m, R, R_rep = active[go], dx[go], p_m[go], R[go], R_rep[go]
             if not active.size:
@@ -209,6 +245,7 @@ class CartesianLockstep(_Runs):
                                                                      reached.jacobian[keep])
         for stack in self.stacks:
             stack.finish()
+        self.final_J = self._jacobians(np.arange(n))  # the laws' Jacobians after their last tick
         return [self._series(run, *ended[run]) for run in range(n)]
 
     def _jacobians(self, runs: np.ndarray) -> np.ndarray:
@@ -237,43 +274,24 @@ class CartesianLockstep(_Runs):
             dx[cols[idx]] = saturate(step, self.period, self.max_speed[runs[idx]], self.max_rate[runs[idx]])
             us[cols[idx]] = (time.perf_counter() - t0) * 1e6 / idx.size
 
-    def _judge(self, k: int, t: float, active: np.ndarray, due: np.ndarray, taken: list, valid: np.ndarray,
-               true_s: np.ndarray, frames: list, ended: dict) -> np.ndarray:
-        """The runs that end at tick k before executing (feature lost, converged, last tick), in the serial order."""
-        stop = np.zeros(active.size, dtype=bool)
-        lost = due & ~valid
-        for col in np.flatnonzero(lost).tolist():
-            ended[int(active[col])] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
-        stop |= lost
-        judged = np.flatnonzero(due & valid)
-        if judged.size:
-            runs = active[judged]
-            e_true = feature_error5(true_s[judged], self.s_star[runs])
-            no_frame = np.full(6, np.nan)
-            e_seen = feature_error5(np.array([no_frame if frames[c] is None else frames[c].true_s
-                                              for c in judged.tolist()]), self.s_star[runs])
-            done = judged[self.trackers.update(runs, t, e_true, e_seen)]
-            for col in done.tolist():
-                ended[int(active[col])] = (Status.CONVERGED, converged_message(self.configs[active[col]]))
-            stop[done] = True
-        last = ~stop & (self.n_ticks[active] == k)
-        for col in np.flatnonzero(last).tolist():
-            ended[int(active[col])] = (Status.TIMEOUT, timeout_message(self.configs[active[col]]))
-        return stop | last
+    def _seen_errors(self, runs: np.ndarray, frames: list) -> np.ndarray:
+        """The true errors (len(runs), 5) when the controllers' latest ``frames`` were taken (NaN: none yet)."""
+        no_frame = np.full(6, np.nan)
+        return feature_error5(np.array([no_frame if f is None else f.true_s for f in frames]).reshape(-1, 6),
+                              self.s_star[runs])
 
     def _series(self, run: int, status: Status, message: str) -> Ended:
         n = int(self.last[run]) + 1
         upto = n if self.record == "series" else 1
         rec = {key: value[run, :upto].copy() for key, value in self.rec.items() if key != "q"}
-        law = self.laws[run]
         if self.record == "final":  # the law's Jacobian and the controller's frame did not change after the last tick
             frame = self.sensors[run].latest
-            rec["J"] = np.asarray(getattr(law, "J", np.full((5, 5), np.nan)), dtype=float).reshape(1, 5, 5).copy()
+            rec["J"] = self.final_J[run][None].copy()
             rec["s_meas"] = (np.full((1, 6), np.nan) if frame is None else frame.s[None]).copy()
         estimator = None
-        if getattr(law, "keep_pairs", False):  # an estimating law: what it was fed, against the truth
-            gate = law.gate
-            estimator = estimator_diagnostics(law.pairs, None if gate is None else gate.var, self.sensors[run].rig,
+        kept = self.stacks[self.kind[run]].estimator_record(int(self.row_of[run]))
+        if kept is not None:  # an estimating law: what it was fed, against the truth
+            estimator = estimator_diagnostics(kept.pairs, kept.noise_var, self.sensors[run].rig,
                                               self.sensors[run].p2_offset_m)
         series = RunSeries(t=np.arange(n) * self.period, q=self.rec["q"][run, :n].copy(),
                            tau=np.full((upto, self.robot.nv), np.nan), seen_s=float(self.trackers.seen_s[run]),
@@ -281,29 +299,28 @@ class CartesianLockstep(_Runs):
         return series, status, message
 
 
-class TorqueLockstep(_Runs):
-    """The torque-level loop of runs that share the arm, the control rate and the RK4 step.
+class TorqueLockstep(LockstepRuns):
+    """The torque-level loop of runs that share the arm, the control rate and the integrator (and its step).
 
-    Arrays over runs are indexed by run (0..R-1); the state ``q``, ``dq`` (nv, A) holds the A
+    Arrays over runs are indexed by run (0..R-1); the state ``q`` (nq, A), ``dq`` (nv, A) holds the A
     active runs ``active`` as columns. The event order is the serial one: at tick k the camera
-    (frame due or delivered), then the law, then the RK4 step; a run whose step fails, or whose
-    camera set a stop reason, or whose last tick this was, ends there with samples 0..k + 1
-    (the last: the state after the step, or the failing state of the event).
+    (frame due or delivered), then the law, then the step over the control period (``stepper``); a
+    run whose step fails, or whose camera set a stop reason (:meth:`LockstepRuns.judge`), or whose last
+    tick this was, ends there with samples 0..k + 1 (the last: the state after the step, or the failing
+    state of the event).
 
     Per tick only what the law needs: ``J^T Kp S e`` from
-    :meth:`~bvs_theory.arm.kinematics.BatchKinematics.joint_torque` (no tool rotation, no Jacobian), the
+    :meth:`~bvs_theory.arm.kinematics.ArmKinematics.joint_torque` (no tool rotation, no Jacobian kept), the
     tool pose only for the runs whose camera has something then. The tool's pose and twist of the
-    records are derived from ``q`` and ``dq`` after the loop (:func:`~bvs_theory.engine.lifecycle.finish_run`,
-    as for a serial run); with ``record = "final"`` only ``q`` is kept at every tick.
+    records are derived from ``q`` and ``dq`` after the loop (:func:`~bvs_theory.engine.lifecycle.finish_run`);
+    with ``record = "final"`` only ``q`` is kept at every tick.
     """
 
-    def __init__(self, configs: list[Config], starts: list[Started], robot: Robot, kinematics: BatchKinematics,
-                 rk4: BatchRK4, record: Record) -> None:
+    def __init__(self, configs: list[Config], starts: list[Started], robot: Robot, stepper: ColumnStepper,
+                 record: Record) -> None:
         super().__init__(configs, starts)
         n, nv = len(configs), robot.nv
-        self.kinematics, self.rk4, self.record = kinematics, rk4, record
-        self.period = 1.0 / configs[0].controller.torque_rate_hz
-        self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.torque_rate_hz) for cfg in configs])
+        self.kinematics, self.stepper, self.record = kinematics_of(robot), stepper, record
         self.signs = np.stack([s.probe.signs for s in starts])
         self.kp = np.array([cfg.controller.torque_kp for cfg in configs], dtype=float)
         self.kd = np.asfortranarray(np.stack([s.kd for s in starts], axis=1))  # (nv, R): runs as columns
@@ -314,8 +331,6 @@ class TorqueLockstep(_Runs):
         self.e_seen = np.full((n, 5), np.nan)
         self.wrench = np.zeros((n, 6))
         self.s_meas = np.full((n, 6), np.nan)
-        self.stop: list[tuple[Status, str] | None] = [None] * n  # (status, message) set by the camera
-        self.stopped = np.zeros(n, dtype=bool)
         self.q = np.asfortranarray(np.stack([s.q0 for s in starts], axis=1))
         self.dq = np.zeros((nv, n), order="F")
         for i, s in enumerate(starts):
@@ -336,28 +351,28 @@ class TorqueLockstep(_Runs):
 
     def run(self, progress: bool) -> list[Ended]:
         """Advance every run to its end; per run the recorded series, the status and its message."""
-        n = len(self.configs)
+        n, nv = len(self.configs), self.dq.shape[0]
         active = np.arange(n)
         ended: dict[int, tuple[int, Status, str]] = {}
-        zeros, gravity_all = np.zeros((self.q.shape[0], n), order="F"), np.empty((self.q.shape[0], n), order="F")
-        pool, rnea, perf = self.rk4.pool, pin.rneaInParallel, time.perf_counter
+        zeros, gravity_all = np.zeros((nv, n), order="F"), np.empty((nv, n), order="F")
+        pool, rnea, perf, step = self.stepper.pool, pin.rneaInParallel, time.perf_counter, self.stepper.step
         joint_torque = self.kinematics.joint_torque
         rec, full = self.rec, self.record == "series"
         # Scalars that say when the arrays need looking at: the earliest camera wake-up and timeout of the active runs.
         wake, first_end = float(self.wake.min()), int(self.n_ticks.min())
-        for k in tqdm(range(int(self.n_ticks.max())), disable=not progress, desc=f"torque batch of {n}", unit="tick",
-                      leave=False):
+        desc = f"{self.configs[0].controller.method} torque" if n == 1 else f"torque batch of {n}"
+        for k in tqdm(range(int(self.n_ticks.max())), disable=not progress, desc=desc, unit="tick", leave=False):
             if not active.size:
                 break
             t = k * self.period
             a = active.size
             runs = slice(None) if a == n else active  # a view while every run is active
             rec["q"][runs, k] = self.q.T
-            stopping = False
+            sensed = None
             if t >= wake:
                 woken = np.flatnonzero(t >= self.wake[runs])
                 if woken.size:
-                    stopping = self._sense(t, active, woken)
+                    sensed = self._sense(t, active, woken)
                 wake = float(self.wake[runs].min())
             t0 = perf()
             gravity = gravity_all[:, :a]  # (nv, a) Fortran, as Pinocchio fills it
@@ -366,26 +381,41 @@ class TorqueLockstep(_Runs):
             if full:
                 rec["us"][runs, k] = (perf() - t0) * 1e6 / a
                 rec["dq"][runs, k], rec["tau"][runs, k], rec["s_meas"][runs, k] = self.dq.T, tau.T, self.s_meas[runs]
-            self.q, self.dq, events = self.rk4.step(t, self.q, self.dq, tau)
-            if not (events or stopping or k + 1 == first_end):
+            self.q, self.dq, events = step(t, self.q, self.dq, tau)
+            last = k + 1 == first_end
+            if not (events or sensed is not None or last):
                 continue
-            ending = self.stopped[runs] | (self.n_ticks[runs] == k + 1)
-            ending[list(events)] = True
-            self._record_last(k, active, np.flatnonzero(ending), events, tau.T)
-            for col in np.flatnonzero(ending):  # a step's event comes before the camera's stop reason
-                run = active[col]
-                if col in events:
-                    ended[run] = (k, Status(events[col].status), events[col].message)
-                elif self.stop[run] is not None:
-                    ended[run] = (k, *self.stop[run])
-                else:
-                    ended[run] = (k, Status.TIMEOUT, timeout_message(self.configs[run]))
-            keep = ~ending
+            reasons: dict[int, Reason] = {}
+            if sensed is not None or last:  # the camera's stop reasons (the tracker judges every frame taken)
+                due, valid, taken, true_s = self._spread(a, sensed)
+                _, reasons = self.judge(t, active, due, valid, taken, true_s,
+                                        None if sensed is None else self.e_seen[active], self.n_ticks[active] == k + 1)
+            reasons.update({col: (Status(ev.status), ev.message) for col, ev in events.items()})  # a step's event first
+            if not reasons:
+                continue
+            cols = np.array(sorted(reasons))
+            self._record_last(k, active, cols, events, tau.T)
+            for col in cols.tolist():
+                ended[int(active[col])] = (k, *reasons[col])
+            keep = np.ones(a, dtype=bool)
+            keep[cols] = False
             active = active[keep]
             self.q, self.dq = np.asfortranarray(self.q[:, keep]), np.asfortranarray(self.dq[:, keep])
             if active.size:
                 wake, first_end = float(self.wake[active].min()), int(self.n_ticks[active].min())
         return [self._series(run, *ended[run]) for run in range(n)]
+
+    @staticmethod
+    def _spread(a: int, sensed: tuple | None) -> tuple[np.ndarray, np.ndarray, list, np.ndarray]:
+        """:meth:`_sense`'s frames taken (at the woken columns) as arrays over all ``a`` active columns."""
+        due, valid, true_s = np.zeros(a, dtype=bool), np.zeros(a, dtype=bool), np.full((a, 6), np.nan)
+        taken: list = [None] * a
+        if sensed is not None:
+            woken, due_w, valid_w, taken_w, true_w = sensed
+            due[woken], valid[woken], true_s[woken] = due_w, valid_w, true_w
+            for col, frame in zip(woken.tolist(), taken_w, strict=True):
+                taken[col] = frame
+        return due, valid, taken, true_s
 
     def _record_last(self, k: int, active: np.ndarray, cols: np.ndarray, events: dict, tau: np.ndarray) -> None:
         """Sample k + 1 of the runs ending after step k (columns ``cols``), as the serial run keeps it:
@@ -394,7 +424,7 @@ class TorqueLockstep(_Runs):
         runs = active[cols]
         q, dq = self.q[:, cols].T.copy(), self.dq[:, cols].T.copy()
         t = np.full(cols.size, (k + 1) * self.period)
-        for j, col in enumerate(cols):
+        for j, col in enumerate(cols.tolist()):
             if col in events:
                 ev = events[col]
                 q[j], dq[j], t[j] = ev.q, ev.dq, ev.t
@@ -403,9 +433,11 @@ class TorqueLockstep(_Runs):
         rec["s_meas"][runs, j], rec["us"][runs, j] = self.s_meas[runs], np.nan
         self.t_last[runs] = t
 
-    def _sense(self, t: float, active: np.ndarray, woken: np.ndarray) -> bool:
-        """The serial ``sense``, for the runs (``active[woken]``) whose camera has something at ``t``; whether
-        one of them got a stop reason (it ends after this tick's step)."""
+    def _sense(self, t: float, active: np.ndarray, woken: np.ndarray) -> tuple | None:
+        """The cameras of the runs (``active[woken]``) that have something at ``t`` (a frame due or delivered),
+        and the law's error and wrench ``Kp S e`` of the new frames. Returns None if no frame was taken,
+        else the frames taken at the columns ``woken``: (woken, due, valid, frames taken, their noise-free
+        features (len(woken), 6)), for :meth:`LockstepRuns.judge`."""
         runs = active[woken]
         sensors = self.sensors
         due = np.array([sensors[r].due(t) for r in runs.tolist()])
@@ -426,20 +458,8 @@ class TorqueLockstep(_Runs):
             self.wrench[new] = dp_wrench(feature_error5(s_new, s_star), self.signs[new], self.kp[new])
             self.e_seen[new] = feature_error5(np.array([frame.true_s for frame in latest]), s_star)
         if not due.any():
-            return False
-        # The stop reasons of the frames taken now (no active run has one yet: it ends with it).
-        lost = due & ~valid
-        for col in np.flatnonzero(lost).tolist():
-            self.stop[runs[col]] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
-        judged_cols = np.flatnonzero(due & valid)  # the tracker judges valid frames only
-        judged = runs[judged_cols]
-        e_true = feature_error5(true_s[judged_cols], self.s_star[judged])
-        converged = judged[self.trackers.update(judged, t, e_true, self.e_seen[judged])]
-        for r in converged.tolist():
-            self.stop[r] = (Status.CONVERGED, converged_message(self.configs[r]))
-        self.stopped[runs[lost]] = True
-        self.stopped[converged] = True
-        return bool(lost.any() or converged.size)
+            return None
+        return woken, due, valid, taken, true_s
 
     def _series(self, run: int, last: int, status: Status, message: str) -> Ended:
         """The recorded series of a run whose last step was ``last``: samples 0 .. last + 1."""
