@@ -136,19 +136,10 @@ _REGISTRY: Registry[Method] = Registry(
 METHODS: Mapping[str, Method] = _REGISTRY.view
 
 
-def register_method(entry: Method, *, replace: bool = False) -> Method:
-    """Add ``entry`` to :data:`METHODS` and return it (ValueError if the name is taken and not ``replace``)."""
-    return _REGISTRY.register(entry, replace=replace)
-
-
-def unregister_method(name: str) -> Method:
-    """Remove the method ``name`` from :data:`METHODS` and return its record (e.g. after a test)."""
-    return _REGISTRY.unregister(name)
-
-
-def method(name: str) -> Method:
-    """The registered method ``name``; :class:`UnknownMethodError` (listing the registered names) otherwise."""
-    return _REGISTRY.get(name)
+#: Add a :class:`Method` to :data:`METHODS` (``register_method(entry, replace=False)``; ValueError if its
+#: name is taken), remove one by name (``unregister_method(name)``, e.g. after a test), look one up
+#: (``method(name)``; :class:`UnknownMethodError` listing the registered names).
+register_method, unregister_method, method = _REGISTRY.register, _REGISTRY.unregister, _REGISTRY.get
 
 
 def method_names() -> tuple[str, ...]:
