@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -31,8 +32,17 @@ class UserError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        # A value such as -1e9 or -.5 is a number, not a flag (argparse's own matcher knows only -5 and -0.5).
+        self._negative_number_matcher = _NEGATIVE_NUMBER
+
     def error(self, message: str) -> NoReturn:  # one line, status 2
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+#: Negative numbers as command-line values: integers, decimals and scientific notation.
+_NEGATIVE_NUMBER = re.compile(r"^-(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?$")
 
 
 def finite_float(text: str) -> float:
@@ -214,7 +224,7 @@ def _print_summary(summary: dict[str, Any]) -> None:
 def _add_config(p: argparse.ArgumentParser) -> None:
     p.add_argument("--check", metavar="FILE", help="validate FILE (or a shipped config's name, e.g. paper_exp.toml) "
                                                    "and say what it holds (or name the bad key)")
-    p.add_argument("--json", action="store_true", help="print the schema as JSON")
+    p.add_argument("--json", action="store_true", help="print the schema (with --check: the verdict) as JSON")
 
 
 def _run_config(args: argparse.Namespace) -> int:
@@ -224,7 +234,10 @@ def _run_config(args: argparse.Namespace) -> int:
         cfg = load_config(config_path(args.check))
         parts = ["camera1", "camera2", "markers", "robot", "controller", "sensing"]
         parts += ["scenario"] if cfg.scenario is not None else []
-        print(f"{args.check}: valid ({', '.join(parts)})")
+        if args.json:
+            print_json({"file": args.check, "source": cfg.source, "valid": True, "sections": parts})
+        else:
+            print(f"{args.check}: valid ({', '.join(parts)})")
         return 0
     rows = schema()
     if args.json:
@@ -248,9 +261,9 @@ def _run_config(args: argparse.Namespace) -> int:
 
 def _add_robot(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="robot_command", metavar="ACTION", required=True, parser_class=_Parser)
-    urdf = sub.add_parser("urdf", help="print the URDF of a robot model (e.g. bvs robot urdf puma560 > puma560.urdf)")
+    urdf = _actions(sub)("urdf", "print the URDF of a robot model (e.g. bvs robot urdf puma560 > puma560.urdf)")
     urdf.add_argument("name", help="puma560, denso_vs6556 or an example-robot-data arm (ur5, panda, ...)")
-    info = sub.add_parser("info", help="joints, limits, max speeds, masses and the source of a robot model")
+    info = _actions(sub)("info", "joints, limits, max speeds, masses and the source of a robot model")
     info.add_argument("name", help="puma560, denso_vs6556 or an example-robot-data arm (ur5, panda, ...)")
     info.add_argument("--json", action="store_true", help="print JSON on stdout")
 
@@ -379,9 +392,15 @@ def _run_claims(args: argparse.Namespace) -> int:
 
 # --- bvs sweep -------------------------------------------------------------------------------
 
+def _actions(sub: Any) -> Callable[[str, str], argparse.ArgumentParser]:
+    """``action(name, text)``: a sub-command's action whose help and description are ``text``."""
+    return lambda name, text: sub.add_parser(name, help=text, description=text)
+
+
 def _add_sweep(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="sweep_command", metavar="ACTION", required=True, parser_class=_Parser)
-    run = sub.add_parser("run", help="run (or resume) a sweep into DIR on Dask")
+    action = _actions(sub)
+    run = action("run", "run (or resume) a sweep into DIR on Dask, then draw its maps and summary.md")
     run.add_argument("spec", help="sweep spec TOML, or a shipped sweep's name (with or without .toml; see "
                                   "`bvs sweep list`)")
     run.add_argument("--out", required=True, metavar="DIR", help="sweep directory (resumed if it holds this spec)")
@@ -390,18 +409,20 @@ def _add_sweep(p: argparse.ArgumentParser) -> None:
                        help="worker processes of a local Dask cluster (default: the machine's cores; 0: no Dask)")
     where.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://host:8786")
     run.add_argument("--quiet", action="store_true", help="no progress bar")
-    show = sub.add_parser("show", help="print one run's complete config as TOML (`bvs simulate` reproduces it)")
+    show = action("show", "print one run's complete config as TOML (`bvs simulate` reproduces it)")
     show.add_argument("dir", metavar="DIR")
     show.add_argument("run_id", type=int, metavar="RUN_ID")
-    plot = sub.add_parser("plot", help="redraw the maps and summary.md from the stored rows")
+    plot = action("plot", "redraw the maps and summary.md from the stored rows")
     plot.add_argument("dir", metavar="DIR")
-    sub.add_parser("list", help="name the shipped sweeps")
+    action("list", "name the shipped sweeps, their run counts, methods and varied keys")
 
 
 def _run_sweep(args: argparse.Namespace) -> int:
-    from bvs_theory.sweep.engine import SweepError, SweepStore, dask_client, load_results, run_sweep
+    from bvs_theory.core.cluster import dask_client
+    from bvs_theory.core.tomlio import to_toml
+    from bvs_theory.sweep.engine import SweepError, SweepStore, load_results, run_sweep
     from bvs_theory.sweep.maps import write_maps
-    from bvs_theory.sweep.spec import load_spec, run_key, run_table, shipped_sweeps, to_toml
+    from bvs_theory.sweep.spec import load_spec, run_key, run_table, shipped_sweeps
 
     try:
         if args.sweep_command == "list":
@@ -470,7 +491,7 @@ def _add_certify(p: argparse.ArgumentParser) -> None:
 
 
 def _run_certify(args: argparse.Namespace) -> int:
-    from bvs_theory.certify.certificate import DEFAULT_SAMPLES, assess, certify
+    from bvs_theory.certificates.contraction import DEFAULT_SAMPLES, assess, certify
     from bvs_theory.config import check_position, load_config
 
     if args.pose is not None:
@@ -622,11 +643,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.print_help()
         return 2
     from bvs_theory.config import ConfigError
+    from bvs_theory.core.cluster import ClusterError
 
     try:
         return args.run(args)
-    except (UserError, ConfigError) as exc:
-        print(f"bvs {args.command}: error: {exc}", file=sys.stderr)
+    except (UserError, ConfigError, ClusterError) as exc:
+        action = getattr(args, "sweep_command", None) or getattr(args, "robot_command", None)
+        print(f"bvs {args.command}{' ' + action if action else ''}: error: {exc}", file=sys.stderr)
         return 2
     except BrokenPipeError:
         return 0

@@ -170,3 +170,35 @@ def test_shipped_sweeps_and_designs_load_by_name_with_or_without_toml(tmp_path, 
     monkeypatch.chdir(tmp_path)
     assert load_spec("calibration.toml").table == load_spec("calibration").table
     assert load_design("experiment.toml").name == load_design("experiment").name == "experiment"
+
+
+@pytest.mark.parametrize("value", ["-1e3", "-1E+3", "-1000.", "-.5e4"])
+def test_negative_numbers_in_any_notation_are_values_not_flags(capsys, value):
+    code, out, err = run(capsys, "features", "--config", str(PAPER_TOML), "--pose", value, "0", "0", "0", "0", "0")
+    assert code == 0 and err == ""
+    assert f"pose (mm, deg; R = Rx Ry Rz): {float(value):g} 0 0 0 0 0" in out
+
+
+def test_a_position_too_far_is_refused_by_name_not_as_a_missing_argument(capsys):
+    try:
+        code = main(["features", "--config", str(PAPER_TOML), "--pose", "-1e9", "0", "0", "0", "0", "0"])
+    except SystemExit as exc:
+        code = exc.code
+    _, err = capsys.readouterr()
+    assert code == 2 and "--pose" in err and "expected 6 arguments" not in err
+
+
+def test_config_check_json_is_json(capsys):
+    code, out, _ = run(capsys, "config", "--check", "paper_exp", "--json")
+    data = json.loads(out)
+    assert code == 0 and data["valid"] is True and "scenario" in data["sections"]
+
+
+def test_sweep_actions_are_described_and_their_errors_name_the_action(capsys, tmp_path):
+    for action in ("run", "show", "plot", "list"):
+        with pytest.raises(SystemExit):
+            main(["sweep", action, "--help"])
+        out, _ = capsys.readouterr()
+        assert out.split("\n\n")[1].strip()  # a description under the usage
+    code, _, err = run(capsys, "sweep", "plot", str(tmp_path / "nothing"))
+    assert code == 2 and err.startswith("bvs sweep plot: error:")
