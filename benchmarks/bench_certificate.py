@@ -17,7 +17,7 @@ import time
 
 import numpy as np
 
-from bvs_theory.certify.certificate import certify
+from bvs_theory.certificates.contraction import certify
 from bvs_theory.config import parse_config, read_toml
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 from bvs_theory.experiments import CONFIGS

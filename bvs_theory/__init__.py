@@ -12,7 +12,7 @@ The names load lazily (``bvs --help`` and a sweep worker import only what they u
 library is a stack of subpackages, one per stage of the data flow, each importing only the ones
 below it: :mod:`~bvs_theory.core`, :mod:`~bvs_theory.vision`, :mod:`~bvs_theory.arm`,
 :mod:`~bvs_theory.control`, :mod:`~bvs_theory.config`, :mod:`~bvs_theory.engine`,
-:mod:`~bvs_theory.certify`, :mod:`~bvs_theory.sweep`, :mod:`~bvs_theory.design`,
+:mod:`~bvs_theory.certificates`, :mod:`~bvs_theory.sweep`, :mod:`~bvs_theory.design`,
 :mod:`~bvs_theory.prove`; plotting lives only in :mod:`bvs_theory.plots`, the command line in
 :mod:`bvs_theory.cli`.
 """
@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 from bvs_theory.core.version import __version__
 
 if TYPE_CHECKING:
-    from bvs_theory.certify.certificate import Certificate, assess, certify
+    from bvs_theory.certificates.contraction import Certificate, assess, certify
     from bvs_theory.config import Config, ConfigError, load_config
     from bvs_theory.control.methods import METHODS, Method, register_method
     from bvs_theory.design.designer import run_design
@@ -41,8 +41,8 @@ _HOMES = {
     "load_config": "bvs_theory.config", "Config": "bvs_theory.config", "ConfigError": "bvs_theory.config",
     "simulate": "bvs_theory.engine.batch", "simulate_batch": "bvs_theory.engine.batch",
     "SimResult": "bvs_theory.engine.results", "Status": "bvs_theory.engine.results",
-    "certify": "bvs_theory.certify.certificate", "assess": "bvs_theory.certify.certificate",
-    "Certificate": "bvs_theory.certify.certificate",
+    "certify": "bvs_theory.certificates.contraction", "assess": "bvs_theory.certificates.contraction",
+    "Certificate": "bvs_theory.certificates.contraction",
     "run_sweep": "bvs_theory.sweep.engine", "load_results": "bvs_theory.sweep.engine",
     "load_spec": "bvs_theory.sweep.spec", "SweepSpec": "bvs_theory.sweep.spec",
     "run_design": "bvs_theory.design.designer", "load_design": "bvs_theory.design.spec",

@@ -13,7 +13,7 @@ Each slice spans :data:`SPAN` times the certificate's per-axis radius on each si
 very unequal: the simulation's rot X is nearly invisible at its goal), on a :data:`GRID` x
 :data:`GRID` grid, every pose evaluated in one vectorised call of
 :func:`bvs_theory.vision.features.features`; poses not seen by both cameras with the certificate's margin
-are NaN. The certificate is the sampled one (:func:`bvs_theory.certify.certificate.certify`, default
+are NaN. The certificate is the sampled one (:func:`bvs_theory.certificates.contraction.certify`, default
 samples): an over-estimate of c*, as it says.
 
 CSV columns (per ``<scenario>`` in exp, sim): ``<scenario>_xy_X_mm``, ``<scenario>_xy_Y_mm`` (the
@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bvs_theory.certify.certificate import MARGIN_PX, Certificate, certify, goal_state
+from bvs_theory.certificates.contraction import MARGIN_PX, Certificate, certify, goal_state
 from bvs_theory.config import Config, load_config
 from bvs_theory.core.geometry import rotation_from_vector
 from bvs_theory.experiments import CONFIGS

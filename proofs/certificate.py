@@ -62,7 +62,7 @@ from bvs_theory.prove.prover import (
 )
 
 if TYPE_CHECKING:
-    from bvs_theory.certify.certificate import Certificate
+    from bvs_theory.certificates.contraction import Certificate
 
 __all__ = ["ID", "prove", "law_step", "noisy_step", "trajectory", "delay_rhs", "recursion_rhs",
            "noisy_recursion_rhs", "delay_identity", "recursion_identity", "delay_identity_symbolic_L",
@@ -604,7 +604,7 @@ def _noise_findings(L: int = 2) -> list[Finding]:
 # A noise-free closed loop $z_{k+1} = z_k - M_k z_{k-L}$ with seeded random $M_k$ drawn in the elementwise
 # box ($|I - M_k| \le A$, $|M_k| \le B$) from rest: every tick must obey $\|z_{k+1}\| \le q W_k$ and every
 # window $W_{k+2L+1} \le q W_k$. With noise $|\nu| \le \bar\eta$ the tail must stay within $W^*$. Then
-# `bvs_theory.certify.certificate.certify` on `experiments/configs/paper_exp.toml`: verified (interval bounds
+# `bvs_theory.certificates.contraction.certify` on `experiments/configs/paper_exp.toml`: verified (interval bounds
 # of $J_s$ over boxes covering $\Omega_c$: a lower bound on $c^*$) and sampled (an over-estimate).
 
 
@@ -700,7 +700,7 @@ def _scalar_delay_counterexample(m: float = 1.5, ticks: int = 60) -> Counterexam
 @lru_cache(maxsize=1)
 def experiment_certificates() -> tuple[Certificate, Certificate]:
     """``(verified, sampled)`` certificates of the shipped ``paper_exp.toml`` (verified takes ~8 s)."""
-    from bvs_theory.certify.certificate import certify
+    from bvs_theory.certificates.contraction import certify
     from bvs_theory.config import load_config
     from bvs_theory.experiments import CONFIGS
 

@@ -18,7 +18,7 @@ import pytest
 from conftest import PAPER_TOML, REPO
 from scipy.optimize import minimize
 
-from bvs_theory.certify.certificate import (
+from bvs_theory.certificates.contraction import (
     MARGIN_PX,
     M_of,
     assess,
@@ -188,8 +188,8 @@ def test_signs_are_those_of_the_feature_differences_at_the_goal(exp, sim):
 def test_interval_enclosures_contain_the_float_model(exp):
     """Rigour of the verified mode's building block: on random small chart boxes, the features and
     T Js K S of points inside each box (float model) lie inside the box's interval enclosure."""
-    from bvs_theory.certify.intervals import box_enclosures, chart
-    from bvs_theory.certify.problem import make_problem
+    from bvs_theory.certificates.intervals import box_enclosures, chart
+    from bvs_theory.certificates.problem import make_problem
 
     cfg, _ = exp
     prob = make_problem(cfg, "verified", 1)
@@ -337,7 +337,7 @@ def test_certified_start_converges_in_the_simulated_loop(exp):
 def test_latency_term_decides_the_level():
     """One ray whose M = 1.5 I everywhere: ||A||∞ = 0.5 (enough without latency) but A + L B B has rows
     0.5 + 2.25 (the delayed term): certified to the last sample with L = 0, not at all with L = 1."""
-    from bvs_theory.certify.sampling import level_scan
+    from bvs_theory.certificates.sampling import level_scan
 
     K = 4
     e = np.linspace(0.0, 3.0, K)[None, :, None] * np.ones((1, K, 5))
@@ -458,10 +458,10 @@ def test_certificate_sits_below_the_engine():
     import subprocess
     import sys
 
-    code = ("import sys, bvs_theory.certify.certificate, bvs_theory.certify.intervals; "
+    code = ("import sys, bvs_theory.certificates.contraction, bvs_theory.certificates.intervals; "
             "print(' '.join(sorted(m for m in sys.modules if m.startswith('bvs_theory'))))")
     loaded = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.split()
-    assert "bvs_theory.certify.certificate" in loaded
+    assert "bvs_theory.certificates.contraction" in loaded
     for forbidden in ("bvs_theory.engine.lifecycle", "bvs_theory.engine.batch", "bvs_theory.sweep.engine",
                       "bvs_theory.experiments", "bvs_theory.proofs", "bvs_theory.cli", "bvs_theory.arm.robot"):
         assert forbidden not in loaded

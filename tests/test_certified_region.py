@@ -1,5 +1,5 @@
 """The figure of the certified region (issue 17 item 7): the CSV is what is plotted, the ratios agree with
-:func:`bvs_theory.certify.certificate.assess` on the same poses, and the level set 1 sits where the certificate's
+:func:`bvs_theory.certificates.contraction.assess` on the same poses, and the level set 1 sits where the certificate's
 radii say."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import time
 import numpy as np
 import pytest
 
-from bvs_theory.certify.certificate import assess, certify
+from bvs_theory.certificates.contraction import assess, certify
 from bvs_theory.config import load_config
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
 from bvs_theory.experiments import certified_region as cr

@@ -9,9 +9,10 @@ import tomllib
 import numpy as np
 import pytest
 
-from bvs_theory.certify.certificate import assess, certify
+from bvs_theory.certificates.contraction import assess, certify
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, load_config, parse_config
+from bvs_theory.core.tomlio import to_toml
 from bvs_theory.design.designer import (
     DaskMap,
     Objective,
@@ -22,7 +23,7 @@ from bvs_theory.design.designer import (
     run_design,
 )
 from bvs_theory.design.spec import candidate_table, load_design, parse_design, shipped_designs, task_sweep
-from bvs_theory.sweep.spec import draw_values, load_spec, to_toml
+from bvs_theory.sweep.spec import draw_values, load_spec
 
 SAMPLES = 16  # certificate rays: small for speed; the CLI recount passes the same --samples
 

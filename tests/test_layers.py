@@ -5,7 +5,7 @@ layer of :data:`LAYERS`, bottom-up; the rules:
 
 * a module imports only its own layer's modules and the layers below it (type-only imports under
   ``if TYPE_CHECKING:`` are not run and are exempt), and no two layers of one rank import each
-  other (``certify`` never imports ``engine``);
+  other (``certificates`` never imports ``engine``);
 * no import circles among the modules (run-time imports);
 * no ``_private`` name imported across modules, in the library, experiments/, proofs/ or benchmarks/;
 * library imports of the library stand at module level (function-local imports are for heavy
@@ -36,7 +36,7 @@ LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
     (4, "config", ("bvs_theory.config",)),
     (5, "shipped", ("bvs_theory.shipped",)),
     (6, "engine", ("bvs_theory.engine",)),
-    (6, "certify", ("bvs_theory.certify",)),
+    (6, "certificates", ("bvs_theory.certificates",)),
     (7, "plots", ("bvs_theory.plots",)),
     (8, "sweep", ("bvs_theory.sweep",)),
     (9, "design", ("bvs_theory.design",)),
@@ -291,7 +291,7 @@ def test_experiments_and_proofs_import_the_library_by_absolute_names():
 # --- the checks themselves see what they must ----------------------------------------------------
 
 MODULES = {name: Path(name) for name in ("bvs_theory.core.geometry", "bvs_theory.vision.camera",
-                                          "bvs_theory.engine.batch", "bvs_theory.certify.certificate",
+                                          "bvs_theory.engine.batch", "bvs_theory.certificates.contraction",
                                           "bvs_theory.config", "bvs_theory.control.dp", "bvs_theory")}
 
 
@@ -300,7 +300,7 @@ MODULES = {name: Path(name) for name in ("bvs_theory.core.geometry", "bvs_theory
     [
         ("from bvs_theory.vision.camera import Rig\n", "bvs_theory.core.geometry"),  # up
         ("from ..vision import camera\n", "bvs_theory.core.geometry"),  # relative, up
-        ("from bvs_theory.engine.batch import simulate\n", "bvs_theory.certify.certificate"),  # sibling
+        ("from bvs_theory.engine.batch import simulate\n", "bvs_theory.certificates.contraction"),  # sibling
         ("def f():\n    from bvs_theory.config import Config\n", "bvs_theory.control.dp"),  # up, in a function
         ("import importlib\nimportlib.import_module('bvs_theory.engine.batch')\n", "bvs_theory.vision.camera"),
         ("from bvs_theory import simulate\n", "bvs_theory.control.dp"),  # the public face is the top
@@ -316,7 +316,7 @@ def test_a_climbing_import_is_seen(source, module):
         ("from bvs_theory.core.geometry import skew\n", "bvs_theory.vision.camera"),
         ("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from bvs_theory.config import Config\n",
          "bvs_theory.control.dp"),
-        ("from bvs_theory.vision.camera import Rig\n", "bvs_theory.certify.certificate"),
+        ("from bvs_theory.vision.camera import Rig\n", "bvs_theory.certificates.contraction"),
     ],
 )
 def test_a_downward_or_type_only_import_passes(source, module):
@@ -373,3 +373,11 @@ def test_importing_the_face_loads_none_of_the_engine():
             " and not m.startswith('bvs_theory.core.')))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_every_subpackage_is_installed():
+    import tomllib
+
+    listed = set(tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"])
+    found = {_module_name(p) for p in LIBRARY.rglob("__init__.py")} | {"bvs_theory.experiments", "bvs_theory.proofs"}
+    assert listed == found

@@ -28,7 +28,7 @@ from hypothesis import HealthCheck, Phase, assume, find, given, settings
 from hypothesis import strategies as st
 from strategies import finite, near_shipped_table, z_direction
 
-from bvs_theory.certify.certificate import assess, certify, goal_state
+from bvs_theory.certificates.contraction import assess, certify, goal_state
 from bvs_theory.config import ConfigError, parse_config, read_toml
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
 from bvs_theory.engine import lifecycle as closedloop

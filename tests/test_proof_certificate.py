@@ -36,7 +36,7 @@ def test_verdict_is_proved_under_the_stated_condition(result):
 
 
 def test_verified_level_is_positive_and_below_the_sampled_one(result):
-    from bvs_theory.certify.certificate import certify
+    from bvs_theory.certificates.contraction import certify
     from bvs_theory.config import load_config
     from bvs_theory.experiments import CONFIGS
 

@@ -25,8 +25,10 @@ from bvs_theory.control import methods as registry
 from bvs_theory.control.methods import Method, UnknownMethodError
 from bvs_theory.engine.batch import simulate
 from bvs_theory.experiments import CONFIGS
+from bvs_theory.sweep import distributions
 from bvs_theory.sweep import spec as sweep_spec
-from bvs_theory.sweep.spec import DistributionKind, DrawContext, ParseContext
+from bvs_theory.sweep.distributions import DistributionKind, ParseContext
+from bvs_theory.sweep.spec import DrawContext
 
 SHIPPED = CONFIGS / "paper_exp.toml"
 ZERO = "test-zero"
@@ -61,14 +63,14 @@ def register_distribution() -> Iterator[Callable[[DistributionKind], Distributio
     added: list[str] = []
 
     def register(entry: DistributionKind) -> DistributionKind:
-        sweep_spec.register_distribution(entry)
+        distributions.register_distribution(entry)
         added.append(entry.name)
         return entry
 
     yield register
     for name in added:
-        if name in sweep_spec.DISTRIBUTIONS:
-            sweep_spec.unregister_distribution(name)
+        if name in distributions.DISTRIBUTIONS:
+            distributions.unregister_distribution(name)
 
 
 @pytest.fixture
@@ -172,7 +174,7 @@ def test_the_shipped_laws_come_from_the_registry(paper_config):
 # --- sweep distributions ---------------------------------------------------------------------
 
 def _parse_ends(param: Any, ctx: ParseContext) -> tuple[float, float]:
-    lo, hi = sweep_spec.parse_range(param, ctx.where)
+    lo, hi = distributions.parse_range(param, ctx.where)
     if not isinstance(ctx.base_value, float):
         raise ctx.fail(f"applies to float scalars, not {ctx.key}")
     for end in (lo, hi):
@@ -196,7 +198,7 @@ SPEC = {"sweep": {"base": "paper_exp.toml", "methods": ["dp", "kp-kalman"], "sam
 def test_a_registered_distribution_is_parsed_and_drawn_by_a_sweep_spec(register_distribution):
     register_distribution(ENDS)
     spec = sweep_spec.parse_spec(copy.deepcopy(SPEC))
-    assert dict(spec.random)["sensing.pixel_noise_px"] == sweep_spec.Distribution("test-ends", (0.25, 0.75))
+    assert dict(spec.random)["sensing.pixel_noise_px"] == distributions.Distribution("test-ends", (0.25, 0.75))
     assert spec.varied() == ["sensing.pixel_noise_px.end", "markers.p2_offset_mm.polar_deg"]
     ends = set()
     for draw in range(spec.n_draws):
@@ -231,13 +233,13 @@ def test_a_registered_distribution_validates_its_parameter(register_distribution
 
 def test_an_unregistered_distribution_is_unknown(register_distribution):
     register_distribution(ENDS)
-    sweep_spec.unregister_distribution("test-ends")
+    distributions.unregister_distribution("test-ends")
     with pytest.raises(ConfigError, match=r"unknown distribution 'test-ends'; allowed: uniform, choice, scale"):
         sweep_spec.parse_spec(copy.deepcopy(SPEC))
     with pytest.raises(ValueError, match="already registered"):
-        register_distribution(sweep_spec.DISTRIBUTIONS["uniform"])
+        register_distribution(distributions.DISTRIBUTIONS["uniform"])
 
 
 def test_the_module_docs_list_every_shipped_distribution():
-    for name in sweep_spec.DISTRIBUTIONS:
+    for name in distributions.DISTRIBUTIONS:
         assert f"``{name}``" in sweep_spec.__doc__

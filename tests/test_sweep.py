@@ -15,10 +15,11 @@ import pytest
 
 from bvs_theory.cli import main
 from bvs_theory.config import load_config
+from bvs_theory.core.tomlio import to_toml
 from bvs_theory.engine.batch import simulate
 from bvs_theory.sweep.engine import SweepError, load_results, result_row, run_chunk, run_sweep
 from bvs_theory.sweep.maps import paired_outcomes, success_vs, wilson_interval, write_maps
-from bvs_theory.sweep.spec import parse_spec, to_toml
+from bvs_theory.sweep.spec import parse_spec
 
 SPEC = {
     "sweep": {"base": "paper_exp.toml", "methods": ["dp", "kp-broyden"], "levels": ["cartesian"], "samples": 3,

@@ -8,7 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from bvs_theory.certify.certificate import assess, certify
+from bvs_theory.certificates.contraction import assess, certify
 from bvs_theory.config import load_config
 from bvs_theory.experiments import CONFIGS
 from bvs_theory.prove.claims import CONDITIONAL, FAILS, HOLDS, MIN_CONDITION_DRAWS, sweep_verdict

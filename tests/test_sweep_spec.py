@@ -11,16 +11,8 @@ import pytest
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, parse_config
 from bvs_theory.core.geometry import euler_xyz_to_matrix, pose_mm_deg_to_position_rotation, rotation_error_rad
-from bvs_theory.sweep.spec import (
-    draw_values,
-    load_spec,
-    parse_spec,
-    run_config,
-    run_key,
-    run_table,
-    shipped_sweeps,
-    to_toml,
-)
+from bvs_theory.core.tomlio import to_toml
+from bvs_theory.sweep.spec import draw_values, load_spec, parse_spec, run_config, run_key, run_table, shipped_sweeps
 
 SPEC = {
     "sweep": {"base": "paper_exp.toml", "methods": ["dp", "kp-kalman", "kp-nominal"], "levels": ["cartesian"],

@@ -15,7 +15,7 @@ import numpy as np
 import pinocchio as pin
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.arm.robot import _REVOLUTE, Robot, _f
+from bvs_theory.arm.robot import REVOLUTE_JOINTS, Robot
 from bvs_theory.core.geometry import direction_error_rad, skew
 
 __all__ = ["IKError", "inverse_kinematics", "inverse_kinematics5"]
@@ -101,7 +101,7 @@ def _wrap_into_limits(robot: Robot, q: Array, tol: float = 1e-10) -> Array | Non
     q = q.copy()
     for jm in robot.model.joints[1:]:
         i = jm.idx_q
-        if jm.shortname() in _REVOLUTE and np.isfinite(robot.lower[i]) and np.isfinite(robot.upper[i]):
+        if jm.shortname() in REVOLUTE_JOINTS and np.isfinite(robot.lower[i]) and np.isfinite(robot.upper[i]):
             for k in (0, -1, 1, -2, 2):
                 if robot.lower[i] - tol <= q[i] + 2 * np.pi * k <= robot.upper[i] + tol:
                     q[i] += 2 * np.pi * k
@@ -148,7 +148,7 @@ def _solve(robot: Robot, residual: Residual, q0: ArrayLike | None, restarts: int
            max_iter: int, tol_m: float, tol_rad: float) -> Array:
     rng = np.random.default_rng(seed)
     starts: list[Array] = []
-    for q in ([] if q0 is None else [_f(q0)]) + list(robot.named_poses.values()):
+    for q in ([] if q0 is None else [_as_floats(q0)]) + list(robot.named_poses.values()):
         if not any(np.array_equal(q, s) for s in starts):
             starts.append(q)
     starts = _Starts(starts[:max(restarts, 1)], max(0, restarts - len(starts)), robot, rng)
@@ -206,7 +206,7 @@ def inverse_kinematics(robot: Robot, p_m: ArrayLike, R: ArrayLike, q0: ArrayLike
     R = np.asarray(R, dtype=float)
     if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-8) or np.linalg.det(R) < 0:
         raise ValueError("R must be a 3 x 3 rotation matrix")
-    oMdes = pin.SE3(R, _f(p_m))
+    oMdes = pin.SE3(R, _as_floats(p_m))
     model, data, fid = robot.model, robot.data, robot.tool_frame_id
 
     def residual(q: Array) -> tuple[Array, Array, float, float]:
@@ -229,9 +229,9 @@ def inverse_kinematics5(robot: Robot, p_m: ArrayLike, axis_w: ArrayLike, q0: Arr
     Rotation about the axis is free (THEORY section 6). Same method and errors as
     :func:`inverse_kinematics`; residual ``(p - p*, a - a*)``, with ``da/dt = -[a]x w``.
     """
-    a_des = _f(axis_w) / np.linalg.norm(axis_w)
-    a_tool = _f(axis_tool) / np.linalg.norm(axis_tool)
-    p_des = _f(p_m)
+    a_des = _as_floats(axis_w) / np.linalg.norm(axis_w)
+    a_tool = _as_floats(axis_tool) / np.linalg.norm(axis_tool)
+    p_des = _as_floats(p_m)
     model, data, fid = robot.model, robot.data, robot.tool_frame_id
 
     def residual(q: Array) -> tuple[Array, Array, float, float]:
@@ -244,3 +244,7 @@ def inverse_kinematics5(robot: Robot, p_m: ArrayLike, axis_w: ArrayLike, q0: Arr
                 float(direction_error_rad(a, a_des)))
 
     return _solve(robot, residual, q0, restarts, seed, max_iter, tol_m, tol_rad)
+
+
+def _as_floats(x: ArrayLike) -> NDArray[np.float64]:
+    return np.asarray(x, dtype=float)

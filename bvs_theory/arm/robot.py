@@ -49,6 +49,7 @@ from numpy.typing import ArrayLike, NDArray
 from bvs_theory.core.geometry import transform_to_pose
 
 __all__ = [
+    "REVOLUTE_JOINTS",
     "DENSO_VS6556_DH",
     "DENSO_VS6556_KINEMATICS",
     "DENSO_VS6556_NAMED_POSES_DEG",
@@ -187,7 +188,8 @@ _ERD_TOOL_FRAMES = {"panda": "panda_link8", "ur3": "tool0", "ur5": "tool0", "ur1
                     "kinova": "j2s6s200_end_effector", "bravo7_no_ee": "end_effector_ball"}
 #: Rows (vx, vy, vz, wx, wz) of the world-aligned tool Jacobian: J5 of THEORY section 6.
 _TASK5_ROWS = np.array([0, 1, 2, 3, 5])
-_REVOLUTE = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
+#: Pinocchio joint models that rotate about one axis.
+REVOLUTE_JOINTS = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
 
 
 @dataclass(frozen=True, eq=False)

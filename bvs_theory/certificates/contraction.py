@@ -22,7 +22,7 @@ p1 -> p2 (world frame); rotation about the line changes no feature. Steps and Ja
 ``(X, Y, Z [mm], rot X, rot Z [deg])``: a translation of p1 and a rotation about world x / z at
 p1, as the law commands them. Errors and the weights follow ``(u1, u2, v1, th1, th2)``
 (px, px, px, deg, deg). The sampled mode is an *over-estimate* of c* (it checks samples of
-Omega_c, not all of it); the verified mode (:mod:`bvs_theory.certify.intervals`) is a lower bound.
+Omega_c, not all of it); the verified mode (:mod:`bvs_theory.certificates.intervals`) is a lower bound.
 
 The tick bound of a start uses q of the smallest profiled region containing it
 (:attr:`Certificate.profile`): the nested Omega_c' (c' < c*) are certified too, with smaller q.
@@ -37,8 +37,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.certify.intervals import verified_level
-from bvs_theory.certify.problem import (
+from bvs_theory.certificates.intervals import verified_level
+from bvs_theory.certificates.problem import (
     CERTIFICATE_METHODS,
     MARGIN_PX,
     GoalState,
@@ -49,7 +49,7 @@ from bvs_theory.certify.problem import (
     latency_ticks,
     make_problem,
 )
-from bvs_theory.certify.sampling import (
+from bvs_theory.certificates.sampling import (
     Samples,
     apply_step,
     join_marches,
@@ -286,7 +286,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     log(c / (d_i tol_i))``; the best is sampled again on its own rays, and of D0 and it the one with the
     larger region (each scored on its own rays) is kept. **A sampled level over-estimates c*.**
 
-    Verified mode: the sampled certificate's D, then :func:`bvs_theory.certify.intervals.verified_level`
+    Verified mode: the sampled certificate's D, then :func:`bvs_theory.certificates.intervals.verified_level`
     (interval bounds over boxes covering Omega_c), a lower bound on c*.
 
     Raises

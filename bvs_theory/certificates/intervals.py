@@ -17,7 +17,7 @@ What is verified, and how (:func:`verified_level`):
   set and dropped; the rest (kept boxes) cover ``{||D e||∞ <= c} ∩ Y``. If no kept box touches the
   boundary of Y, the level set has no point on that boundary, so the connected component of the goal,
   Omega_c, lies inside the kept boxes. Kept boxes must have both markers in front of both cameras and
-  inside both images with :data:`~bvs_theory.certify.certificate.MARGIN_PX`.
+  inside both images with :data:`~bvs_theory.certificates.contraction.MARGIN_PX`.
 * Bound. A and B are the elementwise maxima over kept boxes of the upper bounds of
   ``|I - X diag(alpha)|`` (alpha at the four saturation corners; convex in X_ii and alpha) and
   ``|X|``, weighted by D; the level is verified when ``||A + L B B||∞ < 1 - 1e-9`` (the margin covers
@@ -40,8 +40,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bvs_theory.certify.problem import MARGIN_PX, Level, Problem
-from bvs_theory.certify.sampling import Samples, alphas
+from bvs_theory.certificates.problem import MARGIN_PX, Level, Problem
+from bvs_theory.certificates.sampling import Samples, alphas
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 
 __all__ = ["Iv", "verified_level", "box_enclosures", "chart"]

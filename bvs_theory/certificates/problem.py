@@ -2,7 +2,7 @@
 
 :func:`make_problem` turns a configuration into a :class:`Problem` (the rig, the goal state, DP's
 gains and probed signs, the latency in ticks, the saturation, the tolerance); both the sampled
-(:mod:`bvs_theory.certify.sampling`) and the verified (:mod:`bvs_theory.certify.intervals`) modes
+(:mod:`bvs_theory.certificates.sampling`) and the verified (:mod:`bvs_theory.certificates.intervals`) modes
 work on it and return a :class:`Level`. The theorem is on docs/theory/certificate.md.
 """
 

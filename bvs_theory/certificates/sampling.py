@@ -1,8 +1,8 @@
-"""Sampling of the region Omega_c for :mod:`bvs_theory.certify.certificate` (THEORY §11).
+"""Sampling of the region Omega_c for :mod:`bvs_theory.certificates.contraction` (THEORY §11).
 
 Rays from the goal, the level scan (the largest sampled level at which the condition holds),
 saturation scales, the pointwise norm forms and the radii. States, units and frames as in
-:mod:`bvs_theory.certify.certificate`; everything here is an over-estimate of what holds on all of
+:mod:`bvs_theory.certificates.contraction`; everything here is an over-estimate of what holds on all of
 Omega_c (it checks samples).
 """
 
@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.certify.problem import MARGIN_PX, GoalState, Level
+from bvs_theory.certificates.problem import MARGIN_PX, GoalState, Level
 from bvs_theory.core.geometry import matrix_to_euler_xyz, rotation_from_vector
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, SELECT5_NAMES, feature_error5, features, image_jacobian5

@@ -3,7 +3,7 @@
 A candidate is ``parameters -> config -> certificate`` (DESIGN: the designer knows configs, not
 internals): :func:`~bvs_theory.design.spec.candidate_table` builds its config, the certificate
 module certifies its Cartesian-level DP law (THEORY §11), and :func:`count_starts` counts the
-task's starts inside the certified region (:func:`bvs_theory.certify.certificate.assess`, vectorised over
+task's starts inside the certified region (:func:`bvs_theory.certificates.contraction.assess`, vectorised over
 starts: the same straight-path, level and sign checks, one batch of features).
 
 **Objective** (minimised): a feasible candidate scores ``-share + tie``, ``share`` the certified
@@ -49,18 +49,29 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.certify.certificate import MARGIN_PX, Certificate, certify, goal_state
+from bvs_theory.certificates.contraction import MARGIN_PX, Certificate, certify, goal_state
 from bvs_theory.config import Config, ConfigError, parse_config
-from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
+from bvs_theory.core.cluster import dask_client
+from bvs_theory.core.geometry import (
+    euler_xyz_to_matrix,
+    matrix_to_euler_xyz,
+    pose_mm_deg_to_position_rotation,
+    rotation_from_vector,
+)
+from bvs_theory.core.tomlio import to_toml
 from bvs_theory.design.spec import DesignSpec, base_parameters, candidate_table, task_sweep
+from bvs_theory.engine.results import to_jsonable
+from bvs_theory.plots import plot_design_history, plot_design_rigs, save_figure
 from bvs_theory.shipped import directory
-from bvs_theory.sweep.spec import to_toml
+from bvs_theory.sweep.engine import run_sweep
+from bvs_theory.sweep.maps import wilson_interval
+from bvs_theory.sweep.spec import load_spec
 from bvs_theory.vision.features import PER_MM_DEG, feature_error5, features, image_jacobian5
 
 __all__ = ["StartCount", "Evaluation", "DesignResult", "count_starts", "evaluate_config", "Objective",
            "optimise", "run_design", "write_design", "validate_design", "DaskMap", "SerialMap"]
 
-_PATH_POINTS = 64  # as bvs_theory.certify.certificate.assess
+_PATH_POINTS = 64  # as bvs_theory.certificates.contraction.assess
 _ROUND = 3  # decimals of the values written to design.toml (mm, deg, mm/px/s)
 
 
@@ -75,9 +86,9 @@ class StartCount:
 
 
 def count_starts(cert: Certificate, config: Config, starts_mm_deg: ArrayLike) -> StartCount:
-    """:func:`bvs_theory.certify.certificate.assess` of N starts at once.
+    """:func:`bvs_theory.certificates.contraction.assess` of N starts at once.
 
-    A start is certified when it is seen with :data:`~bvs_theory.certify.certificate.MARGIN_PX`, its ratio
+    A start is certified when it is seen with :data:`~bvs_theory.certificates.contraction.MARGIN_PX`, its ratio
     is <= 1, every one of 65 points of the straight state path from the goal (p1 on the segment,
     the line direction on the great circle) is seen with the margin at level <= c*, and the signs of
     Js's diagonal at the start are S.
@@ -255,8 +266,6 @@ def evaluate_config(spec: DesignSpec, config: Config, parameters: dict[str, floa
 
 def _misaligned(config: Config, angles_deg: Sequence[Sequence[float]]) -> Config:
     """``config`` with each camera misaligned by ``angles_deg[i]`` (xyz angles, deg) after its own."""
-    from bvs_theory.core.geometry import euler_xyz_to_matrix, matrix_to_euler_xyz
-
     table = copy.deepcopy(dict(config.raw))
     for cam, angles in zip(("camera1", "camera2"), angles_deg, strict=True):
         own = getattr(config, cam).misalignment_deg
@@ -438,34 +447,10 @@ def run_design(spec: DesignSpec, out_dir: str | Path, *, workers: int | None = N
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    client = cluster = None
-    if scheduler is not None or (workers or 0) > 0:
-        client, cluster = _connect(workers or 1, scheduler)
-    try:
+    with dask_client(workers or 0, scheduler) as client:
         result = optimise(spec, mapper=DaskMap(client) if client is not None else None, progress=progress,
                           budget=budget)
         return write_design(spec, out, result, validate=validate, client=client, progress=progress)
-    finally:
-        if client is not None:
-            client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def _connect(n_workers: int, scheduler: str | None) -> tuple[Any, Any]:
-    """A client on a new LocalCluster (``n_workers`` single-thread processes) or on ``scheduler``."""
-    from dask.distributed import Client, LocalCluster
-
-    cluster = None
-    try:
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                                   env={"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"})
-        return Client(cluster if cluster is not None else scheduler, timeout="30s"), cluster
-    except OSError as exc:
-        if cluster is not None:
-            cluster.close()
-        raise ConfigError(f"cannot reach the Dask scheduler {scheduler or '(local)'}: {exc}") from None
 
 
 def _summary(ev: Evaluation) -> dict[str, Any]:
@@ -509,8 +494,6 @@ def write_design(spec: DesignSpec, out: Path, result: OptimiseResult, *, validat
 
 
 def _jsonable(value: Any) -> Any:
-    from bvs_theory.engine.results import to_jsonable
-
     return to_jsonable(value)
 
 
@@ -540,9 +523,6 @@ def validate_design(spec: DesignSpec, out: Path, *, client: Any = None, progress
     """
     import pandas as pd
 
-    from bvs_theory.sweep.engine import run_sweep
-    from bvs_theory.sweep.maps import wilson_interval
-    from bvs_theory.sweep.spec import load_spec
 
     rows = {}
     for name in ("base_rig", "designed_rig"):
@@ -592,7 +572,6 @@ def _write_figures(spec: DesignSpec, out: Path, base_cfg: Config, design_cfg: Co
                    after: Evaluation | None, history: list[dict[str, Any]]) -> None:
     import pandas as pd
 
-    from bvs_theory.plots import plot_design_history, plot_design_rigs, save_figure
 
     rigs = {"base rig": base_cfg} | ({"designed rig": design_cfg} if design_cfg is not None else {})
     certified = {"base rig": before.certified} | ({"designed rig": after.certified} if after is not None else {})

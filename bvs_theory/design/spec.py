@@ -62,10 +62,13 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bvs_theory.certify.certificate import MARGIN_PX
+from bvs_theory.certificates.contraction import MARGIN_PX
 from bvs_theory.config import ConfigError, parse_config, read_toml
+from bvs_theory.core.geometry import matrix_to_euler_xyz, rotation_from_vector
 from bvs_theory.shipped import directory, find, listing, locate, names
-from bvs_theory.sweep.spec import SweepSpec, aim_camera, draw_values, parse_range, parse_spec
+from bvs_theory.sweep.aiming import aim_camera
+from bvs_theory.sweep.distributions import parse_range
+from bvs_theory.sweep.spec import SweepSpec, draw_values, parse_spec
 
 __all__ = ["SHIPPED_DESIGNS", "KEYS", "Parameter", "Constraints", "Robust", "DesignSpec", "parse_design",
            "load_design", "shipped_designs", "candidate_table", "base_parameters", "task_sweep"]
@@ -391,8 +394,6 @@ def parse_design(table: Mapping[str, Any], *, spec_dir: Path | None = None, name
 
 def _misalignments(seed: int, largest_deg: float, n: int) -> tuple[tuple[tuple[float, float, float], ...], ...]:
     """``n`` pairs of misalignments (angle ~ U(0, largest) about a uniform axis), as xyz angles (deg)."""
-    from bvs_theory.core.geometry import matrix_to_euler_xyz, rotation_from_vector
-
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(0x726F62,)))
     out = []
     for _ in range(n):

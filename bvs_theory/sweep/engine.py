@@ -23,13 +23,13 @@ wall_s, message, certified, certificate_ratio, certified_ticks``; for runs that 
 pairing (:func:`pairing_columns`).
 ``certified`` (bool), ``certificate_ratio`` (``||D e(y0)||∞ / c*``, float) and ``certified_ticks``
 (the tick bound, float; NaN unless certified) are the sampled certificate of the DP law at the
-Cartesian level (:mod:`bvs_theory.certify.certificate`) made from the row's own config (its cameras,
+Cartesian level (:mod:`bvs_theory.certificates.contraction`) made from the row's own config (its cameras,
 markers, goal, gains, rates and latency as drawn) and assessed at its start: on DP rows only
 (every level: the certificate is of the Cartesian law whatever the row's level); other methods,
 ``invalid_setup`` rows and configs the certificate refuses (e.g. a control rate that is not a
 whole multiple of the frame rate) get False, NaN, NaN, as every row of a spec with
 ``[sweep] certificates = false`` (not computed: a certificate costs more than a run). One certificate per distinct
-:func:`~bvs_theory.certify.certificate.certificate_key`, cached per worker process.
+:func:`~bvs_theory.certificates.contraction.certificate_key`, cached per worker process.
 ``status`` is one of :data:`SWEEP_STATUSES`: a closed-loop status,
 ``invalid_setup`` (start or goal not visible, start unreachable or not probeable: the draw,
 not the method, is at fault) or ``error`` (an unexpected exception; ``message`` holds it).
@@ -44,8 +44,8 @@ import time
 import traceback
 import uuid
 from collections import Counter, OrderedDict
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager, nullcontext
+from collections.abc import Callable, Sequence
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -53,17 +53,23 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from tqdm import tqdm
 
+from bvs_theory.certificates.contraction import assess, certificate_key, certify
 from bvs_theory.config import Config, ConfigError
+from bvs_theory.core.cluster import dask_client, worker_count
+from bvs_theory.core.tomlio import to_toml
 from bvs_theory.core.version import __version__
+from bvs_theory.engine.batch import simulate, simulate_batch
 from bvs_theory.engine.results import PAPER_BOUNDS, STATUSES, SimResult
-from bvs_theory.sweep.spec import SweepSpec, draw_values, parse_spec, run_config, run_key, to_toml
+from bvs_theory.sweep.spec import SweepSpec, draw_values, parse_spec, run_config, run_key
+from bvs_theory.vision.analysis import pairing_along_path
+from bvs_theory.vision.features import features_of_pose
 
 if TYPE_CHECKING:  # pandas is imported where tables are read or written: a Dask worker runs chunks without it
     import pandas as pd
 
 __all__ = ["ROW_COLUMNS", "SWEEP_STATUSES", "SweepError", "SweepReport", "SweepStore", "setup_problem",
            "pairing_columns", "certificate_columns", "NOT_CERTIFIED",
-           "simulate_configs", "result_row", "run_chunk", "run_sweep", "load_results", "chunk_ids", "dask_client"]
+           "simulate_configs", "result_row", "run_chunk", "run_sweep", "load_results", "chunk_ids"]
 
 #: Every status a sweep row can have.
 SWEEP_STATUSES = (*STATUSES, "invalid_setup", "error")
@@ -88,8 +94,6 @@ def setup_problem(config: Config) -> str | None:
     Reachability and probing of the start are found by :func:`~bvs_theory.engine.lifecycle.simulate`
     itself (a start-up failure); :func:`result_row` maps those to ``invalid_setup`` too.
     """
-    from bvs_theory.vision.features import features_of_pose
-
     rig, offset = config.rig(), config.markers.p2_offset_m
     for name in ("desired_pose", "initial_pose"):
         f = features_of_pose(rig, getattr(config.scenario, name), offset)
@@ -106,8 +110,6 @@ def pairing_columns(config: Config) -> dict[str, float]:
     ``pairing_sign_changes``: paired sensitivities whose sign differs between start and goal
     (the probed S is then wrong for that axis near the goal).
     """
-    from bvs_theory.vision.analysis import pairing_along_path
-
     sc = config.scenario
     stats = pairing_along_path(config.rig(), [sc.initial_pose, sc.desired_pose], config.markers.p2_offset_m)
     dominance = stats.dominance.min(axis=1)
@@ -123,15 +125,13 @@ NOT_CERTIFIED: dict[str, Any] = {"certified": False, "certificate_ratio": math.n
 def certificate_columns(config: Config) -> dict[str, Any]:
     """``certified``, ``certificate_ratio``, ``certified_ticks`` of a run's own config (module docstring).
 
-    The sampled certificate (:func:`bvs_theory.certify.certificate.certify`, default samples, seed 0) of
-    ``config`` itself, cached by :func:`~bvs_theory.certify.certificate.certificate_key` (at most
+    The sampled certificate (:func:`bvs_theory.certificates.contraction.certify`, default samples, seed 0) of
+    ``config`` itself, cached by :func:`~bvs_theory.certificates.contraction.certificate_key` (at most
     :data:`CERTIFICATE_CACHE_SIZE` per process, least recently used dropped), assessed at
     ``[scenario] initial_pose``. A config the certificate refuses (``ValueError``, ``ConfigError``,
     a singular Jacobian at the goal) gives :data:`NOT_CERTIFIED`; the ratio is kept when the start is
     seen but not certified (``inf`` without a certificate).
     """
-    from bvs_theory.certify.certificate import assess, certificate_key, certify
-
     try:
         key = certificate_key(config)
         cert = _CERTIFICATES.get(key)
@@ -152,8 +152,6 @@ def certificate_columns(config: Config) -> dict[str, Any]:
 
 def _simulate_serial(config: Config) -> tuple[SimResult | BaseException, float]:
     """One run on its own (a config whose group the batch could not run): its result or its exception."""
-    from bvs_theory.engine.batch import simulate
-
     start = time.perf_counter()
     try:
         result: SimResult | BaseException = simulate(config, record="final")
@@ -173,8 +171,6 @@ def simulate_configs(configs: Sequence[Config]) -> list[tuple[SimResult | BaseEx
     chunk's per run. A config the batch refuses (a :class:`ConfigError` of its own) gets its error,
     and if a batch raises anything else, each of its runs is run on its own, with its own error row.
     """
-    from bvs_theory.engine.batch import simulate_batch
-
     start = time.perf_counter()
     try:
         results = simulate_batch(configs, record="final", on_error="return")
@@ -415,7 +411,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | Path, *, workers: int | None = Non
     store.open(spec, spec_text)
     done = store.stored_ids()
     todo = [i for i in range(spec.n_runs) if i not in done]
-    n_workers = _worker_count(workers)
+    n_workers = worker_count(workers)
     chunks = chunk_ids(todo, chunk_size or _default_chunk_size(len(todo), max(n_workers, 1)))
     counts: Counter[str] = Counter()
     bar = tqdm(total=spec.n_runs, initial=len(done), desc=f"sweep {spec.name}", unit="run", disable=not progress,
@@ -461,47 +457,3 @@ def _run_on_dask(spec: SweepSpec, chunks: list[list[int]], store_rows: Callable[
             store_rows(future.result())
             future.release()
     return failures
-
-
-def _worker_count(workers: int | None) -> int:
-    """The local workers asked for: the machine's cores by default."""
-    return (os.cpu_count() or 1) if workers is None else workers
-
-
-@contextmanager
-def dask_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
-    """A Dask client for :func:`run_sweep` and :func:`~bvs_theory.sweep.maps.write_maps` to share (the
-    chunks, then the figures, on one cluster), closed with its cluster at the end; None for ``workers=0``
-    without a ``scheduler`` (everything in this process)."""
-    n_workers = _worker_count(workers)
-    if n_workers == 0 and scheduler is None:
-        yield None
-        return
-    client, cluster = _connect(n_workers, scheduler)
-    try:
-        yield client
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
-
-
-def _connect(n_workers: int, scheduler: str | None) -> tuple[Any, Any]:
-    """A client on a new LocalCluster (``n_workers`` processes, one thread each) or on ``scheduler``."""
-    from dask.distributed import Client, LocalCluster
-
-    cluster = None
-    try:
-        if scheduler is None:
-            cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                   dashboard_address=None, env=_SERIAL_THREADS)
-        return Client(cluster if cluster is not None else scheduler, timeout="30s"), cluster
-    except OSError as exc:
-        if cluster is not None:
-            cluster.close()
-        raise SweepError(f"cannot reach the Dask scheduler {scheduler or '(local)'}: {exc}") from None
-
-
-#: Each task is serial: no BLAS/OpenMP thread pools inside the worker processes.
-_SERIAL_THREADS = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-

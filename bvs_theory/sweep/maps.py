@@ -20,6 +20,10 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
+from bvs_theory import plots
+from bvs_theory.sweep.engine import SweepStore
+from bvs_theory.sweep.spec import run_config
+
 __all__ = ["Z95", "EXCLUDED", "TUNING_KEY", "TUNED_METHODS", "split_tunings", "wilson_interval", "rated",
            "success_vs", "success_heatmap", "paired_outcomes",
            "method_summary", "RATIO_BINS", "ARM_FAILURES", "success_vs_ratio", "row_budgets", "CertificateCheck",
@@ -210,9 +214,6 @@ def success_vs_ratio(table: pd.DataFrame) -> pd.DataFrame:
 def row_budgets(directory: str | Path, run_ids: Sequence[int]) -> pd.DataFrame:
     """Per run (index run_id): ``pixel_noise_px``, ``budget_ticks`` (duration x rate) and ``hold_ticks``
     (hold x rate) of its own config, rebuilt from the sweep directory's stored spec."""
-    from bvs_theory.sweep.engine import SweepStore
-    from bvs_theory.sweep.spec import run_config
-
     spec = SweepStore(directory).spec()
     rows = []
     for run_id in run_ids:
@@ -402,6 +403,4 @@ class _Figures:
 
 def _draw(plot: str, args: tuple[Any, ...], path: Path) -> Path:
     """``plots.<plot>(*args)`` saved as the PNG ``path`` (one task of :func:`write_maps`, or called here)."""
-    from bvs_theory import plots
-
     return plots.save_figure(getattr(plots, plot)(*args), path)
