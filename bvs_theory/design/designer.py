@@ -154,7 +154,7 @@ class Evaluation:
     radius_mm, radius_deg : dict
         The nominal certificate's radii (mm, deg).
     resolution_mm_per_px : float
-        At the goal, the largest of 1/|du1/dX|, 1/|du2/dY|, 1/|dv1/dZ| (mm/px).
+        At the goal, the largest of ``1/|du1/dX|``, ``1/|du2/dY|``, ``1/|dv1/dZ|`` (mm/px).
     distance_mm : tuple of float
         Each optical centre's distance from p1 at the goal (mm).
     parameters : dict

@@ -22,7 +22,7 @@ from bvs_theory.core.version import __version__
 
 __all__ = ["STATUSES", "PAPER_BOUNDS", "SimResult", "Status", "to_jsonable"]
 
-#: The paper's headline accuracy bounds (THEORY §8, §10): each controlled image error |e| <= 1 px or
+#: The paper's headline accuracy bounds (THEORY §8, §10): each controlled image error ``|e| <= 1`` px or
 #: 1 deg, position error < 1 mm per axis, line-direction error < 1 deg (the table's verdict and a
 #: sweep's ``success`` both judge by these).
 PAPER_BOUNDS = {"image_px": 1.0, "image_deg": 1.0, "position_mm": 1.0, "line_direction_deg": 1.0}

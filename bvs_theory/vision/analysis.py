@@ -64,7 +64,7 @@ class ExtrinsicsFit:
     """Best optical centre of one camera for one scenario's printed pixels.
 
     ``residual_px`` are the four (u, v) residuals at the two poses; ``depth_m`` the depths
-    of the two points at the fit; ``consistent`` means all |residual| < ``tol_px`` with the
+    of the two points at the fit; ``consistent`` means all ``|residual|`` < ``tol_px`` with the
     points in front of the camera.
     """
 
@@ -168,7 +168,7 @@ class PairingStats:
     ----------
     paired : (K, 5) diagonal of J5 in (px/mm, px/mm, px/mm, deg/deg, deg/deg):
         du1/dX, du2/dY, dv1/dZ, dth1/drotX, dth2/drotZ.
-    dominance : (K, 5) |paired| / max |off-diagonal| of the same row (the row's own axis
+    dominance : (K, 5) ``|paired| / max |off-diagonal|`` of the same row (the row's own axis
         divided by its strongest other axis, in the same mm/deg units); < 1 means another
         axis moves that feature more than its own.
     sigma_min : (K,) smallest singular value of J5 (per mm / per deg).
