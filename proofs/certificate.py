@@ -46,7 +46,7 @@ import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.proofs.common import assemble, latex_block, show
+from bvs_theory.proofs.common import conclude, latex_block, show
 from bvs_theory.prove.prover import (
     CONDITIONAL,
     INCONCLUSIVE,
@@ -846,22 +846,18 @@ def prove() -> ProofResult:
           "lower and an over-estimate must be. Its $q$ is close to 1, so the certified decay is slow and the "
           "noise gain $1/(1-q)$ large.\n"
     )
-    seconds = time.perf_counter() - t0
     assumptions = ("z = D e, M(y) = T D Js(y) K S D^-1, Mbar_k the average of M over step k's path (mean value "
                    "theorem along a constant world twist)",
                    "A, B elementwise suprema of |I - M diag(alpha)| and |M| over Omega_c and the saturation corners; "
                    "rho, mu the suprema of the norms",
                    "L = m latency_frames + m - 1 control ticks, m = rate_hz / frame_rate_hz")
-    report = assemble(id=ID, title="the certified region of the Cartesian-level DP law", claim=CLAIM,
-                      paper_equation=PAPER_EQUATION, verdict=verdict, condition=CONDITION, assumptions=assumptions,
-                      derivation=derivation, findings=findings, metrics=metrics, seconds=seconds, module=MODULE,
-                      counterexample=counterexample)
-    return ProofResult(id=ID, claim=CLAIM, paper_equation=PAPER_EQUATION, assumptions=assumptions,
-                       closed_form="\\|z_{k+1}\\|_\\infty \\le \\|A + L B B\\|_\\infty \\max_{k-2L\\le j\\le k}"
-                                   "\\|z_j\\|_\\infty",
-                       verdict=verdict, condition=CONDITION if verdict == CONDITIONAL else None,
-                       counterexample=counterexample, seconds=seconds, report=report, findings=findings,
-                       metrics=tuple(metrics))
+    return conclude(id=ID, title="the certified region of the Cartesian-level DP law", claim=CLAIM,
+                    paper_equation=PAPER_EQUATION, module=MODULE, started=t0, verdict=verdict, assumptions=assumptions,
+                    closed_form="\\|z_{k+1}\\|_\\infty \\le \\|A + L B B\\|_\\infty \\max_{k-2L\\le j\\le k}"
+                                "\\|z_j\\|_\\infty",
+                    derivation=derivation, findings=findings, metrics=metrics,
+                    condition=CONDITION if verdict == CONDITIONAL else None, stated_condition=CONDITION,
+                    counterexample=counterexample)
 
 
 # %%

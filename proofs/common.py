@@ -1,23 +1,35 @@
-"""Shared pieces of the proof notebooks: Markdown rendering and field-of-view checks.
+"""Shared pieces of the proof notebooks: Markdown rendering, results, point-feature findings, field-of-view checks.
 
 Not a notebook itself. Everything here is pure: it renders :class:`~bvs_theory.prove.prover.Finding`
-objects to Markdown + LaTeX and evaluates half-space conditions over an image.
+objects to Markdown + LaTeX, assembles a proof's :class:`~bvs_theory.prove.prover.ProofResult`,
+decides the findings shared by the one-axis monotonicity proofs and evaluates half-space
+conditions over an image.
 """
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 import sympy as sp
 from numpy.typing import ArrayLike
 
-from bvs_theory.prove.prover import Counterexample, Finding, ProofResult
+from bvs_theory.prove import symbolic as S
+from bvs_theory.prove.prover import (
+    Counterexample,
+    Finding,
+    ProofResult,
+    combine,
+    decide_identity,
+    point_monotonicity,
+)
 from bvs_theory.vision.camera import Intrinsics
 
-__all__ = ["latex_block", "counterexample_md", "findings_md", "metrics_md", "assemble", "show",
-           "halfspace_over_image", "general_orientation", "PAPER_INTRINSICS", "PAPER_POSES_MM_DEG",
-           "PAPER_P2_OFFSET_M"]
+__all__ = ["latex_block", "counterexample_md", "findings_md", "metrics_md", "assemble", "conclude", "show",
+           "AxisMonotonicity", "axis_monotonicity", "halfspace_over_image", "general_orientation",
+           "PAPER_INTRINSICS", "PAPER_POSES_MM_DEG", "PAPER_P2_OFFSET_M"]
 
 PAPER_INTRINSICS = Intrinsics.from_sensor((1024, 768), (4.8, 3.6), 12.0)
 #: Findings' expressions longer than this (LaTeX characters) are not repeated in the report.
@@ -97,6 +109,52 @@ def assemble(*, id: str, title: str, claim: str, paper_equation: str, verdict: s
     return "\n".join(parts)
 
 
+def conclude(*, id: str, title: str, claim: str, paper_equation: str, module: str, started: float, verdict: str,
+             assumptions: Sequence[str], closed_form: str, derivation: str, findings: Sequence[Finding],
+             metrics: Sequence[tuple[str, float]], condition: str | None = None,
+             stated_condition: str | None = None, counterexample: Counterexample | None = None,
+             delta: sp.Expr | None = None) -> ProofResult:
+    """The result of one proof, with its Markdown report (:func:`assemble`).
+
+    Parameters
+    ----------
+    id, title, claim, paper_equation, module : str
+        As in :func:`assemble`.
+    started : float
+        ``time.perf_counter()`` when the proof began; the result's ``seconds`` is the time since.
+    verdict : str
+    assumptions : sequence of str
+    closed_form : str
+        LaTeX of the key closed form.
+    derivation : str
+        Markdown of the report's derivation section.
+    findings : sequence of Finding
+    metrics : sequence of (str, float)
+    condition : str or None
+        The condition stored in the result (None if the claim is unconditional or false).
+    stated_condition : str or None
+        The condition the report states; None: ``condition``.
+    counterexample : Counterexample or None
+        A counterexample to the unconditional claim.
+    delta : sympy.Expr or None
+        The closed-form feature difference, stored as its ``sympy.srepr``.
+
+    Returns
+    -------
+    ProofResult
+    """
+    seconds = time.perf_counter() - started
+    assumptions = tuple(assumptions)
+    report = assemble(id=id, title=title, claim=claim, paper_equation=paper_equation, verdict=verdict,
+                      condition=condition if stated_condition is None else stated_condition,
+                      assumptions=assumptions, derivation=derivation, findings=findings, metrics=metrics,
+                      seconds=seconds, module=module, counterexample=counterexample)
+    return ProofResult(id=id, claim=claim, paper_equation=paper_equation, assumptions=assumptions,
+                       closed_form=closed_form, verdict=verdict, condition=condition, counterexample=counterexample,
+                       seconds=seconds, report=report, delta=None if delta is None else sp.srepr(delta),
+                       findings=tuple(findings), metrics=tuple(metrics))
+
+
 def show(result: ProofResult) -> None:
     """Show a proof's report (rendered Markdown in a notebook, text in a terminal) and its verdict line."""
     try:
@@ -112,6 +170,111 @@ def show(result: ProofResult) -> None:
     else:
         print(result.report)
     print(f"{result.id}: {result.verdict} ({result.seconds:.2f} s)")
+
+
+@dataclass(frozen=True)
+class AxisMonotonicity:
+    """The findings shared by the proofs that a point feature is monotone along one world axis.
+
+    Attributes
+    ----------
+    delta : sympy.Expr
+        The closed-form feature difference ``Δf`` for a move ``Δ`` along the axis.
+    depth : sympy.Expr
+        The depth ``Z'c`` of the point before the move.
+    identity : Finding
+        ``delta`` equals the paper's closed form.
+    main : Finding
+        The claim, under the paper's assumptions (magnification and both depths ``> 0``).
+    no_depth : Finding
+        The same claim without the depths ``> 0``.
+    contrast : Finding
+        The same claim along the contrast axis (a false claim).
+    contrast_rate : sympy.Expr
+        ``Δf/Δ`` along the contrast axis, factored, in the depth aliases.
+    general : Finding
+        The identity of :func:`general_orientation` (any camera orientation).
+    general_md : str
+        Its Markdown.
+    metrics : list of (str, float)
+        Its metrics.
+    verdict : str
+        The verdict of ``main``.
+    counterexample : Counterexample or None
+        A counterexample to ``main``.
+    derivation : str
+        Markdown opening the derivation: the symbols, ``delta`` and ``depth``.
+    assumptions : tuple of str
+        The assumptions of ``main``, as the report lists them.
+    """
+
+    delta: sp.Expr
+    depth: sp.Expr
+    identity: Finding
+    main: Finding
+    no_depth: Finding
+    contrast: Finding
+    contrast_rate: sp.Expr
+    general: Finding
+    general_md: str
+    metrics: list[tuple[str, float]]
+    verdict: str
+    counterexample: Counterexample | None
+    derivation: str
+    assumptions: tuple[str, ...]
+
+
+def axis_monotonicity(name: str, axis: str, contrast_axis: str, *, claim: str, paper_form: str,
+                      paper_gain: sp.Expr) -> AxisMonotonicity:
+    """Decide "point feature ``name`` is strictly monotone in world ``axis``" and its contrasts.
+
+    The camera ``i`` of ``name`` (``"u1"``, ``"u2"``...) is ideal bi-axial (``R_wc1 = Rx(ψ1) B1``,
+    ``R_wc2 = Ry(ψ2) B2``).
+
+    Parameters
+    ----------
+    name : str
+        A point feature of :func:`bvs_theory.prove.symbolic.feature_difference`.
+    axis, contrast_axis : {"X", "Y", "Z"}
+        The world axis of the claim, and the one where the same claim is false.
+    claim : str
+        The main finding's claim.
+    paper_form : str
+        The paper's closed form, as its identity finding names it.
+    paper_gain : sympy.Expr
+        The paper's closed form is ``paper_gain Δ / Z'c``.
+
+    Returns
+    -------
+    AxisMonotonicity
+    """
+    cam = name[1]
+    delta = S.feature_difference(name, axis)
+    depth = S.previous_depth(name)
+    identity = decide_identity(f"closed form = {paper_form}", delta, paper_gain * S.Delta / depth)
+    main = point_monotonicity(name, axis, claim=claim)
+    no_depth = point_monotonicity(name, axis, drop=("Zc_prev", "Zc"),
+                                  claim=f"the same without Zc{cam} > 0 (point may be behind camera {cam})")
+    contrast = point_monotonicity(name, contrast_axis,
+                                  claim=f"contrast (false claim): {name} monotone in {contrast_axis}_w for any pose")
+    general, general_md, metrics = general_orientation(name, axis)
+    rate = sp.factor(sp.cancel(S.feature_difference(name, contrast_axis) / S.Delta))
+    verdict, counterexample = combine(main)
+    derivation = (
+        "Symbols: $(X_w, Y_w, Z_w)$ is the previous point $P'_w$, the current one is "
+        f"$P'_w + \\Delta e_{axis.lower()}$.\n\n"
+        + latex_block(f"\\Delta {name[0]}_{cam}", delta.subs(S.depth_aliases(name, axis)))
+        + latex_block(f"Z'_{{c{cam}}}", depth)
+    )
+    rotation = {"1": "Rx", "2": "Ry"}[cam]
+    assumptions = (f"Z'c{cam} > 0 and Zc{cam} > 0 (point in front of camera {cam} before and after)",
+                   f"a_{'x' if name[0] == 'u' else 'y'} > 0",
+                   f"ideal bi-axial camera {cam} (R_wc{cam} = {rotation}(psi{cam}) B{cam}); misalignment treated "
+                   "separately")
+    return AxisMonotonicity(delta=delta, depth=depth, identity=identity, main=main, no_depth=no_depth,
+                            contrast=contrast, contrast_rate=rate.subs(S.depth_aliases(name, contrast_axis)),
+                            general=general, general_md=general_md, metrics=metrics, verdict=verdict,
+                            counterexample=counterexample, derivation=derivation, assumptions=assumptions)
 
 
 def halfspace_over_image(R_wc: ArrayLike, normal_w: ArrayLike, intrinsics: Intrinsics = PAPER_INTRINSICS

@@ -42,7 +42,7 @@ import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
-from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, assemble, latex_block, show
+from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, conclude, latex_block, show
 from bvs_theory.prove import symbolic as S
 from bvs_theory.prove.prover import (
     CONDITIONAL,
@@ -291,17 +291,14 @@ def prove() -> ProofResult:
           "rows do not depend on rotations while $\\theta_i$ depend on translations. LaSalle then needs $J_5$ of "
           "full row rank (non-singular arm) and the features visible, which the paper assumes.\n"
     )
-    seconds = time.perf_counter() - t0
     assumptions = ("M = M^T > 0, Mdot - 2C skew (33)", "Kd = Kd^T > 0, Kp = diag(k_i) > 0, S = diag(+-1)",
                    "edot = Js J5 qdot (features are a function of the tool pose)")
-    report = assemble(id=ID, title="the Lyapunov step", claim=CLAIM, paper_equation=PAPER_EQUATION, verdict=verdict,
-                      condition=CONDITION, assumptions=assumptions, derivation=derivation, findings=findings,
-                      metrics=metrics, seconds=seconds, module=MODULE, counterexample=counterexample)
-    return ProofResult(id=ID, claim=CLAIM, paper_equation=PAPER_EQUATION, assumptions=assumptions,
-                       closed_form="\\dot V = -\\dot q^T K_d\\dot q + e^T S K_p (S J_s - I) J_5\\dot q",
-                       verdict=verdict,
-                       condition=CONDITION if verdict == CONDITIONAL else None, counterexample=counterexample,
-                       seconds=seconds, report=report, findings=findings, metrics=tuple(metrics))
+    return conclude(id=ID, title="the Lyapunov step", claim=CLAIM, paper_equation=PAPER_EQUATION, module=MODULE,
+                    started=t0, verdict=verdict, assumptions=assumptions,
+                    closed_form="\\dot V = -\\dot q^T K_d\\dot q + e^T S K_p (S J_s - I) J_5\\dot q",
+                    derivation=derivation, findings=findings, metrics=metrics,
+                    condition=CONDITION if verdict == CONDITIONAL else None, stated_condition=CONDITION,
+                    counterexample=counterexample)
 
 
 # %%

@@ -40,7 +40,7 @@ import numpy as np
 import sympy as sp
 
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
-from bvs_theory.proofs.common import PAPER_POSES_MM_DEG, assemble, general_orientation, latex_block, show
+from bvs_theory.proofs.common import PAPER_POSES_MM_DEG, conclude, general_orientation, latex_block, show
 from bvs_theory.prove import symbolic as S
 from bvs_theory.prove.prover import Counterexample, ProofResult, combine, decide_identity, point_monotonicity
 
@@ -220,17 +220,13 @@ def prove() -> ProofResult:
                     for i, p in enumerate(steep.points))
         + "\n\n" + general_md
     )
-    seconds = time.perf_counter() - t0
     assumptions = ("Z'c1 > 0 and Zc1 > 0", "a_y > 0", "ideal camera 1, any tilt psi1 (no small-angle assumption)")
-    report = assemble(id=ID, title="v1 is monotone in Z_w (exact, any tilt)", claim=CLAIM,
-                      paper_equation=PAPER_EQUATION, verdict=verdict, condition=CONDITION, assumptions=assumptions,
-                      derivation=derivation, findings=(*findings,), metrics=metrics, seconds=seconds,
-                      module=MODULE, counterexample=counterexample)
-    return ProofResult(id=ID, claim=CLAIM, paper_equation=PAPER_EQUATION, assumptions=assumptions,
-                       closed_form=f"\\Delta v_1 = {sp.latex(delta.subs(aliases))}", verdict=verdict,
-                       condition=CONDITION if verdict != "refuted" else None, counterexample=counterexample,
-                       seconds=seconds, report=report, delta=sp.srepr(delta), findings=findings,
-                       metrics=tuple(metrics))
+    return conclude(id=ID, title="v1 is monotone in Z_w (exact, any tilt)", claim=CLAIM,
+                    paper_equation=PAPER_EQUATION, module=MODULE, started=t0, verdict=verdict,
+                    assumptions=assumptions, closed_form=f"\\Delta v_1 = {sp.latex(delta.subs(aliases))}",
+                    derivation=derivation, findings=findings, metrics=metrics,
+                    condition=CONDITION if verdict != "refuted" else None, stated_condition=CONDITION,
+                    counterexample=counterexample, delta=delta)
 
 
 # %%

@@ -49,7 +49,7 @@ import numpy as np
 import sympy as sp
 
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, wrap_deg
-from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, assemble, latex_block, show
+from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, conclude, latex_block, show
 from bvs_theory.prove import symbolic as S
 from bvs_theory.prove.prover import CONDITIONAL, Finding, ProofResult, combine, decide_identity, decide_sign
 from bvs_theory.vision.features import image_jacobian5
@@ -206,21 +206,15 @@ def prove() -> ProofResult:
     metrics = [("perspective boundary shift, camera 1 image (deg)", shift1),
                ("perspective boundary shift, camera 2 image (deg)", shift2),
                *_translation_sensitivity()]
-    seconds = time.perf_counter() - t0
     assumptions = ("|psi_i| < 90 deg (cos psi_i > 0, upright cameras)", "a_x, a_y > 0",
                    "theta is followed continuously (unwrapped); the wrapped value jumps at +-180 deg",
                    "perspective: both markers in front (Zc > 0); segment not degenerate (x^2 + y^2 > 0)")
-    report = assemble(id=ID, title="the line angle is piecewise monotone", claim=CLAIM,
-                      paper_equation=PAPER_EQUATION, verdict=verdict,
-                      condition=condition if verdict == CONDITIONAL else None, assumptions=assumptions,
-                      derivation=derivation, findings=findings, metrics=metrics, seconds=seconds, module=MODULE,
-                      counterexample=counterexample)
-    return ProofResult(id=ID, claim=CLAIM, paper_equation=PAPER_EQUATION, assumptions=assumptions,
-                       closed_form="\\frac{d\\theta_1}{d\\varphi} = \\frac{a_x a_y Z_{c1}\\,(p_1 - t_1)\\cdot e_\\phi}"
-                                   "{x^2 + y^2}",
-                       verdict=verdict, condition=condition if verdict == CONDITIONAL else None,
-                       counterexample=counterexample, seconds=seconds, report=report, findings=findings,
-                       metrics=tuple(metrics))
+    return conclude(id=ID, title="the line angle is piecewise monotone", claim=CLAIM, paper_equation=PAPER_EQUATION,
+                    module=MODULE, started=t0, verdict=verdict, assumptions=assumptions,
+                    closed_form="\\frac{d\\theta_1}{d\\varphi} = \\frac{a_x a_y Z_{c1}\\,(p_1 - t_1)\\cdot e_\\phi}"
+                                "{x^2 + y^2}",
+                    derivation=derivation, findings=findings, metrics=metrics,
+                    condition=condition if verdict == CONDITIONAL else None, counterexample=counterexample)
 
 
 # %%

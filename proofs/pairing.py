@@ -36,7 +36,7 @@ import sympy as sp
 from numpy.typing import ArrayLike, NDArray
 
 from bvs_theory.core.geometry import euler_xyz_to_matrix, pose_mm_deg_to_position_rotation
-from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, assemble, show
+from bvs_theory.proofs.common import PAPER_P2_OFFSET_M, PAPER_POSES_MM_DEG, conclude, show
 from bvs_theory.prove import symbolic as S
 from bvs_theory.prove.prover import (
     PROVED,
@@ -276,17 +276,12 @@ def prove() -> ProofResult:
     )
     metrics = [("closed form vs image_jacobian5: max relative difference", err_closed),
                ("brute force vs image_jacobian5: max relative difference", err_brute), *metrics]
-    seconds = time.perf_counter() - t0
     assumptions = ("twist at p1 on world axes (as bvs_theory.vision.features)", "a_x, a_y > 0, both markers in front",
                    "generic tool orientation R (xyz Euler) and offset o")
-    report = assemble(id=ID, title="the pairing of Figures 7-8", claim=CLAIM, paper_equation=PAPER_EQUATION,
-                      verdict=verdict, condition=None, assumptions=assumptions, derivation=derivation,
-                      findings=findings, metrics=metrics, seconds=seconds, module=MODULE,
-                      counterexample=f_main.counterexample)
-    return ProofResult(id=ID, claim=CLAIM, paper_equation=PAPER_EQUATION, assumptions=assumptions,
-                       closed_form=f"J_s^{{num}} = {sp.latex(num)}", verdict=verdict, condition=None,
-                       counterexample=f_main.counterexample, seconds=seconds, report=report, findings=findings,
-                       metrics=tuple(metrics))
+    return conclude(id=ID, title="the pairing of Figures 7-8", claim=CLAIM, paper_equation=PAPER_EQUATION,
+                    module=MODULE, started=t0, verdict=verdict, assumptions=assumptions,
+                    closed_form=f"J_s^{{num}} = {sp.latex(num)}", derivation=derivation, findings=findings,
+                    metrics=metrics, counterexample=f_main.counterexample)
 
 
 # %%

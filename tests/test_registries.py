@@ -41,36 +41,33 @@ class ZeroLaw:
         return np.zeros(5)
 
 
-@pytest.fixture
-def register_method() -> Iterator[Callable[[Method], Method]]:
-    """``register(entry)``: register a method for the test; removed afterwards."""
+def _registrations(register: Callable[[Any], None], unregister: Callable[[str], None],
+                   table: Callable[[], Any]) -> Iterator[Callable[[Any], Any]]:
+    """Yield ``add(entry)``, which registers ``entry``; afterwards unregister every added name still in ``table()``."""
     added: list[str] = []
 
-    def register(entry: Method) -> Method:
-        registry.register_method(entry)
+    def add(entry: Any) -> Any:
+        register(entry)
         added.append(entry.name)
         return entry
 
-    yield register
+    yield add
     for name in added:
-        if name in registry.METHODS:
-            registry.unregister_method(name)
+        if name in table():
+            unregister(name)
+
+
+@pytest.fixture
+def register_method() -> Iterator[Callable[[Method], Method]]:
+    """``register(entry)``: register a method for the test; removed afterwards."""
+    yield from _registrations(registry.register_method, registry.unregister_method, lambda: registry.METHODS)
 
 
 @pytest.fixture
 def register_distribution() -> Iterator[Callable[[DistributionKind], DistributionKind]]:
     """``register(entry)``: register a sweep distribution for the test; removed afterwards."""
-    added: list[str] = []
-
-    def register(entry: DistributionKind) -> DistributionKind:
-        distributions.register_distribution(entry)
-        added.append(entry.name)
-        return entry
-
-    yield register
-    for name in added:
-        if name in distributions.DISTRIBUTIONS:
-            distributions.unregister_distribution(name)
+    yield from _registrations(distributions.register_distribution, distributions.unregister_distribution,
+                              lambda: distributions.DISTRIBUTIONS)
 
 
 @pytest.fixture
