@@ -13,16 +13,19 @@ Run alone: ``python -m bvs_theory.experiments.convergence_maps --out results/ [-
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from bvs_theory.experiments.runs import QUICK_DURATION_S
 from bvs_theory.sweep.engine import run_sweep
 from bvs_theory.sweep.maps import method_summary, paired_outcomes, rated, write_maps
 from bvs_theory.sweep.spec import SweepSpec, load_spec, shipped_sweeps
 
-__all__ = ["REDUCED", "EXTRA_MAPS", "reduced", "run_shipped", "markdown", "main"]
+__all__ = ["REDUCED", "EXTRA_MAPS", "reduced", "run_shipped", "run_one", "write_markdown", "markdown", "main"]
 
 #: Draws per grid cell of each reduced sweep (plain ``bvs reproduce``; under ~3 s each).
 REDUCED = {"calibration": 6, "basin": 6, "sensing": 1, "markers": 3, "gains": 3, "certified": 3}
@@ -38,22 +41,44 @@ def reduced(spec: SweepSpec, *, quick: bool = False) -> SweepSpec:
 
 
 def run_shipped(out_dir: Path, *, full: bool = False, quick: bool = False, workers: int | None = None,
-                progress: bool = False, names: Sequence[str] | None = None) -> dict[str, Path]:
-    """Run every shipped sweep (full size, or :func:`reduced`) and draw its maps; name -> directory."""
-    dirs = {}
-    for name, path in shipped_sweeps().items():
-        if names is not None and name not in names:
-            continue
-        spec = load_spec(path)
-        if not full:
-            spec = reduced(spec, quick=quick)
-        target = Path(out_dir) / ("sweeps" if full else "sweeps_reduced") / name
-        report = run_sweep(spec, target, workers=workers if full else 0, progress=progress,
-                           spec_text=path.read_text(encoding="utf-8") if full else None)
-        write_maps(target, report.table, [*spec.varied(), *EXTRA_MAPS.get(name, [])], name=name)
-        dirs[name] = target
-    (Path(out_dir) / "convergence_maps.md").write_text(markdown(dirs, full=full))
+                progress: bool = False, names: Sequence[str] | None = None, client: Any = None) -> dict[str, Path]:
+    """Run every shipped sweep (full size, or :func:`reduced`) and draw its maps; name -> directory.
+
+    ``client``: an open Dask client for the full sweeps' chunks and figures (instead of ``workers``).
+    """
+    dirs = {name: run_one(name, out_dir, full=full, quick=quick, workers=workers, progress=progress, client=client)
+            for name in shipped_sweeps() if names is None or name in names}
+    write_markdown(out_dir, dirs, full=full)
     return dirs
+
+
+def run_one(name: str, out_dir: Path, *, full: bool = False, quick: bool = False, workers: int | None = None,
+            progress: bool = False, client: Any = None) -> Path:
+    """Run the shipped sweep ``name`` (full size on Dask, or :func:`reduced` in this process) into
+    ``out_dir/sweeps/<name>/`` (``sweeps_reduced/`` if reduced) and draw its maps; return the directory."""
+    path = shipped_sweeps()[name]
+    spec = load_spec(path)
+    if not full:
+        spec = reduced(spec, quick=quick)
+    target = Path(out_dir) / ("sweeps" if full else "sweeps_reduced") / name
+    report = run_sweep(spec, target, workers=workers if full else 0, progress=progress,
+                       spec_text=path.read_text(encoding="utf-8") if full else None,
+                       client=client if full else None)
+    write_maps(target, report.table, [*spec.varied(), *EXTRA_MAPS.get(name, [])], name=name,
+               client=client if full else None)
+    return target
+
+
+def write_markdown(out_dir: Path, dirs: dict[str, Path], *, full: bool) -> Path:
+    """Write ``out_dir/convergence_maps.md`` (:func:`markdown`; to a temporary name, then renamed)."""
+    path = Path(out_dir) / "convergence_maps.md"
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        tmp.write_text(markdown(dirs, full=full))
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
 
 
 def markdown(dirs: dict[str, Path], *, full: bool) -> str:

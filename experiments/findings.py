@@ -23,8 +23,12 @@ Run alone: ``python -m bvs_theory.experiments.findings --out results/``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
+import os
 import sys
+import uuid
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +45,7 @@ from bvs_theory.vision.analysis import PAPER_SCENARIOS, fit_paper_extrinsics, pa
 from bvs_theory.vision.features import PER_MM_DEG, image_jacobian5
 
 __all__ = ["TORQUE_GAIN_SCAN", "pairing_data", "lyapunov_data", "jacobian_error_data", "torque_gain_scan",
-           "evidence", "markdown", "main"]
+           "paper_consistency", "kp_noise_evidence", "standalone_parts", "evidence", "markdown", "write", "main"]
 
 #: Torque-level Kp (N/px x 3, N m/deg x 2) tried on the simulation beside the shipped one, with
 #: the simulated duration (s): weaker rotation gains against the wrist wind-up.
@@ -49,7 +53,6 @@ TORQUE_GAIN_SCAN: tuple[tuple[tuple[float, ...], float], ...] = (
     ((0.1, 0.1, 0.1, 0.2, 0.2), 20.0),
     ((0.2, 0.2, 0.2, 0.05, 0.05), 30.0),
 )
-
 
 
 def pairing_data(result: SimResult, rig, p2_offset_m: NDArray) -> dict[str, NDArray[np.float64]]:
@@ -109,11 +112,42 @@ def _jacobian_row_error(cache: RunCache, name: str) -> dict[str, Any]:
             "th1_row_true": J_true[3].tolist(), "final_th1_error_deg": float(r.e[-1, 3])}
 
 
-def evidence(cache: RunCache) -> dict[str, Any]:
-    """Every number of ``findings.md``, computed from the runs in ``cache`` (pure)."""
+def paper_consistency() -> list[Any]:
+    """:func:`~bvs_theory.vision.analysis.fit_paper_extrinsics` of each paper scenario and camera."""
+    return [fit_paper_extrinsics(s, c) for s in PAPER_SCENARIOS for c in (1, 2)]
+
+
+def kp_noise_evidence(quick: bool = False) -> dict[str, Any]:
+    """:func:`.kp_noise.evidence` with the draws of :func:`evidence` (one when ``quick``)."""
+    return kp_noise.evidence(draws=1 if quick else 3)
+
+
+def standalone_parts(quick: bool = False) -> dict[str, Callable[[], Any]]:
+    """The parts of :func:`evidence` that read no run of the cache, by key: each a call with no
+    argument (they may be computed elsewhere, e.g. on other processes, and passed as ``parts``)."""
+    return {"paper_consistency": paper_consistency,
+            "torque_gain_scan": functools.partial(_torque_gain_scan_alone, quick),
+            "kp_noise": functools.partial(kp_noise_evidence, quick)}
+
+
+def _torque_gain_scan_alone(quick: bool) -> list[dict[str, Any]]:
+    return torque_gain_scan(RunCache(quick=quick))
+
+
+def evidence(cache: RunCache, parts: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Every number of ``findings.md``, computed from the runs in ``cache`` (pure).
+
+    ``parts``: values of :func:`standalone_parts` computed already, by key (the others are computed here).
+    """
+    here: dict[str, Callable[[], Any]] = {"paper_consistency": paper_consistency,
+                                          "torque_gain_scan": lambda: torque_gain_scan(cache),
+                                          "kp_noise": lambda: kp_noise_evidence(cache.quick)}
+
+    def part(key: str) -> Any:
+        return parts[key] if parts is not None and key in parts else here[key]()
+
     sim = cache.config("sim")
-    out: dict[str, Any] = {"paper_consistency": [fit_paper_extrinsics(s, c) for s in PAPER_SCENARIOS
-                                                 for c in (1, 2)]}
+    out: dict[str, Any] = {"paper_consistency": part("paper_consistency")}
     start, goal = sim.scenario.initial_pose, sim.scenario.desired_pose
     stats = pairing_along_path(sim.rig(), [start, goal], sim.markers.p2_offset_m)
     _, R_goal = pose_mm_deg_to_position_rotation(goal)
@@ -121,7 +155,7 @@ def evidence(cache: RunCache) -> dict[str, Any]:
     out["pairing"] = {"dth1_drotX": stats.paired[:, 3].tolist(), "dth2_drotZ": stats.paired[:, 4].tolist(),
                       "sigma_min": stats.sigma_min.tolist(),
                       "goal_line_angle_to_world_x_deg": float(np.degrees(np.arccos(abs(line[0]))))}
-    out["torque_gain_scan"] = torque_gain_scan(cache)
+    out["torque_gain_scan"] = part("torque_gain_scan")
     torque = cache.get("sim_dp_torque")
     robot_q6 = np.degrees(torque.q[:, 5])
     out["sim_dp_torque"] = {"status": torque.status, "message": torque.message,
@@ -139,7 +173,7 @@ def evidence(cache: RunCache) -> dict[str, Any]:
             out["jacobian_error"][f"{sc}_{method}"] = {"status": cache.get(f"{sc}_{method}").status,
                                                        "start": float(finite[0]), "end": float(finite[-1]),
                                                        "max": float(finite.max())}
-    out["kp_noise"] = kp_noise.evidence(draws=1 if cache.quick else 3)
+    out["kp_noise"] = part("kp_noise")
     lyap = cache.get("exp_dp_torque")
     inner = slice(5, -5)  # central differences need neighbours; before the first frame e is undefined
     series = np.stack([lyap.vdot_measured[inner], lyap.vdot_theory[inner], lyap.vdot_paper[inner]])
@@ -225,11 +259,14 @@ def markdown(ev: dict[str, Any], kalman_r: float = ControllerConfig.kalman_r) ->
     return "\n".join(lines)
 
 
-@figure_main
-def main(out_dir: Path, cache: RunCache) -> list[Path]:
-    """Write ``findings.md`` and the two figures (PNG + CSV) into ``out_dir``; return the paths."""
+def write(out_dir: Path, cache: RunCache, parts: Mapping[str, Any] | None = None) -> list[Path]:
+    """Write ``findings.md``, ``findings.json`` and the figures (PNG + CSV) into ``out_dir``; return the paths.
+
+    ``parts``: as in :func:`evidence`.
+    """
     from bvs_theory import plots
 
+    out_dir = Path(out_dir)
     sim = cache.config("sim")
     pairing = pairing_data(cache.get("sim_dp"), sim.rig(), sim.markers.p2_offset_m)
     lyap = lyapunov_data(cache.get("exp_dp_torque"))
@@ -237,13 +274,28 @@ def main(out_dir: Path, cache: RunCache) -> list[Path]:
     paths = [*write_figure(out_dir, "findings_pairing", pairing, plots.plot_pairing(pairing)),
              *write_figure(out_dir, "findings_lyapunov", lyap, plots.plot_vdot(lyap)),
              *write_figure(out_dir, "findings_jacobian", jac, plots.plot_jacobian_error(jac))]
-    ev = evidence(cache)
-    md = out_dir / "findings.md"
-    md.write_text(markdown(ev))
-    js = out_dir / "findings.json"
+    ev = evidence(cache, parts)
+    md = _write_text(out_dir / "findings.md", markdown(ev))
     saved = {**ev, "paper_consistency": [dataclasses.asdict(f) for f in ev["paper_consistency"]]}
-    js.write_text(json.dumps(to_jsonable(saved), indent=2) + "\n")
+    js = _write_text(out_dir / "findings.json", json.dumps(to_jsonable(saved), indent=2) + "\n")
     return [*paths, md, js]
+
+
+def _write_text(path: Path, text: str) -> Path:
+    """Write ``text`` to a temporary name beside ``path``, then rename it (never a half-written file)."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+    return path
+
+
+@figure_main
+def main(out_dir: Path, cache: RunCache) -> list[Path]:
+    """Write ``findings.md`` and the two figures (PNG + CSV) into ``out_dir``; return the paths."""
+    return write(out_dir, cache)
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""Why the fixed-tuned KP-Kalman did better with a frame of latency than without (issue 19).
+"""Why the fixed-tuned KP-Kalman did better with a frame of latency than without.
 
 A section of ``findings.md`` (:func:`evidence`, :func:`markdown_lines`): a few seeded draws of
 the shipped sensing sweep at 2 px of noise, KP-Kalman with the fixed and with the noise-aware

@@ -39,6 +39,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+import uuid
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -69,8 +70,10 @@ from bvs_theory.experiments import claims as ledger
 from bvs_theory.experiments.runs import QUICK_DURATION_S, RUNS, RunCache
 from bvs_theory.proofs import run_all
 from bvs_theory.prove.claims import Claim
+from bvs_theory.sweep.engine import dask_client
+from bvs_theory.sweep.spec import shipped_sweeps
 
-__all__ = ["ReproduceReport", "FIGURE_MODULES", "expected_files", "reproduce", "main"]
+__all__ = ["ReproduceReport", "FIGURE_MODULES", "STANDALONE_WRITERS", "expected_files", "reproduce", "main"]
 
 #: Every writer, in order: module name -> its ``main(out_dir, *, cache, quick)``.
 FIGURE_MODULES: dict[str, Callable[..., list[Path]]] = {
@@ -153,6 +156,17 @@ def expected_files(out_dir: Path) -> list[Path]:
     return files
 
 
+#: Writers of :data:`FIGURE_MODULES` that read no run: with Dask workers, each is a task of its own
+#: (with a :class:`~bvs_theory.experiments.runs.RunCache` of its own) while this process simulates.
+STANDALONE_WRITERS = ("marker_sweep",)
+
+#: Rough seconds of each task on one core: the longest are handed out first.
+_COST_S = {"writer:marker_sweep": 3.8, "sweep:calibration": 1.8, "sweep:basin": 1.2, "sweep:markers": 1.0,
+           "sweep:gains": 0.8, "sweep:sensing": 0.8, "sweep:certified": 0.8, "proof:pairing": 2.2,
+           "proof:certificate": 1.7, "proof:P4": 1.3, "findings:paper_consistency": 1.5,
+           "findings:kp_noise": 1.1, "findings:torque_gain_scan": 0.6}
+
+
 def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, sweeps: bool = False,
               workers: int | None = None) -> ReproduceReport:
     """Run the paper's simulation and comparison; write every figure (PNG + CSV) and the table.
@@ -170,7 +184,11 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
         Run the shipped sweeps at full size on Dask into ``out_dir/sweeps/<name>/`` (minutes);
         otherwise their reduced versions into ``out_dir/sweeps_reduced/<name>/`` (seconds).
     workers : int, optional
-        Dask workers of the full sweeps (default: the machine's cores).
+        Dask worker processes (default: the machine's cores). They run the proofs, the reduced
+        sweeps, the writers of :data:`STANDALONE_WRITERS` and the parts of the findings that read no
+        run while this process simulates the runs and writes the other figures; with ``sweeps`` the
+        full sweeps' chunks too. ``0``: everything in this process, one after the other. The files are
+        the same either way.
 
     Returns
     -------
@@ -179,29 +197,24 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
     start = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    cache = RunCache(out_dir, quick=quick)
-    cartesian = [name for name, spec in RUNS.items() if spec.level == "cartesian"]
-    with tqdm(total=len(RUNS), desc="reproduce: runs", unit="run", disable=not progress) as bar:
-        bar.set_postfix_str(f"{len(cartesian)} Cartesian runs in lockstep")
-        cache.prefetch(cartesian)  # one batch per arm and rate
-        bar.update(len(cartesian))
-        for name in [name for name in RUNS if name not in cartesian]:
-            bar.set_postfix_str(name)
-            result = cache.get(name)
-            bar.set_postfix_str(f"{name}: {result.status}")
-            bar.update()
-    figures: list[Path] = []
-    for writer in tqdm(FIGURE_MODULES.values(), desc="reproduce: figures", unit="fig", disable=not progress):
-        figures += writer(out_dir, cache=cache)
-    sweep_dirs = convergence_maps.run_shipped(out_dir, full=sweeps, quick=quick, workers=workers,
-                                              progress=progress and sweeps)
-    figures.append(out_dir / "convergence_maps.md")
-    if sweeps:  # the shipped rig designs and their paired validation sweeps (minutes each)
-        for name, path in shipped_designs().items():
-            run_design(load_design(path), out_dir / "designs" / name, workers=workers, progress=progress,
-                       validate=True)
-            figures.append(out_dir / "designs" / name / "report.md")
-    figures += run_all.write_report(run_all.run_proofs(progress=progress), out_dir / "proofs")
+    with dask_client(workers) as client:
+        tasks = _Tasks(client, out_dir, quick=quick, sweeps=sweeps)
+        cache = RunCache(out_dir, quick=quick)
+        _simulate_runs(cache, progress)
+        figures = _write_figures(cache, tasks, progress)
+        if sweeps:
+            sweep_dirs = convergence_maps.run_shipped(out_dir, full=True, quick=quick, workers=workers,
+                                                      progress=progress, client=client)
+        else:
+            sweep_dirs = {name: tasks.result(f"sweep:{name}") for name in shipped_sweeps()}
+            convergence_maps.write_markdown(out_dir, sweep_dirs, full=False)
+        figures.append(out_dir / "convergence_maps.md")
+        if sweeps:  # the shipped rig designs and their paired validation sweeps (minutes each)
+            for name, path in shipped_designs().items():
+                run_design(load_design(path), out_dir / "designs" / name, workers=workers, progress=progress,
+                           validate=True)
+                figures.append(out_dir / "designs" / name / "report.md")
+        figures += run_all.write_report(tasks.proofs(progress), out_dir / "proofs")
     claims = tuple(ledger.ledger(ledger.load_evidence(out_dir)))
     figures += ledger.write(claims, out_dir)
     results = cache.results()
@@ -213,6 +226,105 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
         wall_time_s=time.perf_counter() - start, quick=quick, sweeps=MappingProxyType(sweep_dirs))
     _print_report(report)
     return report
+
+
+def _simulate_runs(cache: RunCache, progress: bool) -> None:
+    """Every run of :data:`RUNS` into ``cache`` (the Cartesian ones in one batch), with a tqdm bar."""
+    cartesian = [name for name, spec in RUNS.items() if spec.level == "cartesian"]
+    with tqdm(total=len(RUNS), desc="reproduce: runs", unit="run", disable=not progress) as bar:
+        bar.set_postfix_str(f"{len(cartesian)} Cartesian runs in lockstep")
+        cache.prefetch(cartesian)  # one batch per arm and rate
+        bar.update(len(cartesian))
+        for name in [name for name in RUNS if name not in cartesian]:
+            bar.set_postfix_str(name)
+            result = cache.get(name)
+            bar.set_postfix_str(f"{name}: {result.status}")
+            bar.update()
+
+
+def _write_figures(cache: RunCache, tasks: _Tasks, progress: bool) -> list[Path]:
+    """Every writer of :data:`FIGURE_MODULES`; the paths in the table's order.
+
+    The writers that need the runs go first, here; the findings take the parts computed by the
+    tasks; the standalone writers' files come from their tasks (written on the workers meanwhile).
+    """
+    written: dict[str, list[Path]] = {}
+    here = [name for name in FIGURE_MODULES if name not in tasks.writers and name != "findings"]
+    later = ["findings", *[name for name in FIGURE_MODULES if name in tasks.writers]]
+    with tqdm(total=len(FIGURE_MODULES), desc="reproduce: figures", unit="fig", disable=not progress) as bar:
+        for name in [*here, *later]:
+            bar.set_postfix_str(name)
+            if name == "findings":
+                written[name] = findings.write(cache.out_dir, cache, tasks.findings_parts())
+            elif name in tasks.writers:
+                written[name] = tasks.result(f"writer:{name}")
+            else:
+                written[name] = FIGURE_MODULES[name](cache.out_dir, cache=cache)
+            bar.update()
+    return [path for name in FIGURE_MODULES for path in written[name]]
+
+
+class _Tasks:
+    """The stages that read no run, submitted to ``client``'s workers at once (longest first);
+    without a client each is computed here when its result is asked for (the serial order)."""
+
+    def __init__(self, client: Any, out_dir: Path, *, quick: bool, sweeps: bool) -> None:
+        self.client = client
+        calls: dict[str, tuple[Callable[..., Any], tuple[Any, ...]]] = {}
+        self.writers = STANDALONE_WRITERS if client is not None else ()
+        for name in self.writers:
+            calls[f"writer:{name}"] = (_standalone_writer, (name, out_dir, quick))
+        if client is not None:
+            for key in findings.standalone_parts(quick):
+                calls[f"findings:{key}"] = (_findings_part, (key, quick))
+        if not sweeps:
+            for name in shipped_sweeps():
+                calls[f"sweep:{name}"] = (_reduced_sweep, (name, out_dir, quick))
+        for key in run_all.proof_ids():
+            calls[f"proof:{key}"] = (run_all.run_proof, (key,))
+        self.calls = calls
+        self.futures: dict[str, Any] = {}
+        if client is not None:
+            order = sorted(calls, key=lambda k: -_COST_S.get(k, 0.5))
+            for rank, key in enumerate(order):
+                fn, args = calls[key]
+                self.futures[key] = client.submit(fn, *args, key=f"reproduce-{key}-{uuid.uuid4().hex[:8]}",
+                                                  pure=False, priority=len(order) - rank)
+
+    def result(self, key: str) -> Any:
+        """The task ``key``'s result (waiting for its worker, or computed here)."""
+        if key in self.futures:
+            return self.futures[key].result()
+        fn, args = self.calls[key]
+        return fn(*args)
+
+    def findings_parts(self) -> dict[str, Any] | None:
+        """The parts of the findings computed by the workers (None without: the findings compute them)."""
+        keys = [k for k in self.calls if k.startswith("findings:")]
+        return {k.split(":", 1)[1]: self.result(k) for k in keys} if keys else None
+
+    def proofs(self, progress: bool) -> list[Any]:
+        """Every proof's result in report order (progress lines on stderr as in :func:`run_all.run_proofs`)."""
+        ids = run_all.proof_ids()
+        if self.client is None:
+            return run_all.run_proofs(progress=progress)
+        results = [self.result(f"proof:{key}") for key in ids]
+        if progress:
+            for i, result in enumerate(results, 1):
+                print(run_all.progress_line(i, len(ids), result), file=sys.stderr, flush=True)
+        return results
+
+
+def _standalone_writer(name: str, out_dir: Path, quick: bool) -> list[Path]:
+    return FIGURE_MODULES[name](out_dir, quick=quick)
+
+
+def _findings_part(key: str, quick: bool) -> Any:
+    return findings.standalone_parts(quick)[key]()
+
+
+def _reduced_sweep(name: str, out_dir: Path, quick: bool) -> Path:
+    return convergence_maps.run_one(name, out_dir, quick=quick)
 
 
 def _print_report(report: ReproduceReport) -> None:
@@ -235,8 +347,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("results"), help="output directory (default: results)")
     parser.add_argument("--quick", action="store_true", help=f"cap runs at {QUICK_DURATION_S:g} s simulated")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--workers", type=int, metavar="N",
+                        help="Dask worker processes (default: the machine's cores; 0: in-process, serial)")
     args = parser.parse_args(argv)
-    reproduce(args.out, progress=not args.no_progress, quick=args.quick)
+    reproduce(args.out, progress=not args.no_progress, quick=args.quick, workers=args.workers)
     return 0
 
 

@@ -15,8 +15,10 @@ import argparse
 import importlib
 import json
 import math
+import os
 import sys
 import time
+import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -24,8 +26,8 @@ from typing import Any
 from bvs_theory.prove.claims import text_table
 from bvs_theory.prove.prover import ProofResult
 
-__all__ = ["PROOFS", "RESULTS_JSON", "proof_ids", "run_proofs", "format_table", "results_to_json",
-           "load_results_json", "notebook_path", "execute_notebook", "write_report", "main"]
+__all__ = ["PROOFS", "RESULTS_JSON", "proof_ids", "run_proofs", "run_proof", "progress_line", "format_table",
+           "results_to_json", "load_results_json", "notebook_path", "execute_notebook", "write_report", "main"]
 
 #: Proof id -> module of bvs_theory.proofs, in report order.
 PROOFS: dict[str, str] = {
@@ -83,12 +85,22 @@ def run_proofs(ids: list[str] | None = None, progress: bool = False) -> list[Pro
     for i, key in enumerate(selected, 1):
         if progress:
             print(f"[{i}/{len(selected)}] {key} ...", end="", file=sys.stderr, flush=True)
-        module = importlib.import_module(f"bvs_theory.proofs.{PROOFS[key]}")
-        result = module.prove()
+        result = run_proof(key)
         if progress:
             print(f" {result.verdict} ({result.seconds:.1f} s)", file=sys.stderr, flush=True)
         results.append(result)
     return results
+
+
+def run_proof(proof_id: str) -> ProofResult:
+    """Run the one proof ``proof_id`` (case-insensitive) and return its result."""
+    key = _normalise([proof_id])[0]
+    return importlib.import_module(f"bvs_theory.proofs.{PROOFS[key]}").prove()
+
+
+def progress_line(i: int, n: int, result: ProofResult) -> str:
+    """The progress line of :func:`run_proofs` for the ``i``-th of ``n`` proofs, once it is done."""
+    return f"[{i}/{n}] {result.id} ... {result.verdict} ({result.seconds:.1f} s)"
 
 
 def format_table(results: Sequence[ProofResult]) -> str:
@@ -179,11 +191,11 @@ def write_report(results: Sequence[ProofResult], out_dir: Path, *, notebooks: bo
     merged = {d["id"]: d for d in (load_results_json(json_path) if json_path.is_file() else [])}
     merged.update({d["id"]: d for d in results_to_json(results)})  # a rerun of some proofs keeps the others
     merged_list = [merged[k] for k in proof_ids() if k in merged]
-    json_path.write_text(json.dumps(merged_list, indent=2) + "\n", encoding="utf-8")
+    _write_text(json_path, json.dumps(merged_list, indent=2) + "\n")
     paths = []
     for r in results:
         path = out_dir / f"{r.id}.md"
-        path.write_text(r.report, encoding="utf-8")
+        _write_text(path, r.report)
         paths.append(path)
     paths.append(json_path)
     index = ["# Symbolic proofs of the paper's claims", "",
@@ -197,7 +209,7 @@ def write_report(results: Sequence[ProofResult], out_dir: Path, *, notebooks: bo
     index.append("")
     index.append(f"Total: {sum(d['seconds'] for d in merged_list):.1f} s.")
     index_path = out_dir / "index.md"
-    index_path.write_text("\n".join(index) + "\n", encoding="utf-8")
+    _write_text(index_path, "\n".join(index) + "\n")
     for i, r in enumerate(results if notebooks else (), 1):
         if progress:
             print(f"[{i}/{len(results)}] notebook {r.id} ...", end="", file=sys.stderr, flush=True)
@@ -206,6 +218,16 @@ def write_report(results: Sequence[ProofResult], out_dir: Path, *, notebooks: bo
         if progress:
             print(f" executed ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
     return [index_path, *paths]
+
+
+def _write_text(path: Path, text: str) -> None:
+    """Write ``text`` (UTF-8) to a temporary name beside ``path``, then rename it: never a half-written file."""
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    try:
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
