@@ -1,4 +1,4 @@
-"""Shared pytest set-up: Hypothesis profiles and the paper configuration fixture.
+"""Shared pytest set-up: Hypothesis profiles, the paper configuration fixture, checks of bad-input errors.
 
 Profiles: ``ci`` (derandomised, so CI runs are reproducible; selected when the
 environment variable CI is set), ``dev`` (default) and ``thorough`` (many examples).
@@ -8,11 +8,17 @@ Select with ``HYPOTHESIS_PROFILE=thorough pytest``.
 from __future__ import annotations
 
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 import pytest
 from hypothesis import HealthCheck, settings
+
+from bvs_theory.cli import main
+from bvs_theory.config import ConfigError
+from bvs_theory.core.tomlio import to_toml
 
 matplotlib.use("Agg")
 
@@ -36,3 +42,26 @@ def paper_config():
 @pytest.fixture(scope="session")
 def paper_rig(paper_config):
     return paper_config.rig()
+
+
+def assert_one_line_error(parse: Callable[[Any], Any], table: Any, pattern: str) -> None:
+    """``parse(table)`` raises a :class:`~bvs_theory.config.ConfigError` matching ``pattern``, on one line."""
+    with pytest.raises(ConfigError, match=pattern) as info:
+        parse(table)
+    assert "\n" not in str(info.value)
+
+
+def refused_on_the_command_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], table: dict[str, Any],
+                                command: Sequence[str], *options: str) -> str:
+    """Run ``bvs COMMAND FILE --out DIR OPTIONS --quiet`` on ``table`` written as TOML; return its error.
+
+    Asserts that it exits 2 with a one-line error before writing ``DIR``.
+    """
+    path = tmp_path / "bad.toml"
+    path.write_text(to_toml(table))
+    out = tmp_path / "out"
+    assert main([*command, str(path), "--out", str(out), *options, "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1
+    assert not out.exists()
+    return err

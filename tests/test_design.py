@@ -8,10 +8,11 @@ import tomllib
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error, refused_on_the_command_line
 
 from bvs_theory.certificates.contraction import assess, certify
 from bvs_theory.cli import main
-from bvs_theory.config import ConfigError, load_config, parse_config
+from bvs_theory.config import load_config, parse_config
 from bvs_theory.core.tomlio import to_toml
 from bvs_theory.design.designer import (
     DaskMap,
@@ -80,19 +81,11 @@ BAD = {
 
 @pytest.mark.parametrize("kind", list(BAD))
 def test_bad_design_spec_is_one_error_naming_it(kind):
-    table, pattern = BAD[kind]
-    with pytest.raises(ConfigError, match=pattern) as info:
-        parse_design(table)
-    assert "\n" not in str(info.value)
+    assert_one_line_error(parse_design, *BAD[kind])
 
 
 def test_bad_design_spec_on_the_command_line_exits_2_before_any_work(tmp_path, capsys):
-    path = tmp_path / "bad.toml"
-    path.write_text(to_toml(BAD["both tilts"][0]))
-    assert main(["design", str(path), "--out", str(tmp_path / "out"), "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "not both" in err
-    assert not (tmp_path / "out").exists()
+    assert "not both" in refused_on_the_command_line(tmp_path, capsys, BAD["both tilts"][0], ["design"])
 
 
 def test_shipped_designs_validate_and_keep_the_base_sensing():

@@ -7,6 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
+from conftest import assert_one_line_error, refused_on_the_command_line
 
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, parse_config
@@ -81,19 +82,13 @@ BAD = {
 
 @pytest.mark.parametrize("kind", list(BAD))
 def test_bad_spec_is_one_error_naming_it(kind):
-    table, pattern = BAD[kind]
-    with pytest.raises(ConfigError, match=pattern) as info:
-        parse_spec(table)
-    assert "\n" not in str(info.value)
+    assert_one_line_error(parse_spec, *BAD[kind])
 
 
 def test_bad_spec_on_the_command_line_exits_2_with_one_line(tmp_path, capsys):
-    spec = tmp_path / "bad.toml"
-    spec.write_text(to_toml(BAD["unknown distribution"][0]))
-    assert main(["sweep", "run", str(spec), "--out", str(tmp_path / "out"), "--workers", "0", "--quiet"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "unknown distribution 'normal'" in err
-    assert not (tmp_path / "out").exists()  # validated before any work
+    err = refused_on_the_command_line(tmp_path, capsys, BAD["unknown distribution"][0], ["sweep", "run"],
+                                      "--workers", "0")  # validated before any work
+    assert "unknown distribution 'normal'" in err
 
 
 def test_run_ids_enumerate_every_cell_sample_method_level_once():
