@@ -172,12 +172,8 @@ def plot_pose_errors(data: Mapping[str, np.ndarray], axes: Sequence[Axes] | None
         (:func:`bvs_theory.experiments.fig12_pose_errors.data`).
     axes : pair of Axes, optional
         (position panel, orientation panel); a new figure if None.
-    figure : int
-        Paper figure number for the title.
-    method : str
-        The run's method, for the title.
-    status : str
-        The run's status line (:func:`run_status`).
+    figure, method, status
+        As in :func:`plot_feature_errors`.
 
     Returns
     -------

@@ -311,13 +311,8 @@ def feature_rates(rig: Rig, p_m: ArrayLike, R: ArrayLike, p2_offset_m: ArrayLike
 
     Parameters
     ----------
-    rig : Rig
-    p_m : array_like, shape (N, 3) or (3,)
-        Tool point, m.
-    R : array_like, shape (N, 3, 3) or (3, 3)
-        Tool orientation.
-    p2_offset_m : array_like, shape (3,)
-        p2 in the tool frame, m.
+    rig, p_m, R, p2_offset_m
+        As in :func:`image_jacobian`.
     twist : array_like, shape (N, 6) or (6,)
         ``(vx, vy, vz, wx, wy, wz)`` at p1 on world-aligned axes, m/s and rad/s.
 
