@@ -40,7 +40,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from bvs_theory.arm.robot import joint_count
 from bvs_theory.control import methods as _methods
 from bvs_theory.control.methods import LEVELS
 from bvs_theory.vision.camera import Intrinsics, Rig, bi_axial_rig
@@ -505,6 +504,8 @@ def check_arm(config: Config, nv: int | None = None) -> Config:
         return config
     arm = config.robot.model
     if nv is None:
+        from bvs_theory.arm.robot import joint_count  # Pinocchio: loaded only when a check needs the arm
+
         try:
             nv = joint_count(arm)
         except (ValueError, KeyError, RuntimeError, OSError) as exc:

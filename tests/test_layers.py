@@ -48,6 +48,10 @@ LAYERS: tuple[tuple[int, str, tuple[str, ...]], ...] = (
 APPLICATIONS = ("bvs_theory.experiments", "bvs_theory.proofs")
 #: Modules that may import the library inside functions: the command line, and the lazy public face.
 LOCAL_IMPORTS_ALLOWED = {"bvs_theory.cli", "bvs_theory"}
+#: (module, library module) pairs imported inside a function because the import loads a heavy dependency
+#: that most users of the module never need: Pinocchio for a config check, matplotlib for figures.
+HEAVY_LOCAL_IMPORTS = {("bvs_theory.config", "bvs_theory.arm.robot"), ("bvs_theory.sweep.maps", "bvs_theory.plots"),
+                       ("bvs_theory.design.designer", "bvs_theory.plots")}
 
 
 @dataclass(frozen=True)
@@ -246,9 +250,11 @@ def test_nothing_below_config_imports_it_at_run_time():
 
 
 def test_library_imports_stand_at_module_level():
+    modules = library_modules()
     offenders = [f"{name}:{imp.line} {imp.name}" for name, imps in _parsed().items()
                  if name not in LOCAL_IMPORTS_ALLOWED
-                 for imp in imps if imp.kind == "local" and imp.name.startswith("bvs_theory")]
+                 for imp in imps if imp.kind == "local" and imp.name.startswith("bvs_theory")
+                 and not ((found := targets(imp, modules)) and all((name, t) in HEAVY_LOCAL_IMPORTS for t in found))]
     assert not offenders, "\n".join(offenders)
 
 

@@ -278,7 +278,7 @@ def test_log_uniform_scale_factors_are_binned_in_log():
 
 def test_torque_level_runs_of_a_chunk_go_through_one_lockstep_batch(monkeypatch):
     """The chunk's torque-level runs are one simulate_batch call, and each row equals serial simulate's."""
-    import bvs_theory.engine.batch as batch
+    import bvs_theory.sweep.engine as sweep_engine
     from bvs_theory.sweep.spec import run_config
 
     torque = dict(copy.deepcopy(SPEC), fixed={"scenario.duration_s": 0.5, "controller.hold_s": 0.1,
@@ -286,13 +286,13 @@ def test_torque_level_runs_of_a_chunk_go_through_one_lockstep_batch(monkeypatch)
     torque["sweep"] = {**torque["sweep"], "methods": ["dp"], "levels": ["torque"]}
     spec = parse_spec(torque)
     calls = []
-    real = batch.simulate_batch
+    real = sweep_engine.simulate_batch
 
     def spy(configs, **kw):
         calls.append(len(configs))
         return real(configs, **kw)
 
-    monkeypatch.setattr(batch, "simulate_batch", spy)
+    monkeypatch.setattr(sweep_engine, "simulate_batch", spy)
     ids = [0, 1, 2]
     rows = run_chunk(spec, ids)
     assert calls == [3]

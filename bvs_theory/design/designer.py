@@ -61,7 +61,6 @@ from bvs_theory.core.geometry import (
 from bvs_theory.core.tomlio import to_toml
 from bvs_theory.design.spec import DesignSpec, base_parameters, candidate_table, task_sweep
 from bvs_theory.engine.results import to_jsonable
-from bvs_theory.plots import plot_design_history, plot_design_rigs, save_figure
 from bvs_theory.shipped import directory
 from bvs_theory.sweep.engine import run_sweep
 from bvs_theory.sweep.maps import wilson_interval
@@ -589,6 +588,8 @@ def _write_figures(spec: DesignSpec, out: Path, base_cfg: Config, design_cfg: Co
     tmp = out / f".starts.{uuid.uuid4().hex[:8]}.csv"
     table.to_csv(tmp, index_label="start")
     os.replace(tmp, out / "starts.csv")
+    from bvs_theory.plots import plot_design_history, plot_design_rigs, save_figure  # matplotlib, for the figures only
+
     fig = plot_design_rigs({k: v.rig() for k, v in rigs.items()}, goal, starts[:, :3],
                            {k: v for k, v in certified.items() if v is not None})
     save_figure(fig, out / "rigs.png")

@@ -20,7 +20,6 @@ import numpy as np
 import pandas as pd
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory import plots
 from bvs_theory.sweep.engine import SweepStore
 from bvs_theory.sweep.spec import run_config
 
@@ -403,4 +402,6 @@ class _Figures:
 
 def _draw(plot: str, args: tuple[Any, ...], path: Path) -> Path:
     """``plots.<plot>(*args)`` saved as the PNG ``path`` (one task of :func:`write_maps`, or called here)."""
+    from bvs_theory import plots  # matplotlib: loaded where a figure is drawn, never by the maps' numbers
+
     return plots.save_figure(getattr(plots, plot)(*args), path)
