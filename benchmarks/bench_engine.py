@@ -1,4 +1,4 @@
-"""The run engine's speed (issue 16): Cartesian-level runs in lockstep against the same runs one by one.
+"""The run engine's speed: Cartesian-level runs in lockstep against the same runs one by one.
 
 Run: ``python benchmarks/bench_engine.py [--batch 256] [--serial 24] [--old PATH] [--repeat N]``. The runs are the
 experiment's (paper_exp.toml): DP, KP-Kalman and KP-Broyden in turn, 0.3-1 px of pixel noise,
@@ -8,7 +8,7 @@ per run (``simulate_batch`` of all of them, ``record="series"`` and ``"final"``)
 one process (this machine's speed drifts by up to 50 %: only ratios are compared). ``--old PATH``
 also times the serial runs of another checkout (e.g. a git worktree of the starting tree) in a
 subprocess, back to back. ``--repeat N`` interleaves N repetitions of everything and also prints the
-ratios of the fastest repetition of each (``timeit``'s convention: the least disturbed by other load).
+medians over them (and the ratios of the medians).
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--config", default="experiments/configs/paper_exp.toml")
     parser.add_argument("--serial-only", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("--repeat", type=int, default=1,
-                        help="repetitions of every timing (interleaved); ratios of the fastest of each are printed too")
+                        help="repetitions of every timing (interleaved); their medians are printed too")
     args = parser.parse_args(argv)
     configs = engine_configs(load_config(args.config), args.batch)
     simulate(configs[0])  # warm-up (imports, caches)
@@ -83,8 +83,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"repetition {i + 1}:")
         _report(serial[i], old[i] if old else None, {record: t[i] for record, t in timings.items()})
     if args.repeat > 1:
-        print("fastest repetition of each:")
-        _report(min(serial), min(old) if old else None, {record: min(t) for record, t in timings.items()})
+        print(f"medians over {args.repeat} interleaved repetitions:")
+        _report(float(np.median(serial)), float(np.median(old)) if old else None,
+                {record: float(np.median(t)) for record, t in timings.items()})
 
 
 def _report(serial: float, old: float | None, per_run: dict[str, float]) -> None:

@@ -1,5 +1,6 @@
-"""Lockstep batches (issue 11): each run of a batch equals its serial simulate; the parts the
-batch is built from (batched kinematics, stacked rigs, batched RK4) against their serial twins."""
+"""Lockstep batches at the torque level: each run of a batch equals its ``simulate`` (the batch of one),
+which is paper eq. 28 on :func:`~bvs_theory.arm.dynamics.simulate_dynamics`; the parts the batch is built
+from (batched kinematics, stacked rigs, the column steppers) against their serial twins."""
 
 from __future__ import annotations
 
@@ -8,20 +9,29 @@ import importlib.util
 
 import numpy as np
 import pytest
+from compare import assert_same_ending
 from conftest import REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from strategies import misaligned_rig
 
 import bvs_theory.engine.batch as batch_module
-from bvs_theory.arm.dynamics import BatchRK4, pd_gravity_controller, simulate_dynamics
-from bvs_theory.arm.kinematics import BatchKinematics, kinetic_energy
+from bvs_theory.arm.dynamics import (
+    BatchRK4,
+    SerialColumns,
+    column_stepper,
+    pd_gravity_controller,
+    simulate_dynamics,
+)
+from bvs_theory.arm.kinematics import BatchKinematics, kinematics_of, kinetic_energy
 from bvs_theory.arm.robot import load_robot
 from bvs_theory.config import ConfigError, parse_config
+from bvs_theory.control import dp_torque
 from bvs_theory.engine.batch import simulate, simulate_batch
+from bvs_theory.engine.lifecycle import robot_from_config, start_run
 from bvs_theory.engine.results import SimResult
 from bvs_theory.vision.camera import RigStack
-from bvs_theory.vision.features import features
+from bvs_theory.vision.features import TWIST5, feature_error5, features
 
 TORQUE = {"level": "torque", "rate_hz": 1000.0}
 #: Series that must agree (controller_us is wall time).
@@ -67,8 +77,7 @@ def mixed_batch(exp):
 
 
 def assert_same_run(a: SimResult, b: SimResult) -> None:
-    assert (a.status, a.message, a.time_to_converge_s, a.failed_at_start) == (b.status, b.message, b.time_to_converge_s,
-                                                                              b.failed_at_start)
+    assert_same_ending(a, b)
     assert a.metadata["warnings"] == b.metadata["warnings"]
     # controller_us is wall time: only where it is NaN (no controller call: the last sample) must agree.
     np.testing.assert_array_equal(np.isnan(a.controller_us), np.isnan(b.controller_us))
@@ -105,15 +114,134 @@ def test_batch_of_one_equals_serial(exp_config):
 
 def test_a_batch_of_mixed_keys_runs_in_groups_each_run_as_serial(exp_config):
     """Configs that cannot share a lockstep (another tool, torque rate, RK4 step, level, integrator) are
-    grouped by the batch itself; every result is its serial run's."""
+    grouped by the batch itself; every result is its serial run's, the solve_ivp runs in a group too."""
     base = _scenario(exp_config.with_controller(**TORQUE), duration_s=0.1)
     other_tool = dataclasses.replace(base, robot=dataclasses.replace(base.robot, tool_offset_mm=(0.0, 0.0, 10.0)))
     others = [other_tool, base.with_controller(torque_rate_hz=500.0), base.with_controller(dt_s=5e-4),
               _scenario(base.with_controller(level="cartesian"), duration_s=0.2),
               base.with_controller(integrator="RK45")]
-    assert len({batch_module.batch_key(c) for c in [base, *others]}) == 6  # RK45 runs on its own (key None)
-    configs = [base, base, *others]
+    assert len({batch_module.batch_key(c) for c in [base, *others]}) == 6
+    rk45 = _sensing(others[-1], pixel_noise_px=0.5, seed=3)
+    configs = [base, base, *others, rk45]
     for a, b in zip(simulate_batch(configs), [simulate(c) for c in configs], strict=True):
+        assert_same_run(a, b)
+
+
+def eq28_on_simulate_dynamics(cfg):
+    """The torque-level run of ``cfg`` written out: its start-up (:func:`start_run`), then paper eq. 28,
+    ``tau = g(q) - Kd dq - J5^T Kp S e`` with the error of the controller's latest frame (no torque from
+    the error before the first), the camera taking its frames at the ticks it is due, on
+    :func:`simulate_dynamics` for the whole duration (the run's own integrator). Returns the start and
+    the :class:`DynamicsResult`."""
+    import pinocchio as pin
+
+    robot = robot_from_config(cfg)
+    start = start_run(cfg, robot)
+    c, sensor = cfg.controller, start.sensor
+    kp = np.asarray(c.torque_kp, dtype=float)
+
+    def controller(t, q, dq):
+        if t >= sensor.wake_s:
+            if sensor.due(t):
+                sensor.capture(t, *robot.tool_pose(q))
+            else:
+                sensor.deliver(t)
+        frame = sensor.latest
+        e = np.zeros(5) if frame is None else feature_error5(frame.s, start.s_star)
+        J5 = robot.tool_jacobian(q)[list(TWIST5)]
+        return dp_torque(pin.computeGeneralizedGravity(robot.model, robot.data, q), dq, J5, e, start.probe.signs, kp,
+                         start.kd)
+
+    res = simulate_dynamics(robot, start.q0, np.zeros(robot.nv), controller, control_period_s=1.0 / c.torque_rate_hz,
+                            duration_s=cfg.scenario.duration_s, method=c.integrator, dt_s=c.rk4_step_s)
+    return start, res
+
+
+@pytest.mark.parametrize("integrator, dt_s, diverges", [("rk4", 1e-3, False), ("rk4", 5e-4, True),
+                                                        ("RK45", 1e-3, False)])
+def test_the_torque_run_is_paper_eq28_on_simulate_dynamics(exp_config, integrator, dt_s, diverges):
+    """``simulate`` at the torque level (the lockstep loop's batch of one) against the law written out on
+    the serial simulator: the same samples, torques and ending (noise, latency 1; a run that times out, and
+    one whose gains make it diverge)."""
+    kp = (1e7,) * 5 if diverges else exp_config.controller.torque_kp
+    cfg = _sensing(_scenario(exp_config.with_controller(**TORQUE, integrator=integrator, dt_s=dt_s, torque_kp=kp),
+                             duration_s=0.3), pixel_noise_px=0.5, latency_frames=1, seed=13)
+    run = simulate(cfg)
+    start, res = eq28_on_simulate_dynamics(cfg)
+    assert (run.status, res.status) == (("diverged", "diverged") if diverges else ("timeout", "completed"))
+    if diverges:
+        assert run.message == res.message
+    np.testing.assert_allclose(run.t_s, res.t, rtol=0, atol=1e-12)
+    upto = -1 if diverges else None  # the runaway state (|q| ~ 1e4 rad): relative round-off
+    np.testing.assert_allclose(run.q[:upto], res.q[:upto], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(run.dq[:upto], res.dq[:upto], rtol=0, atol=1e-7)
+    np.testing.assert_allclose(run.tau_Nm, res.tau, rtol=1e-9, atol=1e-7)
+    assert np.linalg.norm(run.q[-1] - start.q0) > 1e-3  # the arm moved
+
+
+@pytest.mark.parametrize("arm, friction, method", [("kinova", False, "rk4"), ("puma560", True, "rk4"),
+                                                   ("puma560", False, "RK45"), ("kinova", False, "DOP853")])
+def test_serial_columns_follow_each_columns_serial_trajectory(arm, friction, method):
+    """SerialColumns (any arm: nq != nv, friction; any integrator) over 30 periods of PD-plus-gravity torques,
+    one target per column, against simulate_dynamics run by run; a column that runs away keeps its state
+    from before the period, its event the failing state, the others going on."""
+    import pinocchio as pin
+
+    robot = load_robot(arm, friction=friction)
+    n, period, periods, lost = 3, 1e-3, 30, 4
+    rng = np.random.default_rng(7)
+    bounded = np.isfinite(robot.lower) & np.isfinite(robot.upper)
+    q0 = np.array([robot.random_configuration(rng) for _ in range(n)])  # the bounded joints mid-range
+    span = (robot.upper - robot.lower)[bounded]
+    q0[:, bounded] = robot.lower[bounded] + span * rng.uniform(0.4, 0.6, (n, bounded.sum()))
+    q_des = [pin.integrate(robot.model, q, rng.uniform(-0.3, 0.3, robot.nv)) for q in q0]
+    gains = (1.0, 0.05) if arm == "kinova" else (100.0, 10.0)  # the Kinova's light wrist: soft gains at 1 kHz
+    kp, kd = np.full(robot.nv, gains[0]), np.full(robot.nv, gains[1])
+    stepper = column_stepper(robot, period, n, method=method, dt_s=period / 2)
+    assert isinstance(stepper, SerialColumns)
+    controllers = [pd_gravity_controller(robot, qd, kp, kd) for qd in q_des]
+    Q, V = np.asfortranarray(q0.T), np.zeros((robot.nv, n), order="F")
+    history = []
+    for k in range(periods):
+        tau = np.array([ctrl(k * period, Q[:, i], V[:, i]) for i, ctrl in enumerate(controllers)]).T
+        if k == lost:
+            tau[:, -1] = 1e12
+        before = Q.copy()
+        Q, V, events = stepper.step(k * period, Q, V, tau)
+        if k == lost:
+            assert list(events) == [n - 1] and events[n - 1].status == "diverged"
+            np.testing.assert_array_equal(Q[:, -1], before[:, -1])
+            Q, V, controllers = np.asfortranarray(Q[:, :-1]), np.asfortranarray(V[:, :-1]), controllers[:-1]
+        else:
+            assert not events
+        history.append(Q.copy())
+    for i in range(n - 1):
+        res = simulate_dynamics(robot, q0[i], np.zeros(robot.nv), controllers[i], control_period_s=period,
+                                duration_s=periods * period, method=method, dt_s=period / 2)
+        np.testing.assert_allclose(np.array([h[:, i] for h in history]), res.q[1:], rtol=0, atol=1e-12)
+        assert np.linalg.norm(res.q[-1] - q0[i]) > 1e-3  # the arm moved
+
+
+def test_the_column_stepper_is_the_batched_rk4_where_it_applies():
+    puma, kinova = load_robot("puma560"), load_robot("kinova")
+    assert isinstance(column_stepper(puma, 1e-3, 2), BatchRK4)
+    for robot, n, method in ((puma, 1, "rk4"), (kinova, 4, "rk4"), (load_robot("puma560", friction=True), 4, "rk4"),
+                             (puma, 4, "RK45")):
+        assert isinstance(column_stepper(robot, 1e-3, n, method=method), SerialColumns)
+    with pytest.raises(ValueError, match="divide"):
+        column_stepper(puma, 1e-3, 2, dt_s=3e-4)
+
+
+def test_a_torque_batch_on_an_arm_with_continuous_joints_equals_its_runs(exp_config):
+    """The lockstep loop on an arm with nq != nv (continuous joints as (cos, sin)): a batch of three runs of the
+    experiment's poses on the Kinova equals each run alone (SerialColumns, the kinematics' general path)."""
+    cfg = dataclasses.replace(exp_config, robot=dataclasses.replace(exp_config.robot, model="kinova"))
+    cfg = _scenario(cfg.with_controller(**TORQUE, torque_kd=(2.0,) * 6), duration_s=0.2)
+    configs = [_sensing(cfg, pixel_noise_px=0.3, seed=s) for s in range(3)]
+    serial = [simulate(c) for c in configs]
+    assert all(not r.failed_at_start for r in serial), [r.message for r in serial]
+    assert robot_from_config(cfg).nq != robot_from_config(cfg).nv
+    for a, b in zip(simulate_batch(configs), serial, strict=True):
         assert_same_run(a, b)
 
 
@@ -240,6 +368,9 @@ def test_joint_torque_of_columns_equals_the_jacobians_transpose(name, seed, n):
     kinematics = BatchKinematics(robot)
     tau = kinematics.joint_torque(np.asfortranarray(q.T), wrench)
     assert tau.shape == (robot.nv, n)
+    # The arm's kinematics: Pinocchio's Jacobian per column for a few, the batched path for more.
+    np.testing.assert_allclose(kinematics_of(robot).joint_torque(np.asfortranarray(q.T), wrench), tau, rtol=0,
+                               atol=1e-12)
     np.testing.assert_allclose(tau.T, kinematics(q).joint_torque(wrench), rtol=0, atol=1e-12)
     for k in range(min(n, 3)):
         np.testing.assert_allclose(tau[:, k], robot.tool_jacobian(q[k]).T @ wrench[k], rtol=0, atol=1e-12)

@@ -1,9 +1,10 @@
-"""The run engine at the Cartesian level (issue 16): a lockstep batch equals its runs one by one.
+"""The run engine at the Cartesian level: a lockstep batch equals its runs one by one.
 
 ``simulate`` is the batch of one; a batch of more than a few runs takes other paths (the NumPy
 batched kinematics instead of Pinocchio's serial calls, stacked solves instead of ``lstsq`` and the
-SVD), so batch against serial is a cross-check of two computations of the same runs: statuses,
-messages and convergence times exactly, states to round-off. Also: the batched arm execution
+SVD), so batch against serial is a cross-check of two computations of the same runs: statuses
+exactly, messages with their numbers and the convergence times to rounding level
+(:mod:`compare`), states to round-off. Also: the batched arm execution
 against its definition (uniform speed scaling), the stacked estimators against their one-run
 updates, records on demand against full records.
 """
@@ -14,6 +15,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from compare import assert_same_ending, same_message
 from conftest import REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -47,9 +49,8 @@ def _sensing(cfg, **changes):
 
 
 def assert_same_run(a: SimResult, b: SimResult) -> None:
-    """Same ending (status, message, convergence time, start-up failure) exactly; every series to 1e-9 relative."""
-    assert (a.status, a.message, a.time_to_converge_s, a.failed_at_start) == (
-        b.status, b.message, b.time_to_converge_s, b.failed_at_start)
+    """Same ending (:func:`compare.assert_same_ending`); every series to 1e-9 relative."""
+    assert_same_ending(a, b)
     assert a.metadata["warnings"] == b.metadata["warnings"]
     for name in SERIES:
         x, y = getattr(a, name), getattr(b, name)
@@ -148,11 +149,20 @@ def test_records_on_demand_keep_the_ending_and_the_last_sample(exp):
     configs = ways_of_ending(exp)
     full, final = simulate_batch(configs), simulate_batch(configs, record="final")
     for a, b in zip(final, full, strict=True):
-        assert (a.status, a.message, a.time_to_converge_s) == (b.status, b.message, b.time_to_converge_s)
+        assert_same_ending(a, b)
         assert a.t_s.size == min(b.t_s.size, 1)
         for name in ("t_s", "q", "e", "pose_mm_deg", "s_measured", "dx_cmd", "J_hat"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name)[-1:], rtol=0, atol=1e-9, equal_nan=True,
                                        err_msg=name)
+
+
+def test_messages_compare_with_their_numbers_at_rounding_level():
+    """Residuals at rounding level are the same message; another time, number or text is not."""
+    assert same_message("t = 0.533 s: 3 Newton steps, residual 1.27e-13 mm", "t = 0.533 s: 3 Newton steps, "
+                        "residual 3.93e-14 mm")
+    assert not same_message("t = 0.533 s: residual 1e-13 mm", "t = 0.534 s: residual 1e-13 mm")
+    assert not same_message("q[[4]] = [2.1] outside", "q[[3]] = [2.1] outside")
+    assert not same_message("all errors under tolerance", "not converged within 6.0 s")
 
 
 # --- the parts: batched against one at a time ----------------------------------------------------------
