@@ -79,6 +79,23 @@ def run_status(result: SimResult) -> str:
     return "converged" if result.status == "converged" else f"{result.status}: {result.message}"
 
 
+def run_title(result: SimResult, default_method: str = "dp") -> dict[str, str]:
+    """The ``method`` and ``status`` title arguments of a one-run figure (Figs. 11-12).
+
+    Parameters
+    ----------
+    result : SimResult
+    default_method : str
+        The method when ``result.metadata`` names none.
+
+    Returns
+    -------
+    dict of str to str
+        ``method`` (from ``result.metadata``) and ``status`` (:func:`run_status`).
+    """
+    return {"method": str(result.metadata.get("method", default_method)), "status": run_status(result)}
+
+
 def save_figure(fig: Figure, path: Path, dpi: int = 120) -> Path:
     """Save ``fig`` as ``path`` (PNG by suffix), creating the directory; return ``path``."""
     path = Path(path)

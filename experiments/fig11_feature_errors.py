@@ -88,9 +88,8 @@ def plot(result: SimResult, axes: Sequence[Any] | None = None) -> Figure:
     """Draw Fig. 11 (see :func:`bvs_theory.plots.plot_feature_errors`): :func:`data`, the run's method and status."""
     from bvs_theory import plots
 
-    return plots.plot_feature_errors(data(result), axes=axes, figure=FIGURE,
-                                     method=str(result.metadata.get("method", "dp")), status=plots.run_status(result),
-                                     uncontrolled=("v2_err_px",))
+    return plots.plot_feature_errors(data(result), axes=axes, figure=FIGURE, uncontrolled=("v2_err_px",),
+                                     **plots.run_title(result))
 
 
 @figure_main

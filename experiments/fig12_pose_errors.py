@@ -89,8 +89,7 @@ def plot(result: SimResult, axes: Sequence[Any] | None = None) -> Figure:
     """Draw Fig. 12 (see :func:`bvs_theory.plots.plot_pose_errors`): :func:`data`, the run's method and status."""
     from bvs_theory import plots
 
-    return plots.plot_pose_errors(data(result), axes=axes, figure=FIGURE,
-                                  method=str(result.metadata.get("method", "dp")), status=plots.run_status(result))
+    return plots.plot_pose_errors(data(result), axes=axes, figure=FIGURE, **plots.run_title(result))
 
 
 def final_errors(result: SimResult) -> Mapping[str, float]:

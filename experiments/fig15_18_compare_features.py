@@ -25,7 +25,8 @@ from numpy.typing import NDArray
 
 from bvs_theory.engine.results import SimResult
 from bvs_theory.experiments.fig11_feature_errors import feature_error_columns
-from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.experiments.runs import COMPARISON_SCENARIO as SCENARIO
+from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_figure
 from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS
 
 if TYPE_CHECKING:
@@ -38,8 +39,6 @@ FIGURES: dict[int, tuple[str, ...]] = {15: ("u1", "v1"), 16: ("th1",), 17: ("u2"
 #: Paper figure number -> file stem of its PNG and CSV.
 STEMS: dict[int, str] = {15: "fig15_camera1_point_errors", 16: "fig16_camera1_angle_error",
                          17: "fig17_camera2_point_errors", 18: "fig18_camera2_angle_error"}
-#: The scenario of the comparison.
-SCENARIO = "exp"
 
 
 def feature_column(feature: str) -> str:
@@ -99,7 +98,7 @@ def plot(results: Mapping[str, SimResult], figure: int, axes: Sequence[Any] | No
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write the PNG and CSV of Figs. 15-18 into ``out_dir``; return the paths."""
-    results = scenario_results(cache, SCENARIO, METHOD_ORDER)
+    results = comparison_results(cache)
     return [path for figure, stem in STEMS.items()
             for path in write_figure(out_dir, stem, data(results, figure), plot(results, figure))]
 

@@ -22,7 +22,8 @@ from numpy.typing import NDArray
 
 from bvs_theory.engine.results import SimResult
 from bvs_theory.experiments.fig12_pose_errors import pose_error_columns
-from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.experiments.runs import COMPARISON_SCENARIO as SCENARIO
+from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_figure
 
 if TYPE_CHECKING:
     from bvs_theory.plots import Figure
@@ -33,8 +34,6 @@ __all__ = ["FIGURE", "STEM", "SCENARIO", "COLUMNS", "data", "plot", "main"]
 FIGURE = 19
 #: File stem of the PNG and CSV.
 STEM = "fig19_compare_pose_errors"
-#: The scenario of the comparison.
-SCENARIO = "exp"
 #: Per-run columns, one panel each: position-error norm (mm), line-direction error (deg).
 COLUMNS = ("position_err_norm_mm", "line_direction_err_deg")
 
@@ -73,7 +72,7 @@ def plot(results: Mapping[str, SimResult], axes: Sequence[Any] | None = None) ->
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig19_compare_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths."""
-    results = scenario_results(cache, SCENARIO, METHOD_ORDER)
+    results = comparison_results(cache)
     return write_figure(out_dir, STEM, data(results), plot(results))
 
 

@@ -20,7 +20,8 @@ from numpy.typing import NDArray
 
 from bvs_theory.engine.results import SimResult
 from bvs_theory.experiments.fig13_path_3d import path_data
-from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, figure_cli, figure_main, scenario_results, write_figure
+from bvs_theory.experiments.runs import COMPARISON_SCENARIO as SCENARIO
+from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_figure
 from bvs_theory.vision.camera import Rig
 
 if TYPE_CHECKING:
@@ -32,19 +33,12 @@ __all__ = ["FIGURE", "STEM", "SCENARIO", "data", "plot", "path_lengths_mm", "mai
 FIGURE = 20
 #: File stem of the PNG and CSV.
 STEM = "fig20_compare_paths_3d"
-#: The scenario of the comparison.
-SCENARIO = "exp"
 
 
 def data(results: Mapping[str, SimResult], rig: Rig) -> dict[str, NDArray[np.float64]]:
     """The numbers of Fig. 20: :func:`~bvs_theory.experiments.fig13_path_3d.path_data` of all runs (mm).
 
-    Parameters
-    ----------
-    results : mapping of str to SimResult
-        Runs keyed by method name.
-    rig : Rig
-        The cameras of the experiment scenario.
+    ``results`` are the runs keyed by method name, ``rig`` the cameras of the experiment scenario.
     """
     return path_data(results, rig)
 
@@ -69,7 +63,7 @@ def plot(results: Mapping[str, SimResult], rig: Rig, ax: Any = None) -> Figure:
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig20_compare_paths_3d.png`` and ``.csv`` into ``out_dir``; return the paths."""
-    results = scenario_results(cache, SCENARIO, METHOD_ORDER)
+    results = comparison_results(cache)
     rig = cache.config(SCENARIO).rig()
     return write_figure(out_dir, STEM, data(results, rig), plot(results, rig))
 

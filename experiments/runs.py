@@ -42,12 +42,14 @@ __all__ = [
     "ARM_SCENARIOS",
     "SCENARIOS",
     "METHOD_ORDER",
+    "COMPARISON_SCENARIO",
     "QUICK_DURATION_S",
     "TORQUE_RATE_HZ",
     "RunSpec",
     "RUNS",
     "RunCache",
     "scenario_results",
+    "comparison_results",
     "write_csv",
     "read_csv",
     "write_figure",
@@ -63,6 +65,8 @@ ARM_SCENARIOS: dict[str, Path] = {"exp": CONFIGS / "paper_exp.toml", "exp_puma":
 SCENARIOS: dict[str, Path] = {"sim": CONFIGS / "paper_sim.toml", **ARM_SCENARIOS}
 #: Order of the methods in comparison figures and the table (DP, the paper's method, first).
 METHOD_ORDER = ("dp", "kp-kalman", "kp-broyden", "kp-oracle")
+#: The scenario of the KP vs DP comparison (Figs. 15-20).
+COMPARISON_SCENARIO = "exp"
 #: Simulated duration of every run in ``quick`` mode (tests), s.
 QUICK_DURATION_S = 2.0
 #: Control rate of the torque-level runs, Hz.
@@ -173,6 +177,21 @@ def scenario_results(cache: RunCache, scenario: str, methods: Iterable[str] = ME
                      level: str = "cartesian") -> dict[str, SimResult]:
     """The runs of one scenario and level, keyed by method (in the order given)."""
     return {m: cache.get(RunSpec(scenario, m, level).name) for m in methods}
+
+
+def comparison_results(cache: RunCache) -> dict[str, SimResult]:
+    """The runs of the KP vs DP comparison (Figs. 15-20): :data:`COMPARISON_SCENARIO`, every :data:`METHOD_ORDER`.
+
+    Parameters
+    ----------
+    cache : RunCache
+
+    Returns
+    -------
+    dict of str to SimResult
+        Cartesian-level runs keyed by method, in :data:`METHOD_ORDER`.
+    """
+    return scenario_results(cache, COMPARISON_SCENARIO, METHOD_ORDER)
 
 
 def _cell(x: float) -> str:
