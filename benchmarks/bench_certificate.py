@@ -1,4 +1,4 @@
-"""Time a sampled certificate (issue 17: at most 50 ms per distinct input, default 64 rays).
+"""Time a sampled certificate (at most 50 ms per distinct input, default 64 rays).
 
 Run: ``python benchmarks/bench_certificate.py [--repeat N]``. For the shipped experiment and
 simulation configs (and one drawn-like variant of each: a camera misalignment, so no cache

@@ -1,4 +1,4 @@
-"""Closed-loop speed (issue 5): a 10 s torque-level run at 1 kHz, and the control laws' cost.
+"""Closed-loop speed: a 10 s torque-level run at 1 kHz, and the control laws' cost.
 
 Run: ``python benchmarks/bench_closedloop.py``. Prints the wall time and real-time factor of
 a full 10 s DP torque-level run (paper_exp.toml's poses, camera at 50 Hz, control and RK4

@@ -1,4 +1,4 @@
-"""Time the features of a batch of poses (issue 2: 10^6 poses in well under a second).
+"""Time the features of a batch of poses (10^6 poses in well under a second).
 
 Run: ``python benchmarks/bench_features.py [N]``. Reports the best of 5 runs for
 (a) poses given as positions + rotation matrices and (b) poses in (mm, deg).

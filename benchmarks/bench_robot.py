@@ -1,10 +1,10 @@
-"""Benchmarks of bvs_theory.arm.robot and bvs_theory.arm.dynamics (issue 4).
+"""Benchmarks of bvs_theory.arm.robot and bvs_theory.arm.dynamics.
 
 Run: ``python benchmarks/bench_robot.py [--repeat N]``. Prints the time per call of the
 Pinocchio primitives, of the ODE right-hand side (PD-plus-gravity controller + ABA), the wall
 time and real-time factor of 5 s of Puma560 PD-plus-gravity control at 1 kHz (RK4 and
 adaptive solve_ivp), the energy drift of a torque-free fall, inverse-kinematics timings and
-the agreement with the Robotics Toolbox reference values. Targets (issue 4): RHS < 10 us,
+the agreement with the Robotics Toolbox reference values. Targets: RHS < 10 us,
 RK4 run < 0.2 s (25x real time).
 """
 

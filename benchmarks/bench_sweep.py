@@ -1,4 +1,4 @@
-"""Sweep engine speed (issue 8): runs per second serial vs Dask with 1 and 2 workers.
+"""Sweep engine speed: runs per second serial vs Dask with 1 and 2 workers.
 
 Run: ``python benchmarks/bench_sweep.py [--runs N] [--spec calibration]``. Takes the first N
 runs of a shipped sweep (default: ``calibration``, 400 runs) and times
@@ -11,8 +11,8 @@ runs of a shipped sweep (default: ``calibration``, 400 runs) and times
 Prints runs/s and the ratio of each to the yardstick (the machine's speed drifts, the ratio
 less). ``--end-to-end`` instead times the command a user runs, ``bvs sweep run SPEC --workers 2``
 (cluster start, every chunk, the merge and the maps included), on ``benchmarks/engine_sweep.toml``
-by default (issue 16's target: 1200 runs at >= 50 runs/s), and the same runs one by one.
-Issue 8's target: 10^4 calibration runs in < 10 min on 2 cores (>= 16.7 runs/s) and
+by default (the target: 1200 runs at >= 50 runs/s), and the same runs one by one.
+the target: 10^4 calibration runs in < 10 min on 2 cores (>= 16.7 runs/s) and
 2 workers >= 1.6x the serial loop. Also prints the median time of one valid Cartesian run
 and the share of invalid setups (cheap rows) among the runs timed.
 """

@@ -615,7 +615,8 @@ def _commands() -> list[Command]:
          _run_claims),
         ("sweep", "where the method works: run sweeps of many configs on Dask, show runs, draw maps", _add_sweep,
          _run_sweep),
-        ("certify", "the region where the Cartesian-level DP law provably converges (THEORY §11)", _add_certify,
+        ("certify", "the region where the Cartesian-level DP law provably converges "
+                    "(docs/theory/certificate.md)", _add_certify,
          _run_certify),
         ("design", "place the cameras, p2 and the gains so that DP is certified over a task's starts", _add_design,
          _run_design),

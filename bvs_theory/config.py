@@ -1,6 +1,6 @@
 """TOML configuration: frozen dataclasses with validation that names the bad key.
 
-Schema (THEORY §2-§4; units in every key)::
+Schema (docs/theory/cameras.md, docs/theory/features.md; units in every key)::
 
     [camera]                 # defaults for both cameras
     resolution_px = [1024, 768]
@@ -320,7 +320,7 @@ class ControllerConfig:
                           doc="KP estimators: 'noise-aware' (r = kalman_r + the variance of a frame difference "
                               "under assumed_noise_px; a pair spans frames until its predicted feature change is "
                               "estimator_snr noise deviations) or 'fixed' (kalman_r as given, every consecutive "
-                              "frame pair: the tuning before issue 19)", default="noise-aware")
+                              "frame pair: the constant-noise tuning)", default="noise-aware")
     assumed_noise_px: float | None = spec("float", sign="nonnegative", unit="px",
                                           doc="pixel noise (sigma per coordinate) the noise-aware KP laws assume "
                                               "(default: [sensing] pixel_noise_px, with 1/sqrt(12) px added in "

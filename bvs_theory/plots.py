@@ -502,7 +502,8 @@ def plot_certified_region(data: Mapping[str, np.ndarray], axes: Sequence[Axes] |
     if mesh is not None:
         fig.colorbar(mesh, ax=panels, label="||D e||∞ / c*  (≤ 1 and connected to the goal: certified)",
                      shrink=0.8)
-    fig.suptitle("Where DP provably works: the sampled certified region (THEORY §11), slices through the goal")
+    fig.suptitle("Where DP provably works: the sampled certified region (docs/theory/certificate.md), "
+                 "slices through the goal")
     return fig
 
 
@@ -605,7 +606,7 @@ def plot_sweep_paired(data: Any) -> Figure:
 
 def plot_design_rigs(rigs: Mapping[str, Rig], goal_mm: Sequence[float], starts_mm: np.ndarray,
                      certified: Mapping[str, np.ndarray] | None = None, ax: Any = None) -> Figure:
-    """The rigs of a design (issue 18): each camera's centre and optical axis, the goal and the starts.
+    """The rigs of a design: each camera's centre and optical axis, the goal and the starts.
 
     Parameters
     ----------

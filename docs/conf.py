@@ -48,7 +48,7 @@ copy_proofs()
 # -- Project ------------------------------------------------------------------------------------
 project = "bvs_theory"
 author = "the bvs_theory developers"
-copyright = "2026, the bvs_theory developers"  # noqa: A001 (Sphinx's name)
+copyright = "2026, the bvs_theory developers"
 release = bvs_theory.__version__
 version = ".".join(release.split(".")[:2])
 

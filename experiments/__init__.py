@@ -12,7 +12,7 @@ CONFIGS = Path(__file__).resolve().parent / "configs"
 #: Directory of the shipped sweep specs (calibration.toml, basin.toml, ...; `bvs sweep list`).
 SWEEPS = Path(__file__).resolve().parent / "sweeps"
 
-#: Directory of the shipped design specs (experiment.toml, simulation.toml; `bvs design`, issue 18).
+#: Directory of the shipped design specs (experiment.toml, simulation.toml; `bvs design`).
 DESIGNS = Path(__file__).resolve().parent / "designs"
 
 __all__ = ["CONFIGS", "SWEEPS", "DESIGNS"]

@@ -1,7 +1,7 @@
 """The experiment's task on several arms: where each arm stands, and how DP and KP do on it.
 
 The method claims not to need the arm's model; the toolkit shows it by running the paper's
-comparison experiment (THEORY §8: the same cameras, markers, start and goal poses, sensing) on
+comparison experiment (docs/theory/scenarios.md: the same cameras, markers, start and goal poses, sensing) on
 arms of other shapes. Each arm's configuration places its base so that the task lies well
 inside its workspace (:func:`search_base`); the runs are those of
 :data:`bvs_theory.experiments.runs.ARM_SCENARIOS` (DP and KP-Kalman at the Cartesian level on

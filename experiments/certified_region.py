@@ -1,4 +1,4 @@
-"""Where DP provably works: the certified region of the Cartesian-level DP law (THEORY §11, issue 17).
+"""Where DP provably works: the certified region of the Cartesian-level DP law (docs/theory/certificate.md).
 
 For the experiment (``paper_exp.toml``) and the simulation (``paper_sim.toml``), two slices through
 the goal of the ratio ``||D e(y)||∞ / c*`` (D the certificate's weights, c* its level; <= 1 on the

@@ -17,7 +17,7 @@ results directory (the ``--out`` of ``bvs reproduce``, default ``results``), nev
   (holds; holds under a condition found on the even draws and confirmed on the odd ones, the
   certificate or one threshold on one drawn value, for >= 100 runs all successful; else fails);
 * the row ``certified-region``: ``bvs prove certificate``'s verdict (proof id ``certificate``), and
-  every sweep's certified DP draws against THEORY §11's prediction
+  every sweep's certified DP draws against docs/theory/certificate.md's prediction
   (:func:`bvs_theory.sweep.maps.certificate_check`: no law failure; arm failures counted apart).
 
 Evidence that is missing (or runs shortened by ``--quick``) makes the row ``open`` with the
@@ -445,9 +445,10 @@ def _sweep_row(ev: Evidence, spec: _Spec, sweep: str, method: str, contrast: str
 
 
 def _certified_region(ev: Evidence) -> Claim:
-    """The proof's verdict on THEORY §11's certificate, checked on the sweeps' certified draws."""
+    """The proof's verdict on docs/theory/certificate.md's certificate, checked on the sweeps' certified draws."""
     spec = _Spec("certified-region", "DP at the Cartesian level converges from every start at rest inside the "
-                                     "certified region Omega_c* (THEORY §11)", "THEORY §11 (not in the paper)")
+                                     "certified region Omega_c* (docs/theory/certificate.md)",
+                                     "docs/theory/certificate.md (not in the paper)")
     # proof id "certificate" (proofs/certificate.py, `bvs prove certificate`); the row's own id is spec.id
     row = dataclasses.replace(_proof_row(ev, dataclasses.replace(spec, id="certificate")), id=spec.id)
     checks = []

@@ -1,7 +1,8 @@
 """Paper Fig. 11: image-feature errors vs time in the simulation (DP, Cartesian level).
 
 The five controlled errors ``e = (u1, u2, v1, th1, th2) - s*`` (px, px, px, deg, deg; angles
-wrapped to (-180, 180], THEORY §4, §6) of run ``sim_dp``, in two panels: point errors (px)
+wrapped to (-180, 180], docs/theory/features.md, docs/theory/laws.md) of run ``sim_dp``, in two panels: point errors
+(px)
 and angle errors (deg). The sixth feature error ``v2 - v2*`` (px), which the controller does
 not use, is drawn dotted in the point panel, so the figure shows the whole of ``s - s*``.
 

@@ -1,7 +1,7 @@
 """Paper Fig. 12: pose errors vs time in the simulation (DP, Cartesian level).
 
 Position error of the tool point, X, Y, Z (mm), and two orientation errors computed on
-rotation matrices (THEORY §1: Euler angles are never subtracted; the desired θ = 89.2° is
+rotation matrices (docs/theory/conventions.md: Euler angles are never subtracted; the desired θ = 89.2° is
 next to the xyz convention's singularity):
 
 * the line-direction error (deg): angle between the marker line p1p2 and its desired

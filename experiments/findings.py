@@ -12,7 +12,7 @@ Written by ``bvs reproduce`` beside the paper's figures:
 * ``findings_jacobian.png/.csv``: how far each KP estimate is from the true image Jacobian
   along its run (relative Frobenius error, in the mm/deg units the estimators work in).
 * ``findings.json``: every number of ``findings.md`` as data (:func:`evidence`; read by the claims ledger).
-* ``findings.md``: the numbers: the paper's printed features against THEORY's cameras
+* ``findings.md``: the numbers: the paper's printed features against the project's cameras
   (:func:`bvs_theory.vision.analysis.fit_paper_extrinsics`), the pairing at the start and the goal,
   why ``sim_dp_torque`` and ``sim_kp-broyden`` fail, how far V-dot is from the paper's, and
   why the fixed-tuned KP-Kalman did better with latency than without (:mod:`.kp_noise`).
@@ -190,7 +190,7 @@ def evidence(cache: RunCache, parts: Mapping[str, Any] | None = None) -> dict[st
 def markdown(ev: dict[str, Any], kalman_r: float = ControllerConfig.kalman_r) -> str:
     """``findings.md`` from :func:`evidence` (``kalman_r``: the fixed KP-Kalman's r, for section 6)."""
     lines = ["# Findings: where the paper's argument holds and where it breaks", ""]
-    lines += ["## 1. The paper's printed features against THEORY's cameras", "",
+    lines += ["## 1. The paper's printed features against the project's cameras", "",
               "Least-squares fit of each camera's optical centre to the printed (u, v) at the two poses of "
               "a scenario (intrinsics and tilts as printed):", "",
               "| scenario | camera | consistent | reason | fitted centre (mm) |", "|---|---|---|---|---|"]

@@ -1,7 +1,7 @@
 """Where p2 sits on the tool decides whether "one feature per axis" holds: a marker sweep.
 
 The paper does not say where its second marker (the orange block) sits in the tool frame;
-THEORY chooses the tool's approach axis. This module reruns the paper's simulation
+The project chooses the tool's approach axis. This module reruns the paper's simulation
 (``paper_sim.toml``, its gains unchanged) with p2 80 mm along other tool directions and
 reports, per placement, the pairing at the start and the goal (paired rotation
 sensitivities d th1/d rotX, d th2/d rotZ in deg/deg: a sign change means the probed sign S
@@ -28,9 +28,9 @@ from bvs_theory.vision.analysis import pairing_along_path
 
 __all__ = ["OFFSETS_MM", "SWEEP_METHODS", "with_marker", "sweep", "markdown", "main"]
 
-#: p2 in the tool frame (mm), by name; the first is THEORY's choice (the approach axis).
+#: p2 in the tool frame (mm), by name; the first is the default (the approach axis).
 OFFSETS_MM: dict[str, tuple[float, float, float]] = {
-    "tool z (THEORY)": (0.0, 0.0, 80.0),
+    "tool z (default)": (0.0, 0.0, 80.0),
     "tool x": (80.0, 0.0, 0.0),
     "tool y": (0.0, 80.0, 0.0),
     "tool (x+z)/sqrt2": (56.6, 0.0, 56.6),

@@ -4,7 +4,7 @@ One row per run of :data:`bvs_theory.experiments.runs.RUNS` (simulation and expe
 at the Cartesian and torque levels; KP with the Kalman, Broyden and oracle Jacobians):
 status, time to converge, initial / desired / final features and poses, the final errors
 (five feature errors, position X, Y, Z in mm, line-direction and full rotation error in
-deg), the controller's cost per step, the paper's numbers (THEORY §8) where the paper has
+deg), the controller's cost per step, the paper's numbers (docs/theory/scenarios.md) where the paper has
 them, and a verdict against the paper's headline bounds (:data:`BOUNDS`):
 
 * image: the five controlled final errors within 1 px (u1, u2, v1) and 1 deg (th1, th2);
@@ -44,7 +44,7 @@ __all__ = ["STEM", "BOUNDS", "PAPER", "PAPER_NOTES", "Verdict", "verdict", "verd
 STEM = "table_accuracy"
 #: The paper's headline accuracy bounds.
 BOUNDS: dict[str, float] = PAPER_BOUNDS
-#: The paper's final errors (THEORY §8): (scenario, method) -> pose error (X, Y, Z mm; psi, theta,
+#: The paper's final errors (docs/theory/scenarios.md): (scenario, method) -> pose error (X, Y, Z mm; psi, theta,
 #: phi deg, differences of xyz Euler angles as the paper prints them) and feature error
 #: (u1, v1, th1, u2, v2, th2; px, deg), None where the paper gives none.
 PAPER: dict[tuple[str, str], dict[str, tuple[float, ...] | None]] = {
@@ -259,7 +259,7 @@ def markdown(rows: Sequence[Mapping[str, Any]]) -> str:
         out += [f"- `{r['run']}`: **{r['status']}**: {r['message']}" for r in failed]
     else:
         out.append("None: every run converged.")
-    out += ["", "## The paper's numbers (THEORY §8) beside this project's", ""]
+    out += ["", "## The paper's numbers (docs/theory/scenarios.md) beside this project's", ""]
     body = []
     for r in rows:
         if r["paper_pose_error"] is None and r["paper_feature_error"] is None:

@@ -12,9 +12,9 @@
 # ---
 
 # %% [markdown]
-# # The certificate theorem: where the Cartesian-level DP law provably converges (THEORY §11)
+# # The certificate theorem: where the Cartesian-level DP law provably converges (docs/theory/certificate.md)
 #
-# Setting (THEORY §11): the law $\Delta x_k = -T K S e_{k-L}$ (eq. 25) per control tick, $L$ the age
+# Setting (docs/theory/certificate.md): the law $\Delta x_k = -T K S e_{k-L}$ (eq. 25) per control tick, $L$ the age
 # in ticks of the error it uses, ideal execution. In the weighted error $z = D e$ the mean value
 # theorem along each step's path gives $z_{k+1} = z_k - \bar M_k z_{k-L}$, $\bar M_k$ the average of
 # $M(y) = T D J_s(y) K S D^{-1}$ over the path of step $k$. Over $\Omega_c$ (the goal's connected
@@ -74,7 +74,7 @@ ID = "certificate"
 MODULE = "bvs_theory.proofs.certificate"
 CLAIM = ("every start at rest in Omega_c converges under the Cartesian-level DP law: the window maximum of "
          "||D e||inf falls by q = ||A + L B B||inf (or rho + L mu^2) per 2L+1 ticks")
-PAPER_EQUATION = "eq. 25; THEORY §11"
+PAPER_EQUATION = "eq. 25; docs/theory/certificate.md"
 CONDITION = ("Omega_c (the goal's connected component of {||D e||inf <= c}) compact and inside the interior of "
              "the set where both markers are seen in both images with the margin; c < 180 d_theta for both angle "
              "weights (wrapped angle errors continuous on it); ideal execution at the Cartesian level (each "
@@ -772,7 +772,8 @@ def _synthetic_checks() -> tuple[list[Finding], list[tuple[str, float]]]:
 
 # %%
 def prove() -> ProofResult:
-    """Prove the lemmas of THEORY §11's theorem, run the cross-checks and certify the shipped experiment."""
+    """Prove the lemmas of the theorem (docs/theory/certificate.md), run the cross-checks and certify the shipped
+    experiment."""
     t0 = time.perf_counter()
     f_delay = [delay_identity(L) for L in range(MAX_L + 1)]
     f_rec = [recursion_identity(L) for L in range(MAX_L + 1)]

@@ -387,7 +387,7 @@ def general_orientation(name: str, axis: str) -> tuple[Finding, str, list[tuple[
     return finding, md, metrics
 
 
-#: The paper's poses (THEORY §8): (X, Y, Z mm, psi, theta, phi deg), R = Rx(psi) Ry(theta) Rz(phi).
+#: The paper's poses (docs/theory/scenarios.md): (X, Y, Z mm, psi, theta, phi deg), R = Rx(psi) Ry(theta) Rz(phi).
 PAPER_POSES_MM_DEG: dict[str, tuple[float, ...]] = {
     "simulation initial": (242.8, -439.6, 368.7, 46.9, 36.0, 0.0),
     "simulation desired": (680.3, -114.1, 269.5, 46.9, 89.2, 52.2),

@@ -12,7 +12,7 @@
 # ---
 
 # %% [markdown]
-# # The Lyapunov step (paper eqs. 27-34, reconstructed in THEORY §6)
+# # The Lyapunov step (paper eqs. 27-34, reconstructed in docs/theory/laws.md)
 #
 # Dynamics $M\ddot q + C\dot q + g = \tau$ (27), controller $\tau = g - K_d\dot q - J_5^T K_p S e$ (28),
 # energy $V = \tfrac12\dot q^T M\dot q + \tfrac12 e^T S K_p S e$ (29), $\dot M - 2C$ skew (33). Sign

@@ -14,7 +14,7 @@
 # %% [markdown]
 # # P1: $u_1$ is strictly monotone in $X_w$ (paper Property 1, eqs. 8-10)
 #
-# Camera 1 has $R_{wc1} = R_x(\psi_1) B_1$ (THEORY §3), so for a world point $P'_w = (X_w, Y_w, Z_w)$
+# Camera 1 has $R_{wc1} = R_x(\psi_1) B_1$ (docs/theory/cameras.md), so for a world point $P'_w = (X_w, Y_w, Z_w)$
 #
 # $$X_{c1} = X_w - x_1,\quad Y_{c1} = \sin\psi_1 (Y_w - y_1) - \cos\psi_1 (Z_w - z_1),\quad
 #   Z_{c1} = \cos\psi_1 (Y_w - y_1) + \sin\psi_1 (Z_w - z_1).$$

@@ -14,14 +14,14 @@
 # %% [markdown]
 # # P2: $u_2$ is strictly monotone in $Y_w$ (paper Property 2, eqs. 11-13)
 #
-# Camera 2 has $R_{wc2} = R_y(\psi_2) B_2$ (THEORY §3): its $x$ axis is world $-y$, so
+# Camera 2 has $R_{wc2} = R_y(\psi_2) B_2$ (docs/theory/cameras.md): its $x$ axis is world $-y$, so
 #
 # $$X_{c2} = -(Y_w - y_2),\quad Y_{c2} = -\sin\psi_2 (X_w - x_2) - \cos\psi_2 (Z_w - z_2),\quad
 #   Z_{c2} = \cos\psi_2 (X_w - x_2) - \sin\psi_2 (Z_w - z_2).$$
 #
 # $Z_{c2}$ does not contain $Y_w$, so a move by $\Delta$ along $Y_w$ gives
 #
-# $$\Delta u_2 = -\frac{a_x \Delta}{Z'_{c2}}\qquad\text{(paper eq. 12, with THEORY's axes)}$$
+# $$\Delta u_2 = -\frac{a_x \Delta}{Z'_{c2}}\qquad\text{(paper eq. 12, with this project's axes)}$$
 #
 # The minus sign is a matter of axes (camera 2's $u$ grows towards world $-y$); the paper's
 # claim is only that the sign is fixed (eq. 13): $u_2$ *decreases* as $Y_w$ grows.
@@ -49,7 +49,7 @@ PAPER_EQUATION = "Property 2, eqs. 11-13"
 def prove() -> ProofResult:
     """Derive ``Δu2(ΔY_w)``, decide its sign, and report."""
     t0 = time.perf_counter()
-    a = axis_monotonicity("u2", "Y", "X", claim=CLAIM, paper_form="paper eq. 12 (THEORY axes), -a_x Δ / Z'c2",
+    a = axis_monotonicity("u2", "Y", "X", claim=CLAIM, paper_form="paper eq. 12 (this project's axes), -a_x Δ / Z'c2",
                           paper_gain=-S.a_x)
     f_sign = point_monotonicity("u2", "Y", expected_sign=+1,
                                 claim="u2 increasing in Y_w (eq. 12 with the opposite sign)")

@@ -29,7 +29,7 @@ def euler_deg() -> st.SearchStrategy[tuple[float, float, float]]:
 
 @st.composite
 def workspace_pose_mm_deg(draw) -> np.ndarray:
-    """Poses (mm, deg) in the box spanned by the paper's scenarios (THEORY §8), 50 mm wider."""
+    """Poses (mm, deg) in the box spanned by the paper's scenarios (docs/theory/scenarios.md), 50 mm wider."""
     xyz = [draw(finite(lo, hi)) for lo, hi in ((190, 730), (-490, -60), (220, 460))]
     return np.array([*xyz, *draw(euler_deg())])
 
@@ -71,7 +71,7 @@ def misaligned_rig(draw, max_misalignment_deg: float = 3.0):
 
 #: Paper-like camera centres (mm) the drawn rigs are perturbed around (experiments/configs/paper.toml).
 _CAMERA_CENTRES_MM = ((480.0, -2000.0, 1020.0), (-620.0, -310.0, 2230.0))
-#: Goals drawn from: the paper's two desired poses (THEORY §8).
+#: Goals drawn from: the paper's two desired poses (docs/theory/scenarios.md).
 _GOALS_MM_DEG = ((680.3, -114.1, 269.5, 46.9, 89.2, 52.2), (333.4, -275.7, 408.6, -91.8, 35.5, 175.0))
 
 
@@ -166,7 +166,7 @@ def near_shipped_table(draw, base: dict, *, max_offset_mm: float = 20.0, max_til
 
 @st.composite
 def z_direction(draw, n: int = 5) -> np.ndarray:
-    """A direction of unit max-norm in R^n (the weighted-error space z = D e of THEORY §11): one entry
+    """A direction of unit max-norm in R^n (the weighted-error space z = D e of docs/theory/certificate.md): one entry
     is +-1 (which one and its sign drawn), the others in [-1, 1]."""
     u = np.array([draw(finite(-1, 1)) for _ in range(n)])
     u[draw(st.integers(0, n - 1))] = draw(st.sampled_from((-1.0, 1.0)))

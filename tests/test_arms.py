@@ -1,4 +1,4 @@
-"""The paper's own arm (Denso VS-6556) and other arms in the loop (issue 10).
+"""The paper's own arm (Denso VS-6556) and other arms in the loop.
 
 Reference values are the Denso VS-6556 specification's, as typed in the issue that adds the arm:
 the standard DH table, joint ranges and speeds, the q = 0 flange position (450, 0, 695) mm and
@@ -23,7 +23,7 @@ from bvs_theory.experiments.table_accuracy import verdict
 
 DENSO = load_robot("denso_vs6556")
 H = np.pi / 2
-#: The specification's table (issue 10), typed independently of bvs_theory.arm.robot:
+#: The specification's table, typed independently of bvs_theory.arm.robot:
 #: theta offset, d (m), a (m), alpha, limits (deg), max speed (deg/s).
 SPEC = [(0.0, 0.335, 0.075, -H, (-170, 170), 262.5), (-H, 0.0, 0.270, 0.0, (-100, 135), 240.0),
         (0.0, 0.0, 0.090, -H, (-119, 166), 300.0), (0.0, 0.295, 0.0, H, (-190, 190), 300.0),
@@ -63,7 +63,7 @@ def test_denso_forward_kinematics_is_the_specification_dh_product(u):
 
 def test_denso_flange_at_q0_and_reach():
     p, _ = DENSO.tool_pose(np.zeros(6))
-    np.testing.assert_allclose(p * 1e3, [450.0, 0.0, 695.0], atol=1e-9)  # issue 10: 75 + 295 + 80, 335 + 270 + 90
+    np.testing.assert_allclose(p * 1e3, [450.0, 0.0, 695.0], atol=1e-9)  # 75 + 295 + 80, 335 + 270 + 90
     # The J5 centre (frame {4} origin)'s largest distance from the J1 axis, over q2, q3 inside the limits:
     # the specification's 653 mm = a1 + a2 + sqrt(a3^2 + d4^2) = 653.4 mm.
     fid = DENSO.model.getFrameId("link4")

@@ -1,4 +1,4 @@
-"""The camera part of a lockstep batch (bvs_theory.engine.batch, issue 11) against the serial sensing:
+"""The camera part of a lockstep batch (bvs_theory.engine.batch) against the serial sensing:
 the batched measurement (:func:`bvs_theory.vision.sensing.measured_features`) against each run's own
 Sensor and the noise model written out by hand, row selection of a RigStack, and the batch's
 vectorised convergence rule (``closedloop.Trackers``) against the rule written out for one run."""
@@ -33,7 +33,7 @@ FIELDS = [f.name for f in dataclasses.fields(FeatureResult)]
 
 
 class ReferenceTracker:
-    """The convergence rule of one run, written out with scalars (the serial tracker before issue 16): the
+    """The convergence rule of one run, written out with scalars: the
     hold starts no earlier than the first time the controller's latest frame was taken under tolerance."""
 
     def __init__(self, tolerance: np.ndarray, hold_s: float) -> None:

@@ -1,4 +1,4 @@
-"""Camera model and bi-axial configuration (THEORY §2-§3, paper eqs. 1-7)."""
+"""Camera model and bi-axial configuration (docs/theory/cameras.md, paper eqs. 1-7)."""
 
 import math
 
@@ -20,7 +20,7 @@ from bvs_theory.vision.camera import (
 
 
 def test_paper_intrinsics():
-    # THEORY §2: 1024 x 768 px, 4.8 x 3.6 mm, f = 12 mm -> ax = ay = 2560 px, (u0, v0) = (512, 384).
+    # docs/theory/cameras.md: 1024 x 768 px, 4.8 x 3.6 mm, f = 12 mm -> ax = ay = 2560 px, (u0, v0) = (512, 384).
     k = Intrinsics.from_sensor((1024, 768), (4.8, 3.6), 12.0)
     assert (k.ax_px, k.ay_px, k.u0_px, k.v0_px) == pytest.approx((2560, 2560, 512, 384))
     assert (k.width_px, k.height_px) == (1024, 768)
@@ -51,7 +51,7 @@ def test_hand_computed_projections():
 
 
 def test_tilt_signs_of_theory():
-    # psi1 < 0 makes camera 1 look down; psi2 > 0 makes camera 2 look down (THEORY §3).
+    # psi1 < 0 makes camera 1 look down; psi2 > 0 makes camera 2 look down (docs/theory/cameras.md).
     assert camera1_rotation(math.radians(-20))[2, 2] < 0
     assert camera2_rotation(math.radians(60))[2, 2] < 0
     # Camera 1's x axis is world x; camera 2's is -world y, for any tilt.
@@ -61,7 +61,7 @@ def test_tilt_signs_of_theory():
 
 @given(finite(-1.2, 1.2), finite(-1.2, 1.2), st.lists(finite(-3, 3), min_size=9, max_size=9))
 def test_camera_coordinates_match_theory_closed_forms(psi1, psi2, v):
-    """THEORY §3: Xc1 = Xw - x1, Zc1 = (Yw - y1) cos psi1 + (Zw - z1) sin psi1;
+    """docs/theory/cameras.md: Xc1 = Xw - x1, Zc1 = (Yw - y1) cos psi1 + (Zw - z1) sin psi1;
     Xc2 = -(Yw - y2), Zc2 = (Xw - x2) cos psi2 - (Zw - z2) sin psi2."""
     P, t1, t2 = np.array(v[:3]), np.array(v[3:6]), np.array(v[6:])
     rig = bi_axial_rig(PAPER_INTRINSICS, t1, t2, psi1, psi2)

@@ -1,6 +1,6 @@
-"""The certificate of the Cartesian-level DP law (THEORY §11, issue 17): references, cross-checks, findings.
+"""The certificate of the Cartesian-level DP law (docs/theory/certificate.md): references, cross-checks, findings.
 
-Numbers asserted here come from THEORY §11 (which names them: the Perron roots at the goals measured
+Numbers asserted here come from docs/theory/certificate.md (which names them: the Perron roots at the goals measured
 with the project's ``image_jacobian5``) or from independent computations in the test (SciPy
 minimisation, finite differences of the features, the law's own definitions), never from the
 certificate's output.
@@ -95,7 +95,7 @@ def _inf_norm_scipy(P):
 # --- references --------------------------------------------------------------------------------
 
 def test_perron_identity_against_scipy_minimisation():
-    """inf_D ||D X D^-1||∞ = rho(|X|) (THEORY §11): SciPy's minimiser over log D reaches the Perron root,
+    """inf_D ||D X D^-1||∞ = rho(|X|) (theory/certificate.md): SciPy's minimiser over log D reaches the Perron root,
     never goes below it, and perron_weights attains it (within its documented eps slack)."""
     rng = np.random.default_rng(17)
     for _ in range(6):
@@ -121,7 +121,7 @@ def test_perron_weights_normalised_by_tolerance():
                                                               (60, 30, 0, 1), (60, 30, 1, 3), (90, 30, 2, 8)])
 def test_latency_ticks_when_the_rate_is_a_multiple(rate, frame, latency, L):
     """L = m latency_frames + m - 1, m = rate / frame rate: a frame is used from its arrival until the next
-    one arrives m ticks later (THEORY §11)."""
+    one arrives m ticks later (docs/theory/certificate.md)."""
     assert latency_ticks(rate, frame, latency) == L
 
 
@@ -166,7 +166,7 @@ def test_M_of_matches_finite_differences_of_the_features(exp):
 
 
 def test_rotation_about_the_line_changes_no_feature_and_no_jacobian(exp):
-    """The state is (p1, d): turning the tool about its marker line moves neither marker (THEORY §11)."""
+    """The state is (p1, d): turning the tool about its marker line moves neither marker (theory/certificate.md)."""
     cfg, _ = exp
     rig, off = cfg.rig(), cfg.markers.p2_offset_m
     p, R = pose_mm_deg_to_position_rotation(np.asarray(cfg.scenario.desired_pose) + [10, -5, 3, 4, -3, 6])
@@ -260,10 +260,10 @@ def test_to_dict_has_every_key_as_plain_types(exp):
     assert min(w * t for w, t in zip(out["weights"], cfg.controller.tolerance, strict=True)) == pytest.approx(1.0)
 
 
-# --- findings (THEORY §11) ---------------------------------------------------------------------
+# --- findings (docs/theory/certificate.md) ---------------------------------------------------------------------
 
 def test_experiment_goal_perron_roots_as_theory_states(exp):
-    """THEORY §11: at the experiment's goal the Perron root of |I - X| + L |X||X| is 0.961 for L = 0 and
+    """docs/theory/certificate.md: at the experiment's goal the Perron root of |I - X| + L |X||X| is 0.961 for L = 0 and
     0.973 for L = 1 (its shipped latency), while inf_D rho + mu² is 1.030 (the norm form fails there)."""
     cfg, cert = exp
     X = _goal_X(cfg)
@@ -278,7 +278,7 @@ def test_experiment_goal_perron_roots_as_theory_states(exp):
 
 def test_experiment_certificate_is_positive_and_respects_the_perron_bound(exp):
     """A positive level; no weights beat the Perron root at the goal, so every q of the region (its
-    smallest profiled level is next to the goal) is at least THEORY's 0.973 (L = 1)."""
+    smallest profiled level is next to the goal) is at least the 0.973 of docs/theory/certificate.md (L = 1)."""
     _, cert = exp
     assert cert.level > 1 and cert.radius_mm["overall"] > 1
     assert min(cert.profile["contraction"]) >= 0.9728
@@ -286,7 +286,7 @@ def test_experiment_certificate_is_positive_and_respects_the_perron_bound(exp):
 
 
 def test_simulation_certificate_is_small_as_theory_predicts(exp, sim):
-    """THEORY §11 (and issue 17): at the simulation's goal the pointwise value is 0.993 (rot X nearly
+    """docs/theory/certificate.md: at the simulation's goal the pointwise value is 0.993 (rot X nearly
     invisible) and it exceeds 1 at a third of the poses only 5-10 mm and 1-2 deg away. A pose whose
     Perron root exceeds 1 is in no certified region (A >= |I - X(y)| there, and ||.||∞ >= the Perron
     root for every D), so the certified region stays inside that shell and is smaller than the
@@ -316,7 +316,7 @@ def test_simulation_certificate_is_small_as_theory_predicts(exp, sim):
 
 def test_certified_start_converges_in_the_simulated_loop(exp):
     """The theorem in use: a start inside the experiment's certificate, noise-free, converges with DP
-    at the Cartesian level (the arm executes it; the joint limits are far, THEORY §11's exclusions)."""
+    at the Cartesian level (the arm executes it; the joint limits are far, docs/theory/certificate.md's exclusions)."""
     from bvs_theory.engine.batch import simulate
 
     cfg, cert = exp
@@ -352,7 +352,7 @@ def test_latency_term_decides_the_level():
 
 def test_saturation_corners_enter_A():
     """With a rotation speed limit that binds inside the region, the rot rows of A carry |1 - alpha M_ii|:
-    at least 1 - alpha_min M_ii(goal), from the law's own saturate (THEORY §11)."""
+    at least 1 - alpha_min M_ii(goal), from the law's own saturate (docs/theory/certificate.md)."""
     cfg = _with(EXP_TOML, controller={"max_rate_deg_s": 1.0})
     cert = certify(cfg)
     assert cert.level > 0 and cert.alpha_min < 1
@@ -454,7 +454,7 @@ def test_cli_errors_are_one_line_with_status_2(capsys, argv, message):
 
 
 def test_certificate_sits_below_the_engine():
-    """DESIGN: the certificate is next to analysis; it imports no engine, sweep or application module."""
+    """docs/architecture.md: the certificate is next to analysis; it imports no engine, sweep or application module."""
     import subprocess
     import sys
 

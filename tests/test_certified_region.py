@@ -1,4 +1,4 @@
-"""The figure of the certified region (issue 17 item 7): the CSV is what is plotted, the ratios agree with
+"""The figure of the certified region: the CSV is what is plotted, the ratios agree with
 :func:`bvs_theory.certificates.contraction.assess` on the same poses, and the level set 1 sits where the certificate's
 radii say."""
 

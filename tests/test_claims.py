@@ -290,7 +290,7 @@ def test_one_failed_torque_run_makes_global_stability_fail(tmp_path, evidence):
 
 
 def test_a_failure_at_the_other_level_is_no_longer_a_condition(tmp_path, evidence):
-    """The verdict rule of issue 17: a level is not one of the candidate conditions (the certificate or a
+    """The verdict rule: a level is not one of the candidate conditions (the certificate or a
     threshold on a drawn value); 40 draws are too few for any condition."""
     _write_parquet(tmp_path, "calibration", _sweep_rows(failures={("dp", "torque", 1)}))
     ev = L.load_evidence(tmp_path)

@@ -1,4 +1,4 @@
-"""The closed loop (issue 5): convergence, every status, Lyapunov bookkeeping, reproducibility."""
+"""The closed loop: convergence, every status, Lyapunov bookkeeping, reproducibility."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def sim_config():
 
 
 def near_goal(config, offset):
-    """The experiment's goal as start, shifted by offset (mm, deg): THEORY §5 says DP converges there."""
+    """The experiment's goal as start, shifted by offset (mm, deg): theory/properties.md says DP converges there."""
     import dataclasses
 
     start = tuple(np.asarray(config.scenario.desired_pose) + np.asarray(offset))
@@ -63,7 +63,7 @@ def test_dp_torque_level_converges_near_the_goal(exp_config, dx, dy, dz, dpsi):
 
 
 def test_paper_simulation_accuracy_dp(sim_config):
-    """THEORY §8 headline: final image error within 1 px / 1 deg, position under 1 mm, line under 1 deg."""
+    """theory/scenarios.md headline: final image error within 1 px / 1 deg, position under 1 mm, line under 1 deg."""
     res = simulate(sim_config, method="dp")
     assert res.status == "converged", res.message
     assert np.all(np.abs(res.e[-1]) < 1.0)
@@ -77,7 +77,7 @@ def test_probing_signs_match_the_true_jacobian(sim_config):
     p, R = pose_mm_deg_to_position_rotation(sim_config.scenario.initial_pose)
     J = image_jacobian5(sim_config.rig(), p, R, sim_config.markers.p2_offset_m)[0]
     assert res.signs.tolist() == np.sign(np.diag(J)).tolist()
-    # u1 grows with X, u2 falls with Y (P1, P2 of THEORY §5), v1 falls with Z (image-down = -z).
+    # u1 grows with X, u2 falls with Y (P1, P2 of docs/theory/properties.md), v1 falls with Z (image-down = -z).
     assert res.signs[:3].tolist() == [1.0, -1.0, -1.0]
     # The probed Jacobian is the one-sided difference (g(h) - g(0)) / h of the features g(t) along
     # each probe move t e_i (mm, deg). Its error is bounded by Taylor's theorem:
@@ -191,7 +191,7 @@ def test_every_status_is_named():
 
 
 def test_torque_level_vdot_matches_the_exact_expression_not_the_paper(exp_config):
-    """THEORY §6: the measured dV/dt equals -dq^T Kd dq + e^T S Kp (S Js - I) J5 dq; the paper's
+    """docs/theory/laws.md: the measured dV/dt equals -dq^T Kd dq + e^T S Kp (S Js - I) J5 dq; the paper's
     -dq^T Kd dq drops the second term, which is not small on this trajectory."""
     import dataclasses
 
@@ -280,7 +280,7 @@ def test_unreachable_goal_is_warned(exp_config):
     assert any("not reachable" in w for w in res.metadata["warnings"]), res.metadata["warnings"]
 
 
-# --- the paper's KP baseline and the loop's bookkeeping, each able to fail (issue 9) -----------
+# --- the paper's KP baseline and the loop's bookkeeping, each able to fail -----------
 
 def _final_errors(config, res):
     """Final position error (mm, per axis) and line-direction error (deg), from the arm's own FK."""
@@ -297,7 +297,7 @@ def _final_errors(config, res):
                                               ("paper_exp", "kp-oracle"), ("paper_sim", "kp-kalman"),
                                               ("paper_sim", "kp-oracle")])
 def test_kp_laws_reach_the_paper_bounds(name, method):
-    """THEORY §8/§10: the image-Jacobian baseline ends within 1 px / 1 deg per feature, under 1 mm
+    """docs/theory/scenarios.md/§10: the image-Jacobian baseline ends within 1 px / 1 deg per feature, under 1 mm
     per axis and 1 deg of line direction, on the shipped scenarios (the README's KP rows; the
     simulation's KP-Broyden is the README's documented timeout and is not claimed here)."""
     config = load_config(CONFIGS / f"{name}.toml")
@@ -350,7 +350,7 @@ def test_invisible_desired_pose_is_refused(exp_config):
 
 
 def test_the_torque_law_runs_at_torque_rate_hz_whatever_rate_hz(exp_config):
-    """Issue 16 item 9: the torque level holds tau for 1 / torque_rate_hz (default 1 kHz), not for the
+    """The torque level holds tau for 1 / torque_rate_hz (default 1 kHz), not for the
     camera rate rate_hz (30 Hz here): the recorded samples are the torque ticks, and the camera rate
     changes nothing at that level; the error the law uses still changes only at the frame rate."""
     cfg = exp_config.with_controller(level="torque")

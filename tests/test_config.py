@@ -1,4 +1,4 @@
-"""TOML configuration: validation names the bad key; the paper config loads (THEORY §2-§3)."""
+"""TOML configuration: validation names the bad key; the paper config loads (docs/theory/cameras.md)."""
 
 import math
 

@@ -1,4 +1,4 @@
-"""Any valid configuration ends in a named status or a one-line ConfigError (issue 9).
+"""Any valid configuration ends in a named status or a one-line ConfigError.
 
 Hypothesis draws configurations over the whole valid range of every key (cameras, tilts,
 misalignment, markers, poses, rates, latency, noise, gains, arms, levels, methods); each run
@@ -7,7 +7,7 @@ one-line message, never another exception, and a converged run's summary has no 
 examples by default; ``HYPOTHESIS_PROFILE=thorough`` draws many.
 
 The strategy's tables are valid configurations (parsed only, many examples), and a per-joint
-key of the wrong length for the arm is refused whatever the level (issue 16, item 8).
+key of the wrong length for the arm is refused whatever the level (item 8).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Servo-law pieces: estimators, damped inverse, saturation, DP torque, sensing (issue 5)."""
+"""Servo-law pieces: estimators, damped inverse, saturation, DP torque, sensing."""
 
 import numpy as np
 import pytest
@@ -136,7 +136,7 @@ def test_estimates_drift_without_excitation():
     assert 0.5 < np.mean(broyden_along) / (5 * floor**2) < 2.0
 
 
-# --- the laws against their formulas, computed by hand (issue 9) -------------------------------
+# --- the laws against their formulas, computed by hand -------------------------------
 
 def _frame(s5, p_m, R):
     """A Frame with the five controlled features placed in s = (u1, v1, th1, u2, v2, th2)."""

@@ -1,4 +1,4 @@
-"""bvs design (issue 18): spec validation, the certified-share objective, the optimiser, the outputs."""
+"""bvs design: spec validation, the certified-share objective, the optimiser, the outputs."""
 
 from __future__ import annotations
 
@@ -110,7 +110,7 @@ def test_the_task_starts_are_the_validation_sweeps_first_draws():
 
 
 def test_candidates_keep_the_bi_axial_configuration():
-    """Camera 1's x axis stays world x and camera 2's world -y, for any candidate (THEORY §3)."""
+    """Camera 1's x axis stays world x and camera 2's world -y, for any candidate (docs/theory/cameras.md)."""
     spec = load_design("simulation")
     rng = np.random.default_rng(0)
     for _ in range(20):

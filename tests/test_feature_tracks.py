@@ -9,7 +9,7 @@ from bvs_theory.experiments.runs import RunCache, read_csv
 def test_tracks_follow_properties_1_and_2():
     cfg = RunCache(None).config("sim")
     tracks = tracks_module.data(cfg)
-    # P1, P2 (THEORY §5): u1 strictly increasing in X, u2 strictly decreasing in Y.
+    # P1, P2 (docs/theory/properties.md): u1 strictly increasing in X, u2 strictly decreasing in Y.
     assert np.all(np.diff(tracks["X_u1"]) > 0) and np.all(np.diff(tracks["Y_u2"]) < 0)
     dom = tracks_module.dominance(tracks)
     assert dom["X"] > 1 and dom["Y"] > 1 and dom["Z"] > 1

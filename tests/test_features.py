@@ -1,4 +1,4 @@
-"""Image features, their error and their image Jacobian (THEORY §4-§5)."""
+"""Image features, their error and their image Jacobian (docs/theory/features.md, docs/theory/properties.md)."""
 
 import math
 
@@ -27,7 +27,7 @@ PAPER_POSES = np.array([[242.8, -439.6, 368.7, 46.9, 36.0, 0.0], [680.3, -114.1,
 
 
 def test_paper_poses_visible_in_both_cameras(paper_config, paper_rig):
-    # experiments/configs/paper.toml promises every THEORY §8 pose visible with 150 px margin.
+    # experiments/configs/paper.toml promises every docs/theory/scenarios.md pose visible with 150 px margin.
     res = features_of_pose(paper_rig, PAPER_POSES, paper_config.markers.p2_offset_m, margin_px=150)
     assert res.visible.all() and res.valid.all()
 
@@ -66,7 +66,7 @@ def test_behind_camera_gives_null_features_and_event(paper_rig):
 
 
 def test_segment_angle_is_in_the_half_open_interval():
-    """THEORY §4: th in (-180, 180]; a segment pointing to -u gives +180 even when dv is -0.0."""
+    """docs/theory/features.md: th in (-180, 180]; a segment pointing to -u gives +180 even when dv is -0.0."""
     from bvs_theory.vision.features import features_from_pixels
 
     uv = np.zeros((2, 2, 2, 2))
@@ -87,7 +87,7 @@ def test_degenerate_line_is_an_event():
 
 
 def test_feature_error_wraps_angles():
-    s_star = np.array([387.2, 522.3, 177.4, 527.1, 226.4, -96.6])  # paper's desired s (THEORY §8)
+    s_star = np.array([387.2, 522.3, 177.4, 527.1, 226.4, -96.6])  # paper's desired s (docs/theory/scenarios.md)
     s = np.array([386.9, 522.2, -179.0, 527.8, 226.4, 175.0])
     e = feature_error5(s, s_star)
     assert e == pytest.approx([-0.3, 0.7, -0.1, 3.6, -88.4])
@@ -95,7 +95,7 @@ def test_feature_error_wraps_angles():
 
 
 def test_feature_error_of_half_a_turn_is_plus_180_and_leaves_its_inputs_alone():
-    """THEORY §4: angle errors in (-180, 180]; an error of exactly -180 deg is +180. The wrap is
+    """docs/theory/features.md: angle errors in (-180, 180]; an error of exactly -180 deg is +180. The wrap is
     done in place on the error, never on the features it was computed from."""
     s = np.array([[0.0, 0.0, -90.0, 0.0, 0.0, 180.0], [0.0, 0.0, 90.0, 0.0, 0.0, -90.0]])
     s_star = np.array([0.0, 0.0, 90.0, 0.0, 0.0, 0.0])
@@ -125,7 +125,7 @@ def rig_and_pose(draw):
 
 @given(rig_and_pose(), finite(-300, 300))
 def test_property1_u1_increases_with_xw(rig_pose, dx_mm):
-    """THEORY §5 P1: du1 = ax dXw / Zc1 with Zc1 > 0, so sign(du1) = sign(dXw)."""
+    """docs/theory/properties.md P1: du1 = ax dXw / Zc1 with Zc1 > 0, so sign(du1) = sign(dXw)."""
     rig, pose = rig_pose
     assume(abs(dx_mm) > 1e-3)
     moved = pose + [dx_mm, 0, 0, 0, 0, 0]
@@ -136,7 +136,7 @@ def test_property1_u1_increases_with_xw(rig_pose, dx_mm):
 
 @given(rig_and_pose(), finite(-300, 300))
 def test_property2_u2_decreases_with_yw(rig_pose, dy_mm):
-    """THEORY §5 P2: du2 = -ax dYw / Zc2, so sign(du2) = -sign(dYw)."""
+    """docs/theory/properties.md P2: du2 = -ax dYw / Zc2, so sign(du2) = -sign(dYw)."""
     rig, pose = rig_pose
     assume(abs(dy_mm) > 1e-3)
     moved = pose + [0, dy_mm, 0, 0, 0, 0]
@@ -201,9 +201,9 @@ def test_jacobian5_is_the_selected_block(paper_rig):
     assert J5[1, 1] == pytest.approx(-2560 / res.depth_m[0, 1, 0])
 
 
-# --- visibility pieces that each must be able to fail on their own (issue 9) -------------------
+# --- visibility pieces that each must be able to fail on their own -------------------
 # Orthogonal configuration (psi = 0): camera 1 at the origin looks along world +y (image-down
-# = -z); camera 2 at (-2, 2, 0) looks along world +x, its x axis along -y (THEORY §3), so a
+# = -z); camera 2 at (-2, 2, 0) looks along world +x, its x axis along -y (docs/theory/cameras.md), so a
 # point (0, 2, 0) is on both optical axes, 2 m from each lens.
 ORTHO = bi_axial_rig(PAPER_INTRINSICS, (0, 0, 0), (-2.0, 2.0, 0.0), 0.0, 0.0)
 

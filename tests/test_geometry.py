@@ -1,4 +1,4 @@
-"""Rotations, xyz Euler angles and poses (THEORY §1)."""
+"""Rotations, xyz Euler angles and poses (docs/theory/conventions.md)."""
 
 import numpy as np
 import pytest
@@ -103,7 +103,7 @@ def test_wrap_deg_across_the_cut():
 
 def test_wrap_deg_in_place_keeps_the_half_open_interval():
     """``out=``: the same numbers written into the given array (here the input itself), and the
-    interval (-180, 180] of THEORY §4 on both of its sides."""
+    interval (-180, 180] of docs/theory/features.md on both of its sides."""
     a = np.array([180.0, -180.0, 540.0, -540.0, 0.0, -0.0, 359.0, -359.0, -121.8 - 177.4, np.nan])
     expected = wrap_deg(a.copy())
     out = wrap_deg(a, out=a)
@@ -154,7 +154,7 @@ def test_rotation_strategy_is_uniform_on_rotations():
 
 def test_rotations_agree_with_scipy():
     """Independent implementation (scipy.spatial.transform): intrinsic "XYZ" Euler angles are
-    R = Rx(psi) Ry(theta) Rz(phi) (THEORY §1); rotation vectors both ways, batched and single,
+    R = Rx(psi) Ry(theta) Rz(phi) (docs/theory/conventions.md); rotation vectors both ways, batched and single,
     including angles within 1e-3 of pi (the symmetric-part branch)."""
     from scipy.spatial.transform import Rotation
 

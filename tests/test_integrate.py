@@ -1,4 +1,4 @@
-"""Tests of bvs_theory.arm.dynamics: zero-order hold, integrators, energy, events (issue 4)."""
+"""Tests of bvs_theory.arm.dynamics: zero-order hold, integrators, energy, events."""
 
 from __future__ import annotations
 

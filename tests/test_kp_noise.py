@@ -1,4 +1,4 @@
-"""The estimating KP laws under pixel noise (issue 19): the pairing of feature and odometry changes,
+"""The estimating KP laws under pixel noise: the pairing of feature and odometry changes,
 the noise model of a frame difference, the noise-aware tuning against the fixed one."""
 
 from __future__ import annotations
@@ -128,7 +128,7 @@ def _run_id(spec, draw: int, method: str) -> int:
 
 @pytest.mark.slow
 def test_noise_aware_kalman_beats_the_fixed_one_on_paired_draws():
-    """On 8 seeded draws of the shipped sensing sweep at 2 px and latency 0 (THEORY §10 draws), the
+    """On 8 seeded draws of the shipped sensing sweep at 2 px and latency 0 (docs/theory/sweeps.md draws), the
     noise-aware Kalman law succeeds more often than the fixed one: an exact one-sided sign test on
     the discordant pairs (McNemar), p < 0.05."""
     spec = load_spec(SENSING)

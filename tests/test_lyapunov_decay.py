@@ -1,8 +1,8 @@
-"""Decay of the Lyapunov function (the design card; issue 17 item 6): Hypothesis properties.
+"""Decay of the Lyapunov function (the design card): Hypothesis properties.
 
 Three families:
 
-* the Cartesian-level DP law from certified starts (THEORY §11): the window maximum of
+* the Cartesian-level DP law from certified starts (docs/theory/certificate.md): the window maximum of
   ``||D e||∞`` over 2L+1 consecutive ticks never increases and falls per window by at least the
   certified factor ``1 - alpha (1 - q)``, on rigs drawn near the experiment's, latency 0-2 frames;
 * the torque level on a synthetic arm (Pinocchio's sample manipulator, tool-point features built
@@ -94,7 +94,7 @@ def _step_scales(result, cfg):
 
 
 def _contraction_at(cert, level):
-    """q of the smallest profiled region Omega_c' with c' >= level (THEORY §11: nested regions are certified
+    """q of the smallest profiled region Omega_c' with c' >= level (theory/certificate.md: nested regions are certified
     with their own q); the certificate's q above the profile."""
     levels = np.asarray(cert.profile["level"])
     j = int(np.searchsorted(levels, level * (1 - 1e-12), side="left"))
@@ -138,7 +138,7 @@ def _certified_run(data, *, speed_scales=(1.0,)):
 
 
 def _check_decay(run_cfg, cert, result):
-    """The theorem of THEORY §11 on one run's records: the window maximum W_k of ||D e||∞ over 2L+1 ticks
+    """The theorem of theory/certificate.md on one run's records: the window maximum W_k of ||D e||∞ over 2L+1 ticks
     never rises, and ``W_{k+2L+1} <= (1 - alpha (1 - q)) W_k`` with q of the region at level W_k and alpha
     the smallest step scale of steps k..k+2L."""
     L = cert.latency_ticks
@@ -179,7 +179,7 @@ def test_window_maximum_decays_from_certified_starts(data):
 def test_window_maximum_decays_when_the_joint_speed_limit_scales_the_steps(data):
     """The same with the arm's joint speeds cut (10^-4, 10^-5 of the specification's): the speed limit
     scales whole steps by alpha << 1, which the certificate's q does not cover; the factor
-    1 - alpha (1 - q) does (THEORY §11)."""
+    1 - alpha (1 - q) does (docs/theory/certificate.md)."""
     run_cfg, cert, result = _certified_run(data, speed_scales=(1e-4, 1e-5))
     assume(np.min(_step_scales(result, run_cfg)[cert.latency_ticks:]) < 0.1)  # the limit did bind
     _check_decay(run_cfg, cert, result)

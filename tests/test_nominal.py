@@ -1,4 +1,4 @@
-"""``kp-nominal``: the calibrated image-Jacobian law on the cameras the user believes (issue 8)."""
+"""``kp-nominal``: the calibrated image-Jacobian law on the cameras the user believes."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The certificate notebook (THEORY §11): its verdict, and checks that fail when the algebra is wrong."""
+"""The certificate notebook (theory/certificate.md): its verdict, and checks that fail when the algebra is wrong."""
 
 from __future__ import annotations
 

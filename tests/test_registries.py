@@ -1,4 +1,4 @@
-"""Registries, not if-chains (issue 16, item 5): a method and a sweep distribution are each added in one place.
+"""Registries, not if-chains (item 5): a method and a sweep distribution are each added in one place.
 
 A method registered here (a law whose increment is zero) runs end to end through
 :func:`bvs_theory.engine.lifecycle.simulate` on a shipped configuration at the Cartesian level, is

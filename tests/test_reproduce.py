@@ -91,7 +91,7 @@ def test_verdict_line_direction():
     assert roll_cols["line_direction_err_deg"][-1] == pytest.approx(0.0, abs=1e-9)
     assert roll_cols["rotation_err_deg"][-1] == pytest.approx(5.0)
     # The other xyz triple of the desired rotation, (psi + 180, 180 - theta, phi + 180): no error at all
-    # (THEORY §1: errors on rotation matrices, never by subtracting Euler angles).
+    # (docs/theory/conventions.md: errors on rotation matrices, never by subtracting Euler angles).
     twin = base.pose_mm_deg.copy()
     psi, theta, phi = DESIRED[3:]
     twin[-1, 3:] = (psi + 180.0 - 360.0, 180.0 - theta, phi + 180.0 - 360.0)

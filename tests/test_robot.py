@@ -1,5 +1,5 @@
 """Tests of bvs_theory.arm.robot: dynamics identities, Robotics Toolbox reference values,
-kinematics, inverse kinematics and URDF export (issue 4)."""
+kinematics, inverse kinematics and URDF export."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ from bvs_theory.core.geometry import (
 REF = json.loads((Path(__file__).parent / "data" / "puma560_rtb_reference.json").read_text())
 ROBOTS = {name: load_robot(name) for name in ("puma560", "denso_vs6556", "ur5", "kinova")}
 PUMA = ROBOTS["puma560"]
-#: The paper's poses (mm, deg), THEORY section 8.
+#: The paper's poses (mm, deg), docs/theory/scenarios.md.
 PAPER_POSES = {
     "sim_initial": (242.8, -439.6, 368.7, 46.9, 36.0, 0.0),
     "sim_desired": (680.3, -114.1, 269.5, 46.9, 89.2, 52.2),

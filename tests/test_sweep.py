@@ -1,4 +1,4 @@
-"""The sweep engine on Dask: determinism, resume after a kill, error rows, show, maps (issue 8)."""
+"""The sweep engine on Dask: determinism, resume after a kill, error rows, show, maps."""
 
 from __future__ import annotations
 

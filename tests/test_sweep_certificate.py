@@ -1,4 +1,4 @@
-"""Certified sweep rows, the certificate maps and the ledger's verdict rule for sweep rows (issue 17)."""
+"""Certified sweep rows, the certificate maps and the ledger's verdict rule for sweep rows."""
 
 from __future__ import annotations
 
@@ -105,7 +105,7 @@ def test_maps_write_success_against_the_ratio_and_the_prediction(swept):
     assert ratio["n"].sum() == len(dp) and set(ratio["label"]) <= {"< 1", "1-2", "2-4", "> 4"}
     assert ratio.loc[ratio["label"] == "< 1", "certified"].sum() == dp["certified"].sum()
     text = (report.out_dir / "summary.md").read_text()
-    assert "Prediction (THEORY §11)" in text and "Success vs the certificate ratio" in text
+    assert "Prediction (docs/theory/certificate.md)" in text and "Success vs the certificate ratio" in text
 
 
 def _table(status, certified, ticks, noise=0.0):

@@ -1,4 +1,4 @@
-"""Sweep specs: validation (one test per kind of bad input), run ids, draws, TOML out (issue 8)."""
+"""Sweep specs: validation (one test per kind of bad input), run ids, draws, TOML out."""
 
 from __future__ import annotations
 
@@ -189,7 +189,7 @@ def test_sweep_list_names_the_shipped_sweeps(capsys):
     assert "10000 runs" in out  # calibration: 4 methods x 2500 draws (the issue's 10^4)
 
 
-# --- camera placement by aim (issue 18) --------------------------------------------------------
+# --- camera placement by aim --------------------------------------------------------
 
 def _aim_spec(error=(0.0, 0.0), misalignment=None, target=None):
     aim = {"offset_mm": [0.0, 300.0], "error_deg": list(error)}

@@ -109,7 +109,7 @@ def _difference_fn(name: str, axis: str):
 
 
 def _theory_camera_coordinates(cam: int, P: np.ndarray, t: np.ndarray, psi: float) -> tuple[float, float, float]:
-    """(Xc, Yc, Zc) of world point P from THEORY §3 written out by hand:
+    """(Xc, Yc, Zc) of world point P from docs/theory/cameras.md written out by hand:
     camera 1: Xc = X - x1, Yc = sin psi1 (Y - y1) - cos psi1 (Z - z1),
               Zc = cos psi1 (Y - y1) + sin psi1 (Z - z1);
     camera 2: Xc = -(Y - y2), Yc = -sin psi2 (X - x2) - cos psi2 (Z - z2),
@@ -127,7 +127,7 @@ def _theory_camera_coordinates(cam: int, P: np.ndarray, t: np.ndarray, psi: floa
        st.floats(-0.3, 0.3).filter(lambda d: abs(d) > 1e-4))
 def test_closed_form_difference_matches_theory_projection(name, axis, xyz, psi1, psi2, ax, ay, step):
     """The SymPy difference and the NumPy one (``numeric_feature_difference``, camera.project) both
-    equal the difference of THEORY's closed forms, evaluated here without the library."""
+    equal the difference of the closed forms of docs/theory/properties.md, evaluated here without the library."""
     values = dict(zip([S.X_w, S.Y_w, S.Z_w, S.x_1, S.y_1, S.z_1, S.x_2, S.y_2, S.z_2], xyz, strict=True))
     values.update({S.psi_1: psi1, S.psi_2: psi2, S.a_x: ax, S.a_y: ay, S.u_0: 512.0, S.v_0: 384.0, S.Delta: step})
     cam = int(name[1])
@@ -137,7 +137,7 @@ def test_closed_form_difference_matches_theory_projection(name, axis, xyz, psi1,
     P1 = P0 + step * np.eye(3)[S.AXES[axis]]
     before, after = _theory_camera_coordinates(cam, P0, t, psi), _theory_camera_coordinates(cam, P1, t, psi)
     assume(before[2] > 0.05 and after[2] > 0.05)
-    # THEORY §2 eq. 3: u = ax Xc / Zc + u0, v = ay Yc / Zc + v0 (u0, v0 cancel in the difference)
+    # docs/theory/cameras.md eq. 3: u = ax Xc / Zc + u0, v = ay Yc / Zc + v0 (u0, v0 cancel in the difference)
     col, scale = (0, ax) if name[0] == "u" else (1, ay)
     expected = scale * (after[col] / after[2] - before[col] / before[2])
     assert _difference_fn(name, axis)(*[values[s] for s in _ORDER]) == pytest.approx(expected, rel=1e-9, abs=1e-9)

@@ -1,4 +1,4 @@
-"""Inputs a new user may give end in exit status 2 and one stderr line, never a traceback (issue 9).
+"""Inputs a new user may give end in exit status 2 and one stderr line, never a traceback.
 
 Also the behaviours chosen where an input is legal but used to crash: a control period the
 RK4 step does not divide (the step is rounded down to a divisor), an unreachable start (a run
@@ -146,7 +146,7 @@ PUMA = CONFIGS / "paper_exp_puma.toml"  # the 6-joint Puma560 at the Cartesian l
 @pytest.mark.parametrize("command", ["config --check", "simulate"])
 def test_a_per_joint_key_of_the_wrong_length_is_refused_at_a_level_that_does_not_read_it(
         capsys, tmp_path, monkeypatch, command):
-    """Issue 16 (8): torque_kd of 5 values for the 6-joint Puma560 at the Cartesian level is an error,
+    """torque_kd of 5 values for the 6-joint Puma560 at the Cartesian level is an error,
     in ``bvs config --check`` as in ``bvs simulate``, before any work."""
     path = edited(tmp_path, PUMA, "kd5.toml", ('level = "cartesian"', f'level = "cartesian"\ntorque_kd = {[1.0] * 5}'))
     monkeypatch.setattr(closedloop, "inverse_kinematics", lambda *a, **k: pytest.fail("IK before validation"))

@@ -240,6 +240,7 @@ class BatchRK4:
                              f"nv = {robot.nv}, friction {'on' if robot.friction is not None else 'off'}")
         self.robot, self.n_sub, self.h = robot, n_sub, h
         self.pool = pin.ModelPool(robot.model, 2)  # one pin.Data per worker thread: this batch's scratch space
+        self._zeros, self._g = np.zeros((robot.nv, 0), order="F"), np.zeros((robot.nv, 0), order="F")
         self._tableau = _rk4_tableau(h)
         self._lo, self._hi = robot.lower[:, None], robot.upper[:, None]
         self._lo_l, self._hi_l, self._vmax2 = robot.lower.tolist(), robot.upper.tolist(), max_speed_rad_s**2
@@ -258,6 +259,15 @@ class BatchRK4:
         return bool(np.maximum.reduce(np.add.reduce(v * v, axis=0)) <= self._vmax2
                     and np.minimum.reduce(np.minimum(q - self._lo, self._hi - q), axis=None) >= 0.0
                     and (self._finite_limits or np.isfinite(q.sum(axis=0)).all()))
+
+    def gravity(self, q: Array) -> Array:
+        """``g(q)`` (nv, N) N m of the columns of ``q`` (nv, N): one ``rneaInParallel`` call (zero rates and
+        accelerations) into the stepper's buffer, valid until the next call."""
+        n = q.shape[1]
+        if self._g.shape[1] != n:
+            self._zeros, self._g = np.zeros((q.shape[0], n), order="F"), np.empty((q.shape[0], n), order="F")
+        pin.rneaInParallel(1, self.pool, q, self._zeros, self._zeros, self._g)
+        return self._g
 
     def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, StepEvent]]:
         """Advance all columns over one control period with ``tau`` (nv, N) held.
@@ -419,13 +429,12 @@ def _ivp_stepper(robot: Robot, T: float, method: str, rtol: float, atol: float, 
 
 
 class ColumnStepper(Protocol):
-    """What the lockstep torque loop advances its runs with: the state of N runs as columns.
+    """What the lockstep torque loop advances its runs with: the state of N runs as columns, and the
+    gravity torques of the law, computed the way that pays for the batch's size."""
 
-    ``pool`` is the ``pinocchio.ModelPool`` of the arm (one ``pin.Data`` per worker thread) for the
-    loop's batched Pinocchio calls (``rneaInParallel``: the gravity torques).
-    """
-
-    pool: pin.ModelPool
+    def gravity(self, q: Array) -> Array:
+        """``g(q)`` (nv, N) N m of the columns of ``q`` (nq, N); valid until the next call."""
+        ...
 
     def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, StepEvent]]:
         """Advance the columns of ``q`` (nq, N), ``v`` (nv, N) rad/s over one control period from ``t`` s
@@ -451,13 +460,30 @@ class SerialColumns:
     def __init__(self, robot: Robot, period_s: float, method: str = "rk4", *, n_sub: int = 1, rtol: float = 1e-8,
                  atol: float = 1e-10, max_speed_rad_s: float = 1e3) -> None:
         self.robot = robot
-        self.pool = pin.ModelPool(robot.model, 2)
         vmax2 = max_speed_rad_s**2
         self._step = (_rk4_stepper(robot, n_sub, period_s / n_sub, True, vmax2) if method == "rk4"
                       else _ivp_stepper(robot, period_s, method, rtol, atol, True, vmax2))
+        self._g = np.zeros((robot.nv, 0), order="F")
+
+    def gravity(self, q: Array) -> Array:
+        """``g(q)`` (nv, N) N m, Pinocchio's ``computeGeneralizedGravity`` per column (``robot.data``), into the
+        stepper's buffer, valid until the next call."""
+        n = q.shape[1]
+        if self._g.shape[1] != n:
+            self._g = np.empty((self.robot.nv, n), order="F")
+        model, data, gravity = self.robot.model, self.robot.data, pin.computeGeneralizedGravity
+        for col in range(n):
+            self._g[:, col] = gravity(model, data, q[:, col])
+        return self._g
 
     def step(self, t: float, q: Array, v: Array, tau: Array) -> tuple[Array, Array, dict[int, StepEvent]]:
         """:meth:`ColumnStepper.step`, column by column."""
+        if q.shape[1] == 1:  # one run (simulate): no copies
+            try:
+                q1, v1, _ = self._step(t, q[:, 0], v[:, 0], np.ascontiguousarray(tau[:, 0]))
+            except StepEvent as ev:
+                return q, v, {0: ev}
+            return q1[:, None], v1[:, None], {}
         q_new, v_new = np.empty(q.shape, order="F"), np.empty(v.shape, order="F")
         tau = np.asfortranarray(tau)
         events: dict[int, StepEvent] = {}

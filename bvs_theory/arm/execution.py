@@ -1,4 +1,4 @@
-"""The arm's own execution of Cartesian commands, for one run or many at once (THEORY §6).
+"""The arm's own execution of Cartesian commands, for one run or many at once (docs/theory/laws.md).
 
 At the Cartesian level the law's increment ``dx = (X, Y, Z [mm], rot X, rot Z [deg])`` (rotation
 about world y commanded zero) is executed as the arm's own controller would: the next

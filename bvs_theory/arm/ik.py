@@ -226,7 +226,7 @@ def inverse_kinematics5(robot: Robot, p_m: ArrayLike, axis_w: ArrayLike, q0: Arr
                         max_iter: int = 100, tol_m: float = 1e-9, tol_rad: float = 1e-9) -> Array:
     """5-DOF IK: tool point at ``p_m`` (3,) m and tool axis ``axis_tool`` along ``axis_w`` (3,).
 
-    Rotation about the axis is free (THEORY section 6). Same method and errors as
+    Rotation about the axis is free (docs/theory/laws.md). Same method and errors as
     :func:`inverse_kinematics`; residual ``(p - p*, a - a*)``, with ``da/dt = -[a]x w``.
     """
     a_des = _as_floats(axis_w) / np.linalg.norm(axis_w)

@@ -294,6 +294,8 @@ class ArmKinematics:
         robot = self.robot
         model, data, fid, lwa = robot.model, robot.data, robot.tool_frame_id, pin.LOCAL_WORLD_ALIGNED
         jacobian = pin.computeFrameJacobian
+        if n == 1:  # one run (simulate): no loop
+            return wrench[0].dot(jacobian(model, data, q[:, 0], fid, lwa))[:, None]
         tau = np.empty((robot.nv, n), order="F")
         for i in range(n):
             tau[:, i] = wrench[i].dot(jacobian(model, data, q[:, i], fid, lwa))

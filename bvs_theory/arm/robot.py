@@ -27,7 +27,7 @@ Frames: world W (z up, gravity (0, 0, -9.81) m/s^2). Every :class:`Robot` has a 
 ``"flange"`` and a frame ``"tool"`` = flange * tool offset, whose origin is the visual
 feature point p1 and whose z axis is the tool's approach axis (p2 lies on it). Default tool
 offset: none, the tool point is the flange (= the Puma's wrist centre). With it and ``d1 = 0``
-all four poses of the paper (THEORY section 8) are reachable inside the joint limits (so they
+all four poses of the paper (docs/theory/scenarios.md) are reachable inside the joint limits (so they
 stay with a tool offset of up to 0.2 m along the approach axis; 0.3 m is not). Units are SI.
 
 ``Robot.data`` is Pinocchio's mutable scratch space: every method overwrites it.
@@ -186,7 +186,7 @@ _DH_ARMS = {"puma560": (PUMA560_DH, PUMA560_NAMED_POSES_DEG),
             "denso_vs6556": (DENSO_VS6556_DH, DENSO_VS6556_NAMED_POSES_DEG)}
 _ERD_TOOL_FRAMES = {"panda": "panda_link8", "ur3": "tool0", "ur5": "tool0", "ur10": "tool0",
                     "kinova": "j2s6s200_end_effector", "bravo7_no_ee": "end_effector_ball"}
-#: Rows (vx, vy, vz, wx, wz) of the world-aligned tool Jacobian: J5 of THEORY section 6.
+#: Rows (vx, vy, vz, wx, wz) of the world-aligned tool Jacobian: J5 of docs/theory/laws.md.
 _TASK5_ROWS = np.array([0, 1, 2, 3, 5])
 #: Pinocchio joint models that rotate about one axis.
 REVOLUTE_JOINTS = {"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned"}
@@ -359,7 +359,7 @@ class Robot:
                                         pin.LOCAL_WORLD_ALIGNED).copy()
 
     def task_jacobian5(self, q: ArrayLike) -> Array:
-        """Rows (vx, vy, vz, wx, wz) (5, nv) of :meth:`tool_jacobian`: J5 of THEORY section 6."""
+        """Rows (vx, vy, vz, wx, wz) (5, nv) of :meth:`tool_jacobian`: J5 of docs/theory/laws.md."""
         return self.tool_jacobian(q)[_TASK5_ROWS]
 
 

@@ -1,4 +1,4 @@
-"""Certified convergence region of the Cartesian-level DP law (THEORY §11).
+"""Certified convergence region of the Cartesian-level DP law (docs/theory/certificate.md).
 
 The law ``dx_k = -T K S e_{k-L}`` (then :func:`~bvs_theory.control.saturate`) in the
 weighted error ``z = D e`` is ``z_{k+1} = z_k - M̄_k z_{k-L}`` with ``M(y) = T D Js(y) K S D⁻¹``.
@@ -81,7 +81,7 @@ _POINT_SCALES = (0.3, 0.1)
 
 @dataclass(frozen=True, eq=False, kw_only=True)
 class Certificate:
-    """The certificate of one config (THEORY §11); every field is a ``--json`` key.
+    """The certificate of one config (docs/theory/certificate.md); every field is a ``--json`` key.
 
     Attributes
     ----------
@@ -201,7 +201,7 @@ def _rotation_taking(a: NDArray, b: NDArray) -> NDArray:
 
 def M_of(rig: Rig, p1_m: ArrayLike, d: ArrayLike, p2_offset_m: ArrayLike, *, period_s: float,
          gain_per_s: ArrayLike, signs: ArrayLike, weights: ArrayLike) -> NDArray[np.float64]:
-    """``M(y) = T D Js(y) K S D⁻¹`` of N states ``y = (p1, d)`` (THEORY §11).
+    """``M(y) = T D Js(y) K S D⁻¹`` of N states ``y = (p1, d)`` (docs/theory/certificate.md).
 
     Parameters
     ----------
@@ -236,7 +236,7 @@ def _scaled(Js: NDArray, period_s: float, gain_per_s: ArrayLike, signs: ArrayLik
 
 
 def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDArray[np.float64]:
-    """Weights D (5,) that make ``||D P D⁻¹||∞`` the Perron root of ``P + eps rho E`` (THEORY §11).
+    """Weights D (5,) that make ``||D P D⁻¹||∞`` the Perron root of ``P + eps rho E`` (docs/theory/certificate.md).
 
     ``P`` (5, 5) >= 0 in unweighted coordinates (``P = A0 + L B0 B0``, A0 and B0 the suprema with
     D = I); E is the all-ones matrix in tolerance units (``z = e / tol``) and rho the Perron root of
@@ -259,7 +259,7 @@ def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDA
 # --- certify ----------------------------------------------------------------------------------
 
 def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_SAMPLES, seed: int = 0) -> Certificate:
-    """Certify the Cartesian-level DP law of ``config`` (THEORY §11).
+    """Certify the Cartesian-level DP law of ``config`` (docs/theory/certificate.md).
 
     Reads the cameras (``config.rig()``), the markers, ``[scenario] desired_pose``, ``[controller]
     gain_per_s``, ``rate_hz``, ``tolerance``, ``max_speed_mm_s``, ``max_rate_deg_s`` and ``[sensing]
@@ -277,7 +277,7 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     scans; about 0.1 s of CPU with the default 64 rays on a loaded 2-core machine
     (``benchmarks/bench_certificate.py``).
 
-    Weights (the fixed point D -> Omega_c -> A, B -> D of THEORY §11, one step): D0 = the Perron
+    Weights (the fixed point D -> Omega_c -> A, B -> D of docs/theory/certificate.md, one step): D0 = the Perron
     weights of the goal's ``|I - M| + L |M||M|``; its region is sampled; from that region's A0, B0,
     candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1}) with the point
     weights scaled by 0.3 and 0.1 (four candidates; the unscaled ones and eps = inf, D = 1/tol, were
@@ -346,7 +346,7 @@ def _volume(lev: Level, w: NDArray, tol: NDArray) -> float:
 
 
 def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: Problem) -> NDArray | None:
-    """One step of the fixed point D -> Omega_c -> A0, B0 -> D (THEORY §11) on the samples of D.
+    """One step of the fixed point D -> Omega_c -> A0, B0 -> D (docs/theory/certificate.md) on the samples of D.
 
     A0, B0: the suprema on the sampled Omega_c (at the goal alone without a level), unweighted.
     Candidates: :func:`perron_weights` of ``A0 + L B0 B0`` for each eps of :data:`_PERRON_EPS`, each
@@ -411,7 +411,7 @@ _PATH_POINTS = 64
 
 
 def ticks_bound(cert: Certificate, ratio: float) -> int | None:
-    """Ticks until a certified start at ``ratio`` is within tolerance (THEORY §11, issue 17):
+    """Ticks until a certified start at ``ratio`` is within tolerance (docs/theory/certificate.md):
     ``(2L+1) ceil(log(ratio c*) / -log(1 - alpha_min (1 - q)))``, 0 when ``ratio c* <= 1`` (already
     within tolerance), None without a certificate or for ``ratio > 1`` (or not finite).
 

@@ -1,4 +1,4 @@
-"""Verified level of the DP certificate: interval bounds over boxes covering Omega_c (THEORY §11).
+"""Verified level of the DP certificate: interval bounds over boxes covering Omega_c (docs/theory/certificate.md).
 
 What is verified, and how (:func:`verified_level`):
 

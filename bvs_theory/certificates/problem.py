@@ -68,7 +68,7 @@ class Level:
 
 
 def latency_ticks(rate_hz: float, frame_rate_hz: float, latency_frames: int) -> int:
-    """L = m latency_frames + m - 1, m = rate_hz / frame_rate_hz control ticks per frame (THEORY §11).
+    """L = m latency_frames + m - 1, m = rate_hz / frame_rate_hz control ticks per frame (docs/theory/certificate.md).
 
     Raises
     ------

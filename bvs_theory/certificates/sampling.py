@@ -1,4 +1,4 @@
-"""Sampling of the region Omega_c for :mod:`bvs_theory.certificates.contraction` (THEORY §11).
+"""Sampling of the region Omega_c for :mod:`bvs_theory.certificates.contraction` (docs/theory/certificate.md).
 
 Rays from the goal, the level scan (the largest sampled level at which the condition holds),
 saturation scales, the pointwise norm forms and the radii. States, units and frames as in

@@ -1,4 +1,4 @@
-"""The paper's decoupled law "DP" (THEORY §6, paper eqs. 25-28).
+"""The paper's decoupled law "DP" (docs/theory/laws.md, paper eqs. 25-28).
 
 One feature per Cartesian axis: u1 -> X, u2 -> Y, v1 -> Z, th1 -> rot X, th2 -> rot Z,
 with the signs ``S`` found by probing and no image Jacobian.

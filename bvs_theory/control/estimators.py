@@ -1,4 +1,4 @@
-"""Online image-Jacobian estimators for the "KP" baseline (THEORY §7, REFERENCES.md).
+"""Online image-Jacobian estimators for the "KP" baseline (docs/theory/laws.md, REFERENCES.md).
 
 The Jacobian ``J`` maps a Cartesian increment ``dr = (dX, dY, dZ [mm], drotX, drotZ [deg])``
 to the feature increment ``ds = (du1, du2, dv1 [px], dth1, dth2 [deg])``: ``ds = J dr``.

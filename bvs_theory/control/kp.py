@@ -1,11 +1,11 @@
-"""Image-Jacobian baselines "KP" (THEORY §7): ``dx_k = -T lambda J_k^+ e_k``.
+"""Image-Jacobian baselines "KP" (docs/theory/laws.md): ``dx_k = -T lambda J_k^+ e_k``.
 
 ``J_k`` is estimated online (Kalman filter or Broyden update, initialised from the
 probing moves) or, for the calibrated reference, computed from the true cameras.
 
 The estimating laws come in two tunings (``[controller] kp_tuning``):
 
-* ``fixed`` (the tuning before issue 19): every pair of consecutive frames updates the
+* ``fixed`` (the constant-noise tuning): every pair of consecutive frames updates the
   estimate (moves below ``estimator_min_step`` skipped), the Kalman filter with the constant
   ``kalman_r``, whatever the noise.
 * ``noise-aware`` (the default): the law assumes a pixel noise sigma (``assumed_noise_px``) and

@@ -1,4 +1,4 @@
-"""Rotations, Euler angles and poses, in the conventions of THEORY.md section 1.
+"""Rotations, Euler angles and poses, in the conventions of docs/theory/ section 1.
 
 Conventions
 -----------
@@ -76,7 +76,7 @@ def Rz(angle_rad: ArrayLike) -> NDArray[np.float64]:
 
 
 def euler_xyz_to_matrix(euler_rad: ArrayLike) -> NDArray[np.float64]:
-    """Rotation matrix ``Rx(psi) Ry(theta) Rz(phi)`` of THEORY section 1.
+    """Rotation matrix ``Rx(psi) Ry(theta) Rz(phi)`` of docs/theory/conventions.md.
 
     Parameters
     ----------

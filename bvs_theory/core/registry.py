@@ -1,7 +1,7 @@
 """A registry: one table of named records, each added in one place (servo methods, sweep distributions).
 
 Config validation, the laws, the plots and the sweep read a registry instead of if-chains
-(DESIGN: registries, not if-chains); a new method or distribution is one :meth:`Registry.register`.
+(docs/architecture.md: registries, not if-chains); a new method or distribution is one :meth:`Registry.register`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,8 @@
 """The designer: design spec -> candidate rigs -> certificate objective -> SciPy optimiser (Dask map).
 
-A candidate is ``parameters -> config -> certificate`` (DESIGN: the designer knows configs, not
+A candidate is ``parameters -> config -> certificate`` (docs/architecture.md: the designer knows configs, not
 internals): :func:`~bvs_theory.design.spec.candidate_table` builds its config, the certificate
-module certifies its Cartesian-level DP law (THEORY §11), and :func:`count_starts` counts the
+module certifies its Cartesian-level DP law (docs/theory/certificate.md), and :func:`count_starts` counts the
 task's starts inside the certified region (:func:`bvs_theory.certificates.contraction.assess`, vectorised over
 starts: the same straight-path, level and sign checks, one batch of features).
 
@@ -470,7 +470,7 @@ def write_design(spec: DesignSpec, out: Path, result: OptimiseResult, *, validat
     after = design_cfg = None
     if feasible:
         table, values = _rounded_table(spec, result.x)
-        header = [f"bvs design {spec.name}: the designed rig (issue 18); base {spec.base}",
+        header = [f"bvs design {spec.name}: the designed rig; base {spec.base}",
                   f"spec hash {spec.spec_hash[:16]}; only the varied keys differ from the base config"]
         _write_atomic(out / "design.toml", to_toml(table, header))
         design_cfg = parse_config(table, source=str(out / "design.toml"))
@@ -618,7 +618,7 @@ def _markdown(spec: DesignSpec, report: dict[str, Any]) -> str:
           f"{report['evaluations']} evaluations in {report['wall_s']:.1f} s"
           + (" (interrupted: the best so far)" if report["interrupted"] else "") + "; spec hash "
           f"`{spec.spec_hash[:16]}`. The certified share is the share of the starts inside the sampled certificate "
-          "of the Cartesian-level DP law (THEORY §11; a sampled level over-estimates c*).", ""]
+          "of the Cartesian-level DP law (docs/theory/certificate.md; a sampled level over-estimates c*).", ""]
     if not report["feasible"]:
         md += ["**No feasible design**: no candidate met the constraints"
                + (f" (the best: {report['after']['reason']})" if report["after"] else "") + ".", ""]

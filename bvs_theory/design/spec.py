@@ -1,7 +1,7 @@
 """Design specifications: a TOML file -> validated :class:`DesignSpec` -> candidate configs.
 
-A design spec says which rig to start from, which task it must serve and what may change
-(issue 18). Every key, with its unit::
+A design spec says which rig to start from, which task it must serve and what may change.
+Every key, with its unit::
 
     [design]
     base = "paper_sim.toml"      # a shipped config name, or a path relative to the spec
@@ -43,7 +43,7 @@ A design spec says which rig to start from, which task it must serve and what ma
 
 The bi-axial parallel configuration is kept by construction: only the centres, the tilts psi1,
 psi2 (camera 1 about world x, camera 2 about world y), the focal lengths, p2 and the gains
-change; camera 1's x axis stays world x and camera 2's world -y (THEORY §3). A range with
+change; camera 1's x axis stays world x and camera 2's world -y (docs/theory/cameras.md). A range with
 ``lo == hi`` fixes that value. Validation happens before any work, each error one
 :class:`~bvs_theory.config.ConfigError` line naming ``[section] key``.
 """

@@ -1,6 +1,6 @@
 """The closed loop's run lifecycle: start-up, the convergence rule, the statuses, finish; ``simulate(config)``.
 
-Two levels (THEORY §6):
+Two levels (docs/theory/laws.md):
 
 * ``cartesian``: every control period the law returns a Cartesian increment
   ``dx = (X, Y, Z, rot X, rot Z)`` (rotation about world y commanded to zero), which the
@@ -8,7 +8,7 @@ Two levels (THEORY §6):
 * ``torque``: ``tau = g(q) - Kd dq - J5^T Kp S e`` on the full dynamics
   ``M ddq + C dq + g = tau`` (paper eqs. 27-28), integrated with zero-order hold.
 
-A run is written once (DESIGN: one lifecycle): :func:`start_run` (IK of the start, visibility,
+A run is written once (docs/architecture.md: one lifecycle): :func:`start_run` (IK of the start, visibility,
 one probing move per axis, executed by the arm's position controller, arm at rest before and
 after; it gives the signs S for DP and the initial Jacobian for KP), the tick loop on arrays of
 runs (:mod:`bvs_theory.engine.lockstep`: sense, law, execute or integrate, the convergence rule

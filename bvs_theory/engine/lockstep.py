@@ -11,7 +11,7 @@ Both levels follow the serial event order of one run, for every active run at on
   every remaining run's command (:func:`~bvs_theory.arm.execution.speed_limited_steps`: the Newton steps
   and the uniform joint-speed scaling on all of them) and the joint-limit check.
 * :class:`TorqueLockstep`: at tick k the camera (frame due or delivered), the law
-  (``tau = g - Kd dq - J^T Kp S e``: gravity one ``rneaInParallel`` call, ``J^T Kp S e`` from the
+  (``tau = g - Kd dq - J^T Kp S e``: gravity and the step from the stepper, ``J^T Kp S e`` from the
   arm's kinematics), then the step of all runs over the control period by a
   :class:`~bvs_theory.arm.dynamics.ColumnStepper` (:class:`~bvs_theory.arm.dynamics.BatchRK4`: one
   ``abaInParallel`` call per RK4 stage; :class:`~bvs_theory.arm.dynamics.SerialColumns`: the serial
@@ -30,7 +30,6 @@ import time
 from collections.abc import Sequence
 
 import numpy as np
-import pinocchio as pin
 from tqdm import tqdm
 
 from bvs_theory.arm.dynamics import ColumnStepper
@@ -139,7 +138,7 @@ class LockstepRuns:
 
 
 class CartesianLockstep(LockstepRuns):
-    """The Cartesian-level loop of runs that share the arm and the control rate (THEORY §6).
+    """The Cartesian-level loop of runs that share the arm and the control rate (docs/theory/laws.md).
 
     Per run (index 0..R-1): its sensor, its law (from :func:`~bvs_theory.control.make_law`), its
     saturation limits, execution line and tick count; ``q`` (R, nq) and the reported tool rotation
@@ -351,11 +350,10 @@ class TorqueLockstep(LockstepRuns):
 
     def run(self, progress: bool) -> list[Ended]:
         """Advance every run to its end; per run the recorded series, the status and its message."""
-        n, nv = len(self.configs), self.dq.shape[0]
+        n = len(self.configs)
         active = np.arange(n)
         ended: dict[int, tuple[int, Status, str]] = {}
-        zeros, gravity_all = np.zeros((nv, n), order="F"), np.empty((nv, n), order="F")
-        pool, rnea, perf, step = self.stepper.pool, pin.rneaInParallel, time.perf_counter, self.stepper.step
+        perf, step, gravity = time.perf_counter, self.stepper.step, self.stepper.gravity
         joint_torque = self.kinematics.joint_torque
         rec, full = self.rec, self.record == "series"
         # Scalars that say when the arrays need looking at: the earliest camera wake-up and timeout of the active runs.
@@ -375,9 +373,8 @@ class TorqueLockstep(LockstepRuns):
                     sensed = self._sense(t, active, woken)
                 wake = float(self.wake[runs].min())
             t0 = perf()
-            gravity = gravity_all[:, :a]  # (nv, a) Fortran, as Pinocchio fills it
-            rnea(1, pool, self.q, zeros[:, :a], zeros[:, :a], gravity)
-            tau = dp_torque_from_wrench(gravity, self.dq, joint_torque(self.q, self.wrench[runs]), self.kd[:, runs])
+            tau = dp_torque_from_wrench(gravity(self.q), self.dq, joint_torque(self.q, self.wrench[runs]),
+                                        self.kd[:, runs])
             if full:
                 rec["us"][runs, k] = (perf() - t0) * 1e6 / a
                 rec["dq"][runs, k], rec["tau"][runs, k], rec["s_meas"][runs, k] = self.dq.T, tau.T, self.s_meas[runs]

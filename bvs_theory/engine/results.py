@@ -22,7 +22,8 @@ from bvs_theory.core.version import __version__
 
 __all__ = ["STATUSES", "PAPER_BOUNDS", "SimResult", "Status", "to_jsonable"]
 
-#: The paper's headline accuracy bounds (THEORY §8, §10): each controlled image error ``|e| <= 1`` px or
+#: The paper's headline accuracy bounds (docs/theory/scenarios.md, docs/theory/sweeps.md): each controlled image
+#: error ``|e| <= 1`` px or
 #: 1 deg, position error < 1 mm per axis, line-direction error < 1 deg (the table's verdict and a
 #: sweep's ``success`` both judge by these).
 PAPER_BOUNDS = {"image_px": 1.0, "image_deg": 1.0, "position_mm": 1.0, "line_direction_deg": 1.0}
@@ -74,7 +75,7 @@ class SimResult:
     s_true : (K, 6) noise-free features; s_measured : (K, 6) the frame the controller used.
     e : (K, 5) true error (u1, u2, v1, th1, th2), px and deg; e_measured : (K, 5) the controller's.
     dx_cmd : (K, 5) Cartesian command (mm, deg) per period (NaN at the torque level).
-    V : (K,) the paper's energy function (THEORY §6; torque level, else NaN).
+    V : (K,) the paper's energy function (docs/theory/laws.md; torque level, else NaN).
     vdot_measured : (K,) dV/dt of the recorded V (central differences).
     vdot_paper : (K,) the paper's claim -dq^T Kd dq.   vdot_theory : (K,) the exact expression
         -dq^T Kd dq + e^T S Kp (S Js - I) J5 dq with the true image Jacobian Js.

@@ -251,7 +251,7 @@ def _threshold(values: Any, success: Any) -> tuple[float, str, int] | None:
 
 def sweep_verdict(rows: Sequence[Mapping[str, Any]], method: str, *, min_draws: int = MIN_CONDITION_DRAWS,
                   prefer_certificate: bool = False) -> SweepVerdict | None:
-    """The verdict rule for a sweep-backed claim about ``method`` (issue 17), None without valid runs.
+    """The verdict rule for a sweep-backed claim about ``method``, None without valid runs.
 
     ``holds`` if every valid run (not ``invalid_setup`` nor ``error``) succeeded. Otherwise ``holds under
     a condition`` when a condition holds for at least ``min_draws`` valid runs, all successful, *found*
@@ -280,7 +280,8 @@ def sweep_verdict(rows: Sequence[Mapping[str, Any]], method: str, *, min_draws: 
     candidates: list[tuple[str, np.ndarray, str]] = []  # (condition, mask over t, how it was found)
     if "certified" in t and t["certified"].map(_bool).any():
         mask = t["certified"].map(_bool).to_numpy(bool)
-        candidates.append(("the start is inside the sampled certificate of the run's own config (THEORY §11; "
+        candidates.append(("the start is inside the sampled certificate of the run's own config "
+                           "(docs/theory/certificate.md; "
                            "`certified`)", mask, "the certificate"))
     numeric = [c for c in t.columns if "." in c and pd.api.types.is_numeric_dtype(t[c])
                and not pd.api.types.is_bool_dtype(t[c]) and t[c].nunique() > 1]

@@ -45,7 +45,7 @@ REFUTED = "refuted"
 INCONCLUSIVE = "inconclusive"
 VERDICTS = (PROVED, CONDITIONAL, REFUTED, INCONCLUSIVE)
 
-#: Sampling ranges (SI units) of the THEORY symbols; anything else defaults to [-1, 1].
+#: Sampling ranges (SI units) of the project's symbols; anything else defaults to [-1, 1].
 _RANGES: dict[str, tuple[float, float]] = {
     **{str(s): (-3.0, 3.0) for s in (S.X_w, S.Y_w, S.Z_w, S.x_1, S.y_1, S.z_1, S.x_2, S.y_2, S.z_2)},
     "psi_1": (-math.pi / 2, math.pi / 2), "psi_2": (-math.pi / 2, math.pi / 2),  # upright cameras

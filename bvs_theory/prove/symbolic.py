@@ -1,6 +1,6 @@
-"""The projection of THEORY §2-§4 in SymPy, with the conventions of the numeric code.
+"""The projection of docs/theory/cameras.md, docs/theory/features.md in SymPy, with the conventions of the numeric code.
 
-Symbols are named as in THEORY.md: the tool point ``(X_w, Y_w, Z_w)``, the optical
+Symbols are named as in docs/theory/: the tool point ``(X_w, Y_w, Z_w)``, the optical
 centres ``(x_1, y_1, z_1)`` and ``(x_2, y_2, z_2)``, the tilts ``psi_1, psi_2``, the
 intrinsics ``a_x, a_y, u_0, v_0`` (shared by both cameras, as in the paper's rig) and the
 step ``Delta``. All are real; positivity (``a_x, a_y > 0``, ``Zc > 0``) is never baked into
@@ -18,7 +18,7 @@ Conventions (shared with :mod:`bvs_theory.vision.camera`, and tested to agree nu
 * line directions ``n(ϕ, φ) = (sin ϕ cos φ, sin ϕ sin φ, cos ϕ)`` (paper eq. 20), symbols
   ``varphi`` (polar angle ϕ from world z) and ``phi`` (azimuth φ).
 
-Units: metres, radians, pixels (SI inside, as in THEORY §1).
+Units: metres, radians, pixels (SI inside, as in docs/theory/conventions.md).
 """
 
 from __future__ import annotations
@@ -59,7 +59,7 @@ AXES = {"X": 0, "Y": 1, "Z": 2}
 CAMERA_CENTRES = ((x_1, y_1, z_1), (x_2, y_2, z_2))
 TILTS = (psi_1, psi_2)
 
-#: The paper's cameras (THEORY §2-§3) with the optical centres of experiments/configs/paper.toml
+#: The paper's cameras (docs/theory/cameras.md) with the optical centres of experiments/configs/paper.toml
 #: (m, rad, px); a test checks these against the configuration file.
 _K = Intrinsics.from_sensor((1024, 768), (4.8, 3.6), 12.0)
 PAPER_VALUES: Mapping[sp.Symbol, float] = {
@@ -89,7 +89,7 @@ def rot_z(angle: sp.Expr) -> sp.ImmutableMatrix:
 
 
 def euler_xyz(psi: sp.Expr, theta: sp.Expr, phi_: sp.Expr) -> sp.ImmutableMatrix:
-    """``Rx(psi) Ry(theta) Rz(phi)`` (paper eq. 4, THEORY §1)."""
+    """``Rx(psi) Ry(theta) Rz(phi)`` (paper eq. 4, docs/theory/conventions.md)."""
     return rot_x(psi) * rot_y(theta) * rot_z(phi_)
 
 
@@ -299,7 +299,7 @@ def angle_rate_numerator(x: sp.Expr, y: sp.Expr, var: sp.Symbol) -> sp.Expr:
 
 def rig_from_values(values: Mapping[sp.Symbol, float],
                     image_size_px: tuple[int, int] = PAPER_IMAGE_SIZE_PX) -> Rig:
-    """A numeric :class:`~bvs_theory.vision.camera.Rig` from values of the THEORY symbols.
+    """A numeric :class:`~bvs_theory.vision.camera.Rig` from values of the project's symbols.
 
     Missing symbols take :data:`PAPER_VALUES`. Used to confirm symbolic results (and
     counterexamples) with the independent NumPy projection.

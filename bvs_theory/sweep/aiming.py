@@ -14,7 +14,7 @@ __all__ = ["aim_camera"]
 
 
 def aim_camera(camera: str, target_mm: Sequence[float], position_mm: Sequence[float]) -> tuple[list[float], float]:
-    """Place a camera of the bi-axial rig so that its optical axis passes through a target (THEORY §3).
+    """Place a camera of the bi-axial rig so that its optical axis passes through a target (docs/theory/cameras.md).
 
     Parameters
     ----------

@@ -482,7 +482,7 @@ for _entry in (
                      _draw_around_desired, _suffix_columns("distance_mm", "rotation_deg")),
     DistributionKind("aim", "cameraN.position_mm", "``{ offset_mm = [lo, hi], error_deg = [lo, hi], "
                      "misalignment_deg = [lo, hi] (optional), target_mm = [x, y, z] (optional) }``: camera placement "
-                     "by aim (THEORY §3, see **Aim**); sets position_mm, psi_deg and misalignment_deg",
+                     "by aim (docs/theory/cameras.md, see **Aim**); sets position_mm, psi_deg and misalignment_deg",
                      _parse_aim_entry, _draw_aim_entry, _aim_columns, after_others=True, also_sets=_aim_also_sets,
                      also_sets_hint=" (give the misalignment as the aim's misalignment_deg)"),
 ):

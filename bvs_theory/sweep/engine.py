@@ -1,6 +1,6 @@
 """The sweep engine: spec -> chunks of runs -> Dask -> rows stored as they arrive -> one table.
 
-A run is ``config -> simulate -> row`` (DESIGN: the sweep knows configs, not the loop's
+A run is ``config -> simulate -> row`` (docs/architecture.md: the sweep knows configs, not the loop's
 internals). :func:`run_chunk` is the one task function: it builds each run's config from
 ``(spec, run id)`` (:func:`bvs_theory.sweep.spec.run_config`), simulates and returns rows.
 :func:`run_sweep` ships chunks of run ids to a Dask ``LocalCluster`` (``workers`` processes,

@@ -140,7 +140,7 @@ def success_heatmap(table: pd.DataFrame, x: str, y: str, bins: int = 6) -> pd.Da
 def paired_outcomes(table: pd.DataFrame, reference: str = "dp") -> pd.DataFrame:
     """Per level and other method: draws where both, only ``reference``, only the other, or neither succeed.
 
-    Only draws where both runs could start count (the paired comparison of THEORY §10).
+    Only draws where both runs could start count (the paired comparison of docs/theory/sweeps.md).
     """
     t = rated(table)
     rows = []
@@ -179,7 +179,7 @@ def method_summary(table: pd.DataFrame) -> pd.DataFrame:
 RATIO_BINS = (0.0, 1.0, 2.0, 4.0, math.inf)
 _RATIO_LABELS = ("< 1", "1-2", "2-4", "> 4")
 _RATIO_CENTRES = (0.5, 1.5, 3.0, 6.0)  # where the plot puts each bin
-#: Statuses that are the arm's failure, not the law's: the certificate leaves them out (THEORY §11).
+#: Statuses that are the arm's failure, not the law's: the certificate leaves them out (docs/theory/certificate.md).
 ARM_FAILURES = ("joint_limit", "ik_failed")
 
 
@@ -226,7 +226,7 @@ def row_budgets(directory: str | Path, run_ids: Sequence[int]) -> pd.DataFrame:
 
 @dataclass(frozen=True, kw_only=True)
 class CertificateCheck:
-    """THEORY §11's prediction on a sweep's rows: every certified noise-free draw whose tick bound plus
+    """docs/theory/certificate.md's prediction on a sweep's rows: every certified noise-free draw whose tick bound plus
     the hold fits its time budget converges, unless the arm fails.
 
     Attributes
@@ -261,7 +261,8 @@ class CertificateCheck:
         """The check in so many words, with its counts."""
         arm = sum(self.arm_failures.values())
         arm_text = ", ".join(f"{s} {n}" for s, n in self.arm_failures.items() if n) or "none"
-        head = (f"Prediction (THEORY §11): every certified noise-free draw whose tick bound plus the hold fits its "
+        head = (f"Prediction (docs/theory/certificate.md): every certified noise-free draw whose tick bound plus the "
+                f"hold fits its "
                 f"time budget converges, unless the arm fails. {self.certified} DP runs are certified; "
                 f"{self.eligible} are noise-free with the bound within the budget ({self.not_eligible} left out); "
                 f"of these {self.converged} converged, {arm} failed by the arm ({arm_text}: not a refutation)")
@@ -375,7 +376,8 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
     if check is not None:
         md += ["## Success vs the certificate ratio (DP)", "",
                "The ratio is ||D e(y0)||∞ / c* of the start for the sampled certificate of the row's own config "
-               "(THEORY §11; `inf`, no certificate, is in `> 4`); `certified` counts the starts inside it.", "",
+               "(docs/theory/certificate.md; `inf`, no certificate, is in `> 4`); `certified` counts the starts "
+               "inside it.", "",
                _markdown(ratio[["method", "level", "label", "n", "successes", "rate", "wilson_lo", "wilson_hi",
                                 "certified"]]), "",
                check.sentence() if budgets is not None else

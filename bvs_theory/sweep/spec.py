@@ -1,6 +1,6 @@
 """Sweep specifications: a TOML file -> validated :class:`SweepSpec` -> one config per run id.
 
-A spec names a base configuration and what to vary (THEORY §10)::
+A spec names a base configuration and what to vary (docs/theory/sweeps.md)::
 
     [sweep]
     base = "paper_exp.toml"        # a shipped config name, or a path relative to the spec
@@ -357,7 +357,7 @@ def run_table(spec: SweepSpec, run_id: int, values: Mapping[str, Any] | None = N
     :func:`draw_values` (first item) if the caller has them (the runs of a draw share them)."""
     key = run_key(spec, run_id)
     table = _fixed_table(spec)
-    if "calibration" not in table:  # a calibrated law believes the base cameras (THEORY §10)
+    if "calibration" not in table:  # a calibrated law believes the base cameras (docs/theory/sweeps.md)
         defaults = table.get("camera", {})
         table["calibration"] = {c: {**defaults, **copy.deepcopy(table[c])} for c in CAMERA_SECTIONS}
     if values is None:

@@ -1,7 +1,7 @@
 """Analyses of the paper's claims that need more than one run.
 
 * :func:`fit_paper_extrinsics`: can *any* optical centre reproduce the feature values the
-  paper prints (THEORY §8), with THEORY's camera conventions, intrinsics and tilts? A
+  paper prints (docs/theory/scenarios.md), with the project's camera conventions, intrinsics and tilts? A
   least-squares fit of each camera's centre to its printed (u, v) at the two poses of a
   scenario; a residual of a few px means "consistent", a large residual or a fit that puts
   the points behind the camera means the printed numbers contradict the conventions.
@@ -31,7 +31,7 @@ from bvs_theory.vision.features import PER_MM_DEG, feature_error5, image_jacobia
 __all__ = ["PAPER_SCENARIOS", "PAPER_PRINTED", "ExtrinsicsFit", "fit_paper_extrinsics", "printed_error_checks",
            "PairingStats", "pairing_along_path", "estimator_diagnostics"]
 
-#: THEORY §8: poses (mm, deg) and the features the paper prints for them (its own cameras).
+#: docs/theory/scenarios.md: poses (mm, deg) and the features the paper prints for them (its own cameras).
 PAPER_SCENARIOS = {
     "simulation": {
         "poses": ((242.8, -439.6, 368.7, 46.9, 36.0, 0.0), (680.3, -114.1, 269.5, 46.9, 89.2, 52.2)),
@@ -119,7 +119,7 @@ def fit_paper_extrinsics(scenario: str, camera: int, *, psi_deg: float | None = 
 
 
 def _ordering_reason(camera: int, points: NDArray, uv: NDArray) -> str:
-    """The exact sign argument, without fitting (THEORY §3, u0 = 512 px).
+    """The exact sign argument, without fitting (docs/theory/cameras.md, u0 = 512 px).
 
     Camera 1: ``sign(u1 - u0) = sign(Xw - x1)`` for every point in front of it; camera 2:
     ``sign(u2 - u0) = -sign(Yw - y2)``. Two points on opposite sides of u0 must therefore be

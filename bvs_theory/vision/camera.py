@@ -1,4 +1,4 @@
-"""Pinhole cameras and the two-camera bi-axial parallel configuration (THEORY §2-§3).
+"""Pinhole cameras and the two-camera bi-axial parallel configuration (docs/theory/cameras.md).
 
 Frames: world W (z up); camera frame C with x right (u grows), y down (v grows),
 z along the optical axis. ``R_wc`` has the camera axes, written in W, as columns;
@@ -6,7 +6,7 @@ a world point ``P`` has camera coordinates ``Pc = R_wc^T (P - t_c)`` with ``t_c`
 the optical centre in W (paper eq. 7). Pixels follow paper eq. 3:
 ``u = ax Xc/Zc + u0``, ``v = ay Yc/Zc + v0``.
 
-Bi-axial parallel configuration (paper Fig. 2, THEORY §3):
+Bi-axial parallel configuration (paper Fig. 2, docs/theory/cameras.md):
 
 * camera 1: ``R_wc1 = Rx(psi1) B1 Rx(a) Ry(b) Rz(c)``, ``B1 = [x_w, -z_w, y_w]``
   (looks along +y at ``psi1 = 0``, ``psi1 < 0`` looks down);
@@ -330,12 +330,12 @@ def _misalignment(misalignment_rad: ArrayLike) -> NDArray[np.float64]:
 
 
 def camera1_rotation(psi1_rad: float, misalignment_rad: ArrayLike = (0.0, 0.0, 0.0)) -> NDArray[np.float64]:
-    """``R_wc1 = Rx(psi1) B1 Rx(a) Ry(b) Rz(c)`` (THEORY §3)."""
+    """``R_wc1 = Rx(psi1) B1 Rx(a) Ry(b) Rz(c)`` (docs/theory/cameras.md)."""
     return Rx(psi1_rad) @ B1 @ _misalignment(misalignment_rad)
 
 
 def camera2_rotation(psi2_rad: float, misalignment_rad: ArrayLike = (0.0, 0.0, 0.0)) -> NDArray[np.float64]:
-    """``R_wc2 = Ry(psi2) B2 Rx(a) Ry(b) Rz(c)`` (THEORY §3)."""
+    """``R_wc2 = Ry(psi2) B2 Rx(a) Ry(b) Rz(c)`` (docs/theory/cameras.md)."""
     return Ry(psi2_rad) @ B2 @ _misalignment(misalignment_rad)
 
 

@@ -1,4 +1,4 @@
-"""Image features of the two marked points and their image Jacobian (THEORY §4).
+"""Image features of the two marked points and their image Jacobian (docs/theory/features.md).
 
 For a tool pose (position ``p`` of the tool point, orientation ``R``):
 ``p1 = p`` and ``p2 = p + R @ p2_offset``. In camera ``i``:
@@ -166,7 +166,7 @@ def features_from_pixels(
     in_front = np.asarray(in_front, dtype=bool)
     # (N, camera, (du, dv)) of p2 - p1, in Fortran order: du and dv each one contiguous block for
     # the atan2. atan2 is in [-pi, pi], -pi only for dv = -0.0; adding +0.0 turns -0.0 into +0.0,
-    # so the angle lies in (-180, 180] as THEORY §4 requires.
+    # so the angle lies in (-180, 180] as docs/theory/features.md requires.
     p1 = uv[:, :, 0]
     d = np.subtract(uv[:, :, 1], p1, order="F")
     d += 0.0
