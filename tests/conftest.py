@@ -7,8 +7,9 @@ Select with ``HYPOTHESIS_PROFILE=thorough pytest``.
 
 from __future__ import annotations
 
+import copy
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,25 @@ def paper_config():
 @pytest.fixture(scope="session")
 def paper_rig(paper_config):
     return paper_config.rig()
+
+
+def merged_table(base: Mapping[str, Any], **changes: Mapping[str, Any] | None) -> dict[str, Any]:
+    """A deep copy of ``base`` with ``section={key: value}`` merged in.
+
+    A section given as None is deleted, and so is a key whose value is None; deleting one that
+    ``base`` does not have raises ``KeyError``.
+    """
+    table = copy.deepcopy(dict(base))
+    for section, entries in changes.items():
+        if entries is None:
+            table.pop(section)
+            continue
+        for key, value in entries.items():
+            if value is None:
+                table[section].pop(key)
+            else:
+                table.setdefault(section, {})[key] = value
+    return table
 
 
 def assert_one_line_error(parse: Callable[[Any], Any], table: Any, pattern: str) -> None:

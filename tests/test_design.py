@@ -2,13 +2,12 @@
 
 from __future__ import annotations
 
-import copy
 import json
 import tomllib
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, refused_on_the_command_line
+from conftest import assert_one_line_error, merged_table, refused_on_the_command_line
 
 from bvs_theory.certificates.contraction import assess, certify
 from bvs_theory.cli import main
@@ -39,17 +38,8 @@ SPEC = {
 
 
 def _spec(**changes):
-    table = copy.deepcopy(SPEC)
-    for section, entries in changes.items():
-        if entries is None:
-            table.pop(section)
-            continue
-        for key, value in entries.items():
-            if value is None:
-                table[section].pop(key)
-            else:
-                table.setdefault(section, {})[key] = value
-    return table
+    """SPEC with ``section={key: value}`` merged in (:func:`conftest.merged_table`)."""
+    return merged_table(SPEC, **changes)
 
 
 BAD = {

@@ -7,7 +7,7 @@ import tomllib
 
 import numpy as np
 import pytest
-from conftest import assert_one_line_error, refused_on_the_command_line
+from conftest import assert_one_line_error, merged_table, refused_on_the_command_line
 
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, parse_config
@@ -33,18 +33,8 @@ SPEC = {
 
 
 def _spec(**changes):
-    """SPEC with ``section={key: value}`` merged in (value None deletes the key)."""
-    table = copy.deepcopy(SPEC)
-    for section, entries in changes.items():
-        if entries is None:
-            table.pop(section, None)
-            continue
-        for key, value in entries.items():
-            if value is None:
-                table.setdefault(section, {}).pop(key, None)
-            else:
-                table.setdefault(section, {})[key] = value
-    return table
+    """SPEC with ``section={key: value}`` merged in (:func:`conftest.merged_table`)."""
+    return merged_table(SPEC, **changes)
 
 
 BAD = {
