@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from bvs_theory.core.geometry import wrap_deg
 from bvs_theory.engine.results import SimResult
-from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_plotted
 from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS, SELECT5
 
 if TYPE_CHECKING:
@@ -96,8 +96,7 @@ def plot(result: SimResult, axes: Sequence[Any] | None = None) -> Figure:
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig11_feature_errors.png`` and ``.csv`` into ``out_dir``; return the paths."""
-    result = cache.get(RUN)
-    return write_figure(out_dir, STEM, data(result), plot(result))
+    return write_plotted(out_dir, STEM, data, plot, cache.get(RUN))
 
 
 if __name__ == "__main__":

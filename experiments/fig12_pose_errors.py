@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvs_theory.engine.results import SimResult
-from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_plotted
 
 if TYPE_CHECKING:
     from bvs_theory.plots import Figure
@@ -101,8 +101,7 @@ def final_errors(result: SimResult) -> Mapping[str, float]:
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig12_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths."""
-    result = cache.get(RUN)
-    return write_figure(out_dir, STEM, data(result), plot(result))
+    return write_plotted(out_dir, STEM, data, plot, cache.get(RUN))
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvs_theory.engine.results import SimResult
-from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_figure
+from bvs_theory.experiments.runs import RunCache, figure_cli, figure_main, write_plotted
 from bvs_theory.vision.camera import Camera, Rig
 
 if TYPE_CHECKING:
@@ -129,9 +129,7 @@ def plot(result: SimResult, rig: Rig, ax: Any = None) -> Figure:
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig13_path_3d.png`` and ``.csv`` into ``out_dir``; return the paths."""
-    result = cache.get(RUN)
-    rig = cache.config("sim").rig()
-    return write_figure(out_dir, STEM, data(result, rig), plot(result, rig))
+    return write_plotted(out_dir, STEM, data, plot, cache.get(RUN), cache.config("sim").rig())
 
 
 if __name__ == "__main__":

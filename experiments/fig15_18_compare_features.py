@@ -26,7 +26,7 @@ from numpy.typing import NDArray
 from bvs_theory.engine.results import SimResult
 from bvs_theory.experiments.fig11_feature_errors import feature_error_columns
 from bvs_theory.experiments.runs import COMPARISON_SCENARIO as SCENARIO
-from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_figure
+from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_plotted
 from bvs_theory.vision.features import FEATURE_NAMES, FEATURE_UNITS
 
 if TYPE_CHECKING:
@@ -100,7 +100,7 @@ def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write the PNG and CSV of Figs. 15-18 into ``out_dir``; return the paths."""
     results = comparison_results(cache)
     return [path for figure, stem in STEMS.items()
-            for path in write_figure(out_dir, stem, data(results, figure), plot(results, figure))]
+            for path in write_plotted(out_dir, stem, data, plot, results, figure)]
 
 
 if __name__ == "__main__":

@@ -23,7 +23,7 @@ from numpy.typing import NDArray
 from bvs_theory.engine.results import SimResult
 from bvs_theory.experiments.fig12_pose_errors import pose_error_columns
 from bvs_theory.experiments.runs import COMPARISON_SCENARIO as SCENARIO
-from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_figure
+from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_plotted
 
 if TYPE_CHECKING:
     from bvs_theory.plots import Figure
@@ -72,8 +72,7 @@ def plot(results: Mapping[str, SimResult], axes: Sequence[Any] | None = None) ->
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig19_compare_pose_errors.png`` and ``.csv`` into ``out_dir``; return the paths."""
-    results = comparison_results(cache)
-    return write_figure(out_dir, STEM, data(results), plot(results))
+    return write_plotted(out_dir, STEM, data, plot, comparison_results(cache))
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from bvs_theory.engine.results import SimResult
 from bvs_theory.experiments.fig13_path_3d import path_data
 from bvs_theory.experiments.runs import COMPARISON_SCENARIO as SCENARIO
-from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_figure
+from bvs_theory.experiments.runs import RunCache, comparison_results, figure_cli, figure_main, write_plotted
 from bvs_theory.vision.camera import Rig
 
 if TYPE_CHECKING:
@@ -63,9 +63,7 @@ def plot(results: Mapping[str, SimResult], rig: Rig, ax: Any = None) -> Figure:
 @figure_main
 def main(out_dir: Path, cache: RunCache) -> list[Path]:
     """Write ``fig20_compare_paths_3d.png`` and ``.csv`` into ``out_dir``; return the paths."""
-    results = comparison_results(cache)
-    rig = cache.config(SCENARIO).rig()
-    return write_figure(out_dir, STEM, data(results, rig), plot(results, rig))
+    return write_plotted(out_dir, STEM, data, plot, comparison_results(cache), cache.config(SCENARIO).rig())
 
 
 if __name__ == "__main__":

@@ -53,6 +53,7 @@ __all__ = [
     "write_csv",
     "read_csv",
     "write_figure",
+    "write_plotted",
     "FigureMain",
     "figure_main",
     "figure_cli",
@@ -234,6 +235,30 @@ def write_figure(out_dir: Path, stem: str, columns: Mapping[str, ArrayLike], fig
 
     csv_path = write_csv(Path(out_dir) / f"{stem}.csv", columns)
     return [plots.save_figure(figure, Path(out_dir) / f"{stem}.png"), csv_path]
+
+
+def write_plotted(out_dir: Path, stem: str, data: Callable[..., Mapping[str, ArrayLike]], plot: Callable[..., Any],
+                  *args: Any) -> list[Path]:
+    """:func:`write_figure` of ``plot(*args)`` with its numbers ``data(*args)``; return both paths.
+
+    Parameters
+    ----------
+    out_dir : Path
+    stem : str
+        File stem of the PNG and CSV.
+    data : callable (*args) -> mapping of str to array_like
+        A figure module's ``data``: the columns of the CSV.
+    plot : callable (*args) -> Figure
+        The module's ``plot``, drawing those columns.
+    *args
+        The arguments of both.
+
+    Returns
+    -------
+    list of Path
+        ``stem.png`` and ``stem.csv``.
+    """
+    return write_figure(out_dir, stem, data(*args), plot(*args))
 
 
 class FigureMain(Protocol):
