@@ -49,6 +49,7 @@ def pose_error_columns(result: SimResult) -> dict[str, NDArray[np.float64]]:
     Parameters
     ----------
     result : SimResult
+        Any run; one with no samples gives empty columns.
 
     Returns
     -------
