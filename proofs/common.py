@@ -178,6 +178,8 @@ class AxisMonotonicity:
 
     Attributes
     ----------
+    symbol : str
+        LaTeX of the feature difference, e.g. ``\\Delta u_1``.
     delta : sympy.Expr
         The closed-form feature difference ``Δf`` for a move ``Δ`` along the axis.
     depth : sympy.Expr
@@ -208,6 +210,7 @@ class AxisMonotonicity:
         The assumptions of ``main``, as the report lists them.
     """
 
+    symbol: str
     delta: sp.Expr
     depth: sp.Expr
     identity: Finding
@@ -222,6 +225,30 @@ class AxisMonotonicity:
     counterexample: Counterexample | None
     derivation: str
     assumptions: tuple[str, ...]
+
+    def conclude(self, *, id: str, title: str, paper_equation: str, module: str, started: float, derivation: str,
+                 findings: Sequence[Finding]) -> ProofResult:
+        """The result of the proof of ``main``'s claim (:func:`conclude`), its closed form ``delta``.
+
+        Parameters
+        ----------
+        id, title, paper_equation, module : str
+            As in :func:`assemble`.
+        started : float
+            ``time.perf_counter()`` when the proof began.
+        derivation : str
+            The whole derivation section (starting with :attr:`derivation`).
+        findings : sequence of Finding
+            The findings of the report, in its order.
+
+        Returns
+        -------
+        ProofResult
+        """
+        return conclude(id=id, title=title, claim=self.main.claim, paper_equation=paper_equation, module=module,
+                        started=started, verdict=self.verdict, assumptions=self.assumptions,
+                        closed_form=f"{self.symbol} = {sp.latex(self.delta)}", derivation=derivation,
+                        findings=findings, metrics=self.metrics, counterexample=self.counterexample, delta=self.delta)
 
 
 def axis_monotonicity(name: str, axis: str, contrast_axis: str, *, claim: str, paper_form: str,
@@ -249,6 +276,7 @@ def axis_monotonicity(name: str, axis: str, contrast_axis: str, *, claim: str, p
     AxisMonotonicity
     """
     cam = name[1]
+    symbol = f"\\Delta {name[0]}_{cam}"
     delta = S.feature_difference(name, axis)
     depth = S.previous_depth(name)
     identity = decide_identity(f"closed form = {paper_form}", delta, paper_gain * S.Delta / depth)
@@ -263,7 +291,7 @@ def axis_monotonicity(name: str, axis: str, contrast_axis: str, *, claim: str, p
     derivation = (
         "Symbols: $(X_w, Y_w, Z_w)$ is the previous point $P'_w$, the current one is "
         f"$P'_w + \\Delta e_{axis.lower()}$.\n\n"
-        + latex_block(f"\\Delta {name[0]}_{cam}", delta.subs(S.depth_aliases(name, axis)))
+        + latex_block(symbol, delta.subs(S.depth_aliases(name, axis)))
         + latex_block(f"Z'_{{c{cam}}}", depth)
     )
     rotation = {"1": "Rx", "2": "Ry"}[cam]
@@ -271,7 +299,7 @@ def axis_monotonicity(name: str, axis: str, contrast_axis: str, *, claim: str, p
                    f"a_{'x' if name[0] == 'u' else 'y'} > 0",
                    f"ideal bi-axial camera {cam} (R_wc{cam} = {rotation}(psi{cam}) B{cam}); misalignment treated "
                    "separately")
-    return AxisMonotonicity(delta=delta, depth=depth, identity=identity, main=main, no_depth=no_depth,
+    return AxisMonotonicity(symbol=symbol, delta=delta, depth=depth, identity=identity, main=main, no_depth=no_depth,
                             contrast=contrast, contrast_rate=rate.subs(S.depth_aliases(name, contrast_axis)),
                             general=general, general_md=general_md, metrics=metrics, verdict=verdict,
                             counterexample=counterexample, derivation=derivation, assumptions=assumptions)

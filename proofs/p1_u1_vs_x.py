@@ -34,7 +34,7 @@ import time
 
 import sympy as sp
 
-from bvs_theory.proofs.common import axis_monotonicity, conclude, show
+from bvs_theory.proofs.common import axis_monotonicity, show
 from bvs_theory.prove import symbolic as S
 from bvs_theory.prove.prover import ProofResult, point_monotonicity
 
@@ -65,11 +65,9 @@ def prove() -> ProofResult:
           "whose sign changes with $X_w - x_1$ (and $\\cos\\psi_1$).\n\n"
         + a.general_md
     )
-    return conclude(id=ID, title="u1 is strictly monotone in X_w", claim=CLAIM, paper_equation=PAPER_EQUATION,
-                    module=MODULE, started=t0, verdict=a.verdict, assumptions=a.assumptions,
-                    closed_form=f"\\Delta u_1 = {sp.latex(a.delta)}", derivation=derivation,
-                    findings=(a.identity, a.main, a.no_depth, f_no_ax, a.contrast, a.general), metrics=a.metrics,
-                    counterexample=a.counterexample, delta=a.delta)
+    return a.conclude(id=ID, title="u1 is strictly monotone in X_w", paper_equation=PAPER_EQUATION, module=MODULE,
+                      started=t0, derivation=derivation,
+                      findings=(a.identity, a.main, a.no_depth, f_no_ax, a.contrast, a.general))
 
 
 # %%

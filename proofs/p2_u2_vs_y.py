@@ -33,7 +33,7 @@ import time
 
 import sympy as sp
 
-from bvs_theory.proofs.common import axis_monotonicity, conclude, show
+from bvs_theory.proofs.common import axis_monotonicity, show
 from bvs_theory.prove import symbolic as S
 from bvs_theory.prove.prover import ProofResult, point_monotonicity
 
@@ -63,11 +63,9 @@ def prove() -> ProofResult:
           "$Y_w - y_2$ and $\\cos\\psi_2$.\n\n"
         + a.general_md
     )
-    return conclude(id=ID, title="u2 is strictly monotone in Y_w", claim=CLAIM, paper_equation=PAPER_EQUATION,
-                    module=MODULE, started=t0, verdict=a.verdict, assumptions=a.assumptions,
-                    closed_form=f"\\Delta u_2 = {sp.latex(a.delta)}", derivation=derivation,
-                    findings=(a.identity, a.main, f_sign, a.no_depth, a.contrast, a.general), metrics=a.metrics,
-                    counterexample=a.counterexample, delta=a.delta)
+    return a.conclude(id=ID, title="u2 is strictly monotone in Y_w", paper_equation=PAPER_EQUATION, module=MODULE,
+                      started=t0, derivation=derivation,
+                      findings=(a.identity, a.main, f_sign, a.no_depth, a.contrast, a.general))
 
 
 # %%
