@@ -31,8 +31,9 @@ from bvs_theory.arm.execution import (
 from bvs_theory.config import METHODS, ConfigError, load_config, parse_config
 from bvs_theory.control.estimators import BroydenJacobian, KalmanJacobian, damped_pinv, damped_pinv_apply
 from bvs_theory.engine.batch import simulate, simulate_batch
-from bvs_theory.engine.lifecycle import execution_line, robot_from_config, start_run
-from bvs_theory.engine.results import SimResult
+from bvs_theory.engine.lifecycle import execution_line, robot_from_config, start_run, start_runs
+from bvs_theory.engine.lockstep import LockstepRuns
+from bvs_theory.engine.results import SimResult, Status
 
 CONFIGS = REPO / "experiments" / "configs"
 #: Series compared between a batch and its serial runs (controller_us is wall time).
@@ -154,6 +155,34 @@ def test_records_on_demand_keep_the_ending_and_the_last_sample(exp):
         for name in ("t_s", "q", "e", "pose_mm_deg", "s_measured", "dx_cmd", "J_hat"):
             np.testing.assert_allclose(getattr(a, name), getattr(b, name)[-1:], rtol=0, atol=1e-9, equal_nan=True,
                                        err_msg=name)
+
+
+def test_the_stop_rule_orders_a_step_event_the_camera_and_the_timeout(exp):
+    """Both levels' stop rule on one tick that is every run's last: a step's event before a lost marker,
+    a lost marker, a converged error (hold 0), a frame still outside tolerance and a run with no frame
+    (timeout both); on a tick that is not the last only the camera's and the event's runs end."""
+    cfg = _scenario(exp.with_controller(hold_s=0.0), duration_s=1.0)
+    n = 5
+    runs = LockstepRuns([cfg] * n, start_runs([cfg] * n, robot_from_config(cfg)))
+
+    class Lost:
+        def true_events(self):
+            return "camera1: p2 outside the image"
+
+    due, valid = np.array([True, True, True, True, False]), np.array([False, False, True, True, False])
+    true_s = runs.s_star.copy()
+    true_s[3, 0] += 50.0  # 50 px off in u1
+    e_seen = np.zeros((n, 5))
+    event = {0: (Status.DIVERGED, "t = 1.000 s: runaway")}
+    for last, ends in ((np.ones(n, dtype=bool), [True] * n), (np.zeros(n, dtype=bool), [True] * 3 + [False] * 2)):
+        runs.trackers = type(runs.trackers)(runs.trackers.tolerance, runs.trackers.hold_s)  # a fresh rule
+        stop, reasons = runs.judge(1.0, np.arange(n), due, valid, [Lost(), Lost(), None, None, None], true_s, e_seen,
+                                   last, first=dict(event))
+        assert stop.tolist() == ends
+        expected = [Status.DIVERGED, Status.FEATURE_LOST, Status.CONVERGED, Status.TIMEOUT, Status.TIMEOUT]
+        assert {col: status for col, (status, _) in reasons.items()} == {
+            col: status for col, status in enumerate(expected) if ends[col]}
+        assert "p2 outside the image" in reasons[1][1] and reasons[0] == event[0]
 
 
 def test_messages_compare_with_their_numbers_at_rounding_level():

@@ -111,25 +111,27 @@ class LockstepRuns:
         self.n_ticks = np.array([round(cfg.scenario.duration_s * cfg.controller.control_rate_hz) for cfg in configs])
 
     def judge(self, t: float, runs: np.ndarray, due: np.ndarray, valid: np.ndarray, taken: Sequence[Frame | None],
-              true_s: np.ndarray, e_seen: np.ndarray | None, last: np.ndarray) -> tuple[np.ndarray, dict[int, Reason]]:
-        """The stop rule at ``t`` of the runs ``runs`` (A,), in the serial order: a frame taken now that lost a
-        marker (``due`` and not ``valid``): feature lost; else the convergence rule (:class:`Trackers`) on the
-        valid frames taken now: converged; else the run's last tick (``last``): timeout.
+              true_s: np.ndarray, e_seen: np.ndarray | None, last: np.ndarray, first: dict[int, Reason] | None = None
+              ) -> tuple[np.ndarray, dict[int, Reason]]:
+        """The stop rule at ``t`` of the runs ``runs`` (A,), in the serial order: a reason decided before the
+        camera's (``first``, by column: the torque step's events); else a frame taken now that lost a marker
+        (``due`` and not ``valid``): feature lost; else the convergence rule (:class:`Trackers`, which judges
+        every valid frame taken now): converged; else the run's last tick (``last``): timeout.
 
         ``due``, ``valid``, ``last`` bool (A,); ``taken`` the frames taken now (None where none); ``true_s``
         (A, 6) their noise-free features; ``e_seen`` (A, 5) the true error when each controller's latest
         frame was taken (NaN: no frame yet; None when no frame is due). Returns whether each run ends, and
         the status and message of those that do, by column.
         """
-        reasons: dict[int, Reason] = {}
+        reasons: dict[int, Reason] = dict(first or {})
         for col in np.flatnonzero(due & ~valid).tolist():
-            reasons[col] = (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events()))
+            reasons.setdefault(col, (Status.FEATURE_LOST, feature_lost_message(t, taken[col].true_events())))
         judged = np.flatnonzero(due & valid)  # the tracker judges valid frames only
         if judged.size:
             at = runs[judged]
             e_true = feature_error5(true_s[judged], self.s_star[at])
             for col in judged[self.trackers.update(at, t, e_true, e_seen[judged])].tolist():
-                reasons[col] = (Status.CONVERGED, converged_message(self.configs[runs[col]]))
+                reasons.setdefault(col, (Status.CONVERGED, converged_message(self.configs[runs[col]])))
         for col in np.flatnonzero(last).tolist():
             reasons.setdefault(col, (Status.TIMEOUT, timeout_message(self.configs[runs[col]])))
         stop = np.zeros(runs.size, dtype=bool)
@@ -382,12 +384,12 @@ class TorqueLockstep(LockstepRuns):
             last = k + 1 == first_end
             if not (events or sensed is not None or last):
                 continue
-            reasons: dict[int, Reason] = {}
+            reasons = {col: (Status(ev.status), ev.message) for col, ev in events.items()}  # a step's event first
             if sensed is not None or last:  # the camera's stop reasons (the tracker judges every frame taken)
                 due, valid, taken, true_s = self._spread(a, sensed)
                 _, reasons = self.judge(t, active, due, valid, taken, true_s,
-                                        None if sensed is None else self.e_seen[active], self.n_ticks[active] == k + 1)
-            reasons.update({col: (Status(ev.status), ev.message) for col, ev in events.items()})  # a step's event first
+                                        None if sensed is None else self.e_seen[active], self.n_ticks[active] == k + 1,
+                                        first=reasons)
             if not reasons:
                 continue
             cols = np.array(sorted(reasons))
