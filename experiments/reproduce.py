@@ -37,7 +37,9 @@ Run alone: ``python -m bvs_theory.experiments.reproduce --out results/ [--quick]
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+import threading
 import time
 import uuid
 from collections import Counter
@@ -184,11 +186,12 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
         Run the shipped sweeps at full size on Dask into ``out_dir/sweeps/<name>/`` (minutes);
         otherwise their reduced versions into ``out_dir/sweeps_reduced/<name>/`` (seconds).
     workers : int, optional
-        Dask worker processes (default: the machine's cores). They run the proofs, the reduced
-        sweeps, the writers of :data:`STANDALONE_WRITERS` and the parts of the findings that read no
-        run while this process simulates the runs and writes the other figures; with ``sweeps`` the
-        full sweeps' chunks too. ``0``: everything in this process, one after the other. The files are
-        the same either way.
+        Dask worker processes (default: the machine's cores but one, at least one). They run the
+        proofs, the reduced sweeps, the writers of :data:`STANDALONE_WRITERS` and the parts of the
+        findings that read no run while this process simulates the runs and writes the other
+        figures, then takes the tasks left. With ``sweeps``, the full sweeps' and designs' own
+        clusters (default: the machine's cores). ``0``: everything in this process, one after the
+        other. The files are the same either way.
 
     Returns
     -------
@@ -197,14 +200,15 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
     start = time.perf_counter()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    with dask_client(workers) as client:
-        tasks = _Tasks(client, out_dir, quick=quick, sweeps=sweeps)
+    n_workers = max((os.cpu_count() or 1) - 1, 1) if workers is None else workers
+    with dask_client(n_workers) as client:
+        tasks = _Tasks(client, n_workers, out_dir, quick=quick, sweeps=sweeps)
         cache = RunCache(out_dir, quick=quick)
         _simulate_runs(cache, progress)
         figures = _write_figures(cache, tasks, progress)
-        if sweeps:
+        if sweeps:  # on a cluster of their own (``workers`` processes, default the machine's cores)
             sweep_dirs = convergence_maps.run_shipped(out_dir, full=True, quick=quick, workers=workers,
-                                                      progress=progress, client=client)
+                                                      progress=progress)
         else:
             sweep_dirs = {name: tasks.result(f"sweep:{name}") for name in shipped_sweeps()}
             convergence_maps.write_markdown(out_dir, sweep_dirs, full=False)
@@ -246,16 +250,17 @@ def _write_figures(cache: RunCache, tasks: _Tasks, progress: bool) -> list[Path]
     """Every writer of :data:`FIGURE_MODULES`; the paths in the table's order.
 
     The writers that need the runs go first, here; the findings take the parts computed by the
-    tasks; the standalone writers' files come from their tasks (written on the workers meanwhile).
+    tasks; then this process takes its share of the tasks (:meth:`_Tasks.drain`); the standalone
+    writers' files come from their tasks.
     """
     written: dict[str, list[Path]] = {}
     here = [name for name in FIGURE_MODULES if name not in tasks.writers and name != "findings"]
-    later = ["findings", *[name for name in FIGURE_MODULES if name in tasks.writers]]
     with tqdm(total=len(FIGURE_MODULES), desc="reproduce: figures", unit="fig", disable=not progress) as bar:
-        for name in [*here, *later]:
+        for name in [*here, "findings", *tasks.writers]:
             bar.set_postfix_str(name)
             if name == "findings":
                 written[name] = findings.write(cache.out_dir, cache, tasks.findings_parts())
+                tasks.drain(progress)  # this process's own work is done: it takes its share of the tasks
             elif name in tasks.writers:
                 written[name] = tasks.result(f"writer:{name}")
             else:
@@ -265,10 +270,15 @@ def _write_figures(cache: RunCache, tasks: _Tasks, progress: bool) -> list[Path]
 
 
 class _Tasks:
-    """The stages that read no run, submitted to ``client``'s workers at once (longest first);
-    without a client each is computed here when its result is asked for (the serial order)."""
+    """The stages that read no run, shared between ``client``'s workers and this process.
 
-    def __init__(self, client: Any, out_dir: Path, *, quick: bool, sweeps: bool) -> None:
+    One queue, longest first (:data:`_COST_S`): each worker holds at most two of its tasks at a
+    time (the next one is handed out as one ends), and this process takes the rest once its own
+    work is done (:meth:`drain`), so no core waits while a task is left. Without a client each
+    stage is computed here when its result is asked for (the serial order).
+    """
+
+    def __init__(self, client: Any, n_workers: int, out_dir: Path, *, quick: bool, sweeps: bool) -> None:
         self.client = client
         calls: dict[str, tuple[Callable[..., Any], tuple[Any, ...]]] = {}
         self.writers = STANDALONE_WRITERS if client is not None else ()
@@ -283,23 +293,68 @@ class _Tasks:
         for key in run_all.proof_ids():
             calls[f"proof:{key}"] = (run_all.run_proof, (key,))
         self.calls = calls
-        self.futures: dict[str, Any] = {}
-        if client is not None:
-            order = sorted(calls, key=lambda k: -_COST_S.get(k, 0.5))
-            for rank, key in enumerate(order):
-                fn, args = calls[key]
-                self.futures[key] = client.submit(fn, *args, key=f"reproduce-{key}-{uuid.uuid4().hex[:8]}",
-                                                  pure=False, priority=len(order) - rank)
+        self._queue = sorted(calls, key=lambda k: -_COST_S.get(k, 0.5)) if client is not None else []
+        self._futures: dict[str, Any] = {}
+        self._done_here: dict[str, Any] = {}
+        self._lock = threading.Lock()
+        for _ in range(2 * n_workers if client is not None else 0):
+            self._hand_out()
+
+    def _hand_out(self, _: Any = None) -> None:
+        """Submit the next queued task to the workers (also the callback of each submitted task)."""
+        with self._lock:
+            if not self._queue:
+                return
+            key = self._queue.pop(0)
+            fn, args = self.calls[key]
+            future = self.client.submit(fn, *args, key=f"reproduce-{key}-{uuid.uuid4().hex[:8]}", pure=False)
+            self._futures[key] = future
+        future.add_done_callback(self._hand_out)
+
+    def _take(self, key: str | None = None) -> str | None:
+        """Remove ``key`` (default: the first) from the queue, to be computed here; None if not queued."""
+        with self._lock:
+            if key is None:
+                return self._queue.pop(0) if self._queue else None
+            if key in self._queue:
+                self._queue.remove(key)
+                return key
+            return None
+
+    def _compute_here(self, key: str) -> Any:
+        fn, args = self.calls[key]
+        self._done_here[key] = fn(*args)
+        return self._done_here[key]
+
+    def drain(self, progress: bool) -> None:
+        """Compute the queued tasks here while the workers end theirs; wait for them (a tqdm bar)."""
+        if self.client is None:
+            return
+        with tqdm(total=len(self.calls), desc="reproduce: proofs, sweeps", unit="task", disable=not progress) as bar:
+            while (key := self._take()) is not None:
+                bar.set_postfix_str(key)
+                self._compute_here(key)
+                bar.n = len(self._done_here) + sum(f.done() for f in list(self._futures.values()))
+                bar.refresh()
+            bar.set_postfix_str("waiting for the workers")
+            for future in list(self._futures.values()):
+                future.result()
+                bar.n = len(self._done_here) + sum(f.done() for f in list(self._futures.values()))
+                bar.refresh()
+            bar.set_postfix_str("")
 
     def result(self, key: str) -> Any:
-        """The task ``key``'s result (waiting for its worker, or computed here)."""
-        if key in self.futures:
-            return self.futures[key].result()
-        fn, args = self.calls[key]
-        return fn(*args)
+        """The task ``key``'s result (computed here if no worker has it, else waited for)."""
+        if key in self._done_here:
+            return self._done_here[key]
+        if self.client is None or self._take(key) is not None:
+            return self._compute_here(key) if self.client is not None else self.calls[key][0](*self.calls[key][1])
+        with self._lock:
+            future = self._futures[key]
+        return future.result()
 
     def findings_parts(self) -> dict[str, Any] | None:
-        """The parts of the findings computed by the workers (None without: the findings compute them)."""
+        """The parts of the findings computed as tasks (None without: the findings compute them)."""
         keys = [k for k in self.calls if k.startswith("findings:")]
         return {k.split(":", 1)[1]: self.result(k) for k in keys} if keys else None
 
