@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 
+from bvs_theory.core.version import provenance
 from bvs_theory.experiments.fig07_08_feature_tracks import PAIRED, dominance
 from bvs_theory.experiments.runs import read_csv
 from bvs_theory.experiments.table_accuracy import saved_number, verdict_of_summary
@@ -540,12 +541,15 @@ _INTRO = ("Verdicts: holds | holds under a condition | fails | not reproducible 
 
 
 def write(claims: Sequence[Claim], out_dir: Path) -> list[Path]:
-    """Write ``claims.md`` and ``claims.json`` into ``out_dir``; return both paths."""
+    """Write ``claims.md`` and ``claims.json`` (``{"bvs_theory_version", "git_commit", "claims": [...]}``) into
+    ``out_dir``, both stamped with the version and git commit that made them; return both paths."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     md, js = out_dir / f"{STEM}.md", out_dir / f"{STEM}.json"
-    md.write_text(markdown(claims, intro=_INTRO), encoding="utf-8")
-    js.write_text(json.dumps(to_json(claims), indent=2) + "\n", encoding="utf-8")
+    made = provenance()
+    stamp = f"Made by bvs_theory {made['bvs_theory_version']} (git commit {made['git_commit'] or 'unknown'})."
+    md.write_text(markdown(claims, intro=f"{_INTRO}\n\n{stamp}"), encoding="utf-8")
+    js.write_text(json.dumps({**made, "claims": to_json(claims)}, indent=2) + "\n", encoding="utf-8")
     return [md, js]
 
 

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from scipy.optimize import brentq
 
 from bvs_theory.cli import main
+from bvs_theory.core.version import __version__
 from bvs_theory.experiments import claims as L
 from bvs_theory.proofs import run_all
 from bvs_theory.prove.claims import (
@@ -407,7 +408,9 @@ def test_files_and_cli_read_back_the_same_ledger(evidence, tmp_path, capsys):
     assert main(["claims", "--results", str(out), "--json", "--out", str(tmp_path / "ledger")]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed == expected and all(list(row) == [*COLUMNS, "command"] for row in printed)
-    assert json.loads((tmp_path / "ledger" / "claims.json").read_text()) == expected
+    stored = json.loads((tmp_path / "ledger" / "claims.json").read_text())
+    assert stored["claims"] == expected
+    assert stored["bvs_theory_version"] == __version__ and "git_commit" in stored
     md = (tmp_path / "ledger" / "claims.md").read_text()
     assert md.count("\n| ") == 1 + len(expected)  # header + one line per claim
     assert main(["claims", "--results", str(out)]) == 0

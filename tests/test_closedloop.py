@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -13,6 +14,7 @@ from strategies import finite
 
 from bvs_theory.config import load_config, parse_config
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, wrap_deg
+from bvs_theory.core.version import __version__, git_commit
 from bvs_theory.engine.batch import simulate
 from bvs_theory.engine.results import STATUSES, SimResult, to_jsonable
 from bvs_theory.vision.features import features, features_of_pose, image_jacobian5, select5
@@ -254,7 +256,8 @@ def test_result_save_load_round_trip(tmp_path, exp_config):
     assert np.array_equal(back.q, res.q) and np.array_equal(back.J_hat, res.J_hat, equal_nan=True)
     assert to_jsonable(back.summary()) == to_jsonable(res.summary())
     assert back.metadata["config"]["controller"]["method"] == "kp-broyden"  # the override is recorded
-    assert back.metadata["bvs_theory_version"]
+    assert back.metadata["bvs_theory_version"] == __version__ and back.metadata["git_commit"] == git_commit()
+    assert json.loads(js.read_text())["git_commit"] == git_commit()  # the file itself says which code made it
 
 
 def test_status_feature_lost_during_probing(exp_config):

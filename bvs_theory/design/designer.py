@@ -59,6 +59,7 @@ from bvs_theory.core.geometry import (
     rotation_from_vector,
 )
 from bvs_theory.core.tomlio import to_toml
+from bvs_theory.core.version import provenance
 from bvs_theory.design.spec import DesignSpec, base_parameters, candidate_table, task_sweep
 from bvs_theory.engine.results import to_jsonable
 from bvs_theory.shipped import directory
@@ -470,8 +471,10 @@ def write_design(spec: DesignSpec, out: Path, result: OptimiseResult, *, validat
     after = design_cfg = None
     if feasible:
         table, values = _rounded_table(spec, result.x)
+        made = provenance()
         header = [f"bvs design {spec.name}: the designed rig; base {spec.base}",
-                  f"spec hash {spec.spec_hash[:16]}; only the varied keys differ from the base config"]
+                  f"spec hash {spec.spec_hash[:16]}; only the varied keys differ from the base config",
+                  f"made by bvs_theory {made['bvs_theory_version']} (commit {made['git_commit'] or 'unknown'})"]
         _write_atomic(out / "design.toml", to_toml(table, header))
         design_cfg = parse_config(table, source=str(out / "design.toml"))
         after = evaluate_config(spec, design_cfg, {k: round(v, _ROUND) for k, v in values.items()}, detail=True)
@@ -482,6 +485,7 @@ def write_design(spec: DesignSpec, out: Path, result: OptimiseResult, *, validat
         "before": _summary(before), "after": _summary(after) if after is not None else None,
         "history": result.history, "evaluations": result.evaluations, "interrupted": result.interrupted,
         "wall_s": result.wall_s, "starts": len(spec.starts_mm_deg), "free_parameters": [p.name for p in spec.free],
+        **provenance(),
     }
     _write_validation_specs(spec, out)
     _write_figures(spec, out, base_cfg, design_cfg, before, after if feasible else None, result.history)

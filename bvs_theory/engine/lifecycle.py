@@ -41,7 +41,7 @@ from bvs_theory.config import Config, ConfigError, check_arm
 from bvs_theory.control import ProbeResult
 from bvs_theory.control.estimators import jacobian_from_probes
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation
-from bvs_theory.core.version import __version__
+from bvs_theory.core.version import provenance
 from bvs_theory.engine.results import SimResult, Status
 from bvs_theory.vision.camera import RigStack
 from bvs_theory.vision.features import TWIST5, feature_error5, feature_rates, features, select5
@@ -259,7 +259,7 @@ def start_runs(configs: Sequence[Config], robot: Robot, *, check_goal: bool = Tr
         meta: dict[str, Any] = {"method": c.method, "level": c.level, "control_rate_hz": c.control_rate_hz,
                                 "tolerance": list(c.tolerance),
                                 "p2_offset_mm": list(config.markers.p2_offset_mm), "config": dict(config.raw),
-                                "config_source": config.source, "bvs_theory_version": __version__, "warnings": []}
+                                "config_source": config.source, **provenance(), "warnings": []}
         wall = time.perf_counter()
         try:
             q0 = inverse_kinematics(robot, *pose_mm_deg_to_position_rotation(sc.initial_pose))

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvs_theory.core.geometry import direction_error_rad, pose_mm_deg_to_position_rotation, rotation_error_rad
-from bvs_theory.core.version import __version__
+from bvs_theory.core.version import provenance
 
 __all__ = ["STATUSES", "PAPER_BOUNDS", "SimResult", "Status", "to_jsonable"]
 
@@ -166,12 +166,13 @@ class SimResult:
 
     # --- I/O -----------------------------------------------------------------------------
     def save(self, path: str | Path) -> tuple[Path, Path]:
-        """Write ``path.npz`` (arrays) and ``path.json`` (status, summary, metadata, version)."""
+        """Write ``path.npz`` (arrays) and ``path.json`` (status, summary, metadata, and the version and git
+        commit that made it)."""
         base = Path(path)
         base.parent.mkdir(parents=True, exist_ok=True)
         npz, js = base.with_suffix(".npz"), base.with_suffix(".json")
         np.savez_compressed(npz, **{name: getattr(self, name) for name in _ARRAYS})
-        meta = {"bvs_theory_version": __version__, "status": self.status, "message": self.message,
+        meta = {**provenance(), "status": self.status, "message": self.message,
                 "time_to_converge_s": self.time_to_converge_s, "failed_at_start": self.failed_at_start,
                 "summary": self.summary(),
                 "metadata": self.metadata}

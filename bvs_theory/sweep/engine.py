@@ -57,7 +57,7 @@ from bvs_theory.certificates.contraction import assess, certificate_key, certify
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.core.cluster import dask_client, worker_count
 from bvs_theory.core.tomlio import to_toml
-from bvs_theory.core.version import __version__
+from bvs_theory.core.version import provenance
 from bvs_theory.engine.batch import simulate, simulate_batch
 from bvs_theory.engine.results import PAPER_BOUNDS, STATUSES, SimResult
 from bvs_theory.sweep.spec import SweepSpec, draw_values, parse_spec, run_config, run_key
@@ -278,7 +278,7 @@ class SweepStore:
             raise SweepError(f"{self.dir} exists and is not a sweep directory (no sweep.json): use another --out")
         self.chunks.mkdir(parents=True, exist_ok=True)
         meta = {"name": spec.name, "spec_hash": spec.spec_hash, "n_runs": spec.n_runs, "spec": spec.table,
-                "base": spec.base_table, "bvs_theory_version": __version__}
+                "base": spec.base_table, **provenance()}
         text = spec_text if spec_text is not None else to_toml(spec.table)
         _write_atomic(self.dir / "spec.toml", lambda p: p.write_text(text))
         _write_atomic(self.meta_path, lambda p: p.write_text(json.dumps(meta, indent=2, default=str)))
