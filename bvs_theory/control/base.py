@@ -13,7 +13,8 @@ from bvs_theory.core.geometry import rotation_vector
 from bvs_theory.vision.features import feature_error5
 from bvs_theory.vision.sensing import Frame
 
-__all__ = ["CartesianLaw", "EstimatorRecord", "LawStack", "ProbeResult", "frame_increment", "frame_increments",
+__all__ = ["CartesianLaw", "EstimatorRecord", "LawStack", "MemorylessLaw", "ProbeResult", "frame_increment",
+           "frame_increments",
            "increments", "odometry_increment", "saturate", "stack_laws"]
 
 
@@ -92,6 +93,22 @@ class CartesianLaw(Protocol):
                   period_s: float) -> NDArray[np.float64]:
         """Increments (M, 5) of M laws of this class for their errors ``e`` (M, 5) and frames."""
         ...
+
+
+class MemorylessLaw:
+    """What a law without an estimator shares: nothing to record, and one step as a batch of one of its
+    class's ``step_many``. A subclass defines ``step_many`` (and ``J``)."""
+
+    def keep_records(self, keep: bool) -> None:
+        """No estimator: nothing to keep."""
+
+    def estimator_record(self) -> EstimatorRecord | None:
+        """No estimator: None."""
+        return None
+
+    def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
+        """The increment ``dx`` (5,) of error ``e`` (5,) at ``frame``."""
+        return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
 
 
 class LawStack(Protocol):

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.control.base import EstimatorRecord
+from bvs_theory.control.base import EstimatorRecord, MemorylessLaw
 from bvs_theory.vision.features import TWIST5
 from bvs_theory.vision.sensing import Frame
 
@@ -22,7 +22,7 @@ _TWIST5 = np.array(TWIST5)
 
 
 @dataclass(frozen=True, eq=False)
-class DecoupledLaw:
+class DecoupledLaw(MemorylessLaw):
     """Cartesian level, paper eq. 25: ``dx_k = -T K S e_k``.
 
     Parameters
@@ -40,15 +40,6 @@ class DecoupledLaw:
     def J(self) -> NDArray[np.float64]:
         """No image Jacobian: NaN (5, 5)."""
         return np.full((5, 5), np.nan)
-
-    def keep_records(self, keep: bool) -> None:
-        """No estimator: nothing to keep."""
-
-    def estimator_record(self) -> EstimatorRecord | None:
-        return None
-
-    def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
 
     @classmethod
     def step_many(cls, laws: Sequence[DecoupledLaw], e: NDArray[np.float64], frames: Sequence[Frame],

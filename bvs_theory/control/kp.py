@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.control.base import EstimatorRecord, increments
+from bvs_theory.control.base import EstimatorRecord, MemorylessLaw, increments
 from bvs_theory.control.estimators import BroydenJacobian, KalmanJacobian, damped_pinv_apply, damped_pinvs
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, image_jacobian5
@@ -318,7 +318,7 @@ class BroydenLaw(_EstimatedLaw):
         super().__init__(BroydenJacobian(np.array(J0, dtype=float), alpha, min_step), lambda_per_s, damping, gate)
 
 
-class OracleLaw:
+class OracleLaw(MemorylessLaw):
     """KP with the true image Jacobian at the robot's pose: the calibrated reference."""
 
     def __init__(self, rig: Rig, p2_offset_m: ArrayLike, lambda_per_s: float, damping: float) -> None:
@@ -326,15 +326,6 @@ class OracleLaw:
         self.lambda_per_s, self.damping = lambda_per_s, damping
         #: The true image Jacobian at the last frame's odometry (5, 5); NaN before the first.
         self.J = np.full((5, 5), np.nan)
-
-    def keep_records(self, keep: bool) -> None:
-        """No estimator: nothing to keep."""
-
-    def estimator_record(self) -> EstimatorRecord | None:
-        return None
-
-    def step(self, e: NDArray[np.float64], frame: Frame, period_s: float) -> NDArray[np.float64]:
-        return self.step_many([self], np.asarray(e, dtype=float)[None], [frame], period_s)[0]
 
     @classmethod
     def step_many(cls, laws: Sequence[OracleLaw], e: NDArray[np.float64], frames: Sequence[Frame],
