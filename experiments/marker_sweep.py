@@ -19,10 +19,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
 from bvs_theory.config import Config, MarkersConfig
-from bvs_theory.engine.batch import simulate
+from bvs_theory.engine.batch import simulate_batch
 from bvs_theory.experiments.runs import QUICK_DURATION_S, RunCache, figure_cli, figure_main, write_csv
 from bvs_theory.vision.analysis import pairing_along_path
 
@@ -48,14 +47,18 @@ def with_marker(config: Config, offset_mm: tuple[float, float, float]) -> Config
 
 def sweep(config: Config, *, offsets: dict[str, tuple[float, float, float]] = OFFSETS_MM,
           methods: tuple[str, ...] = SWEEP_METHODS, progress: bool = False) -> list[dict[str, Any]]:
-    """One row per (placement, method): pairing at start and goal, status and final errors."""
-    rows = []
+    """One row per (placement, method): pairing at start and goal, status and final errors.
+
+    The runs go through the engine in lockstep (:func:`~bvs_theory.engine.batch.simulate_batch`, the last
+    sample recorded: every column reads the end of the run).
+    """
     jobs = [(name, method) for name in offsets for method in methods]
-    for name, method in tqdm(jobs, disable=not progress, desc="marker sweep", unit="run", leave=False):
-        cfg = with_marker(config, offsets[name])
+    configs = [with_marker(config, offsets[name]).with_controller(method=method) for name, method in jobs]
+    results = simulate_batch(configs, progress=progress, record="final")
+    rows = []
+    for (name, method), cfg, res in zip(jobs, configs, results, strict=True):
         sc = cfg.scenario
         stats = pairing_along_path(cfg.rig(), [sc.initial_pose, sc.desired_pose], cfg.markers.p2_offset_m)
-        res = simulate(cfg, method=method)
         s = res.summary()
         rows.append({
             "placement": name, "p2_offset_mm": offsets[name], "method": method, "status": res.status,
