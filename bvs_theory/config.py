@@ -19,6 +19,13 @@ Schema (docs/theory/cameras.md, docs/theory/features.md; units in every key)::
     p2_offset_mm = [0, 0, 80]             # p2 in the tool frame; p1 is the tool point
     [calibration.camera1]    # optional: the camera kp-nominal *believes* (same keys as
     position_mm = [x, y, z]  # [camera1], [camera] defaults apply); absent = exact
+    [uncertainty]            # optional: half-widths of the rig set a certificate covers (default 0)
+    misalignment_deg = 1.0   # about each camera's own x, y, z axes
+    centre_mm = 5.0          # optical centre, per world axis
+    focal_pct = 1.0          # ax and ay together
+    principal_px = 0.0       # u0 and v0
+    marker_mm = 0.0          # p2 offset, per tool axis
+    [uncertainty.camera1]    # optional: the four camera keys for one camera
 
 Every section is a frozen dataclass whose fields carry a :func:`spec` (kind, length,
 sign, choices, unit). :func:`parse_section` checks a TOML table against it: unknown
@@ -54,6 +61,10 @@ __all__ = [
     "ScenarioConfig",
     "ControllerConfig",
     "SensingConfig",
+    "CameraUncertaintyConfig",
+    "UncertaintyConfig",
+    "MAX_MISALIGNMENT_DEG",
+    "MAX_FOCAL_PCT",
     "METHODS",  # noqa: F822 (module __getattr__: the registered methods, read when accessed)
     "LEVELS",
     "KP_TUNINGS",
@@ -388,6 +399,83 @@ class SensingConfig:
     seed: int = spec("int", sign="nonnegative", default=0)
 
 
+#: Largest misalignment half-width an ``[uncertainty]`` set may have (deg): beyond it the perturbed rig is
+#: not a bi-axial rig any more.
+MAX_MISALIGNMENT_DEG = 45.0
+#: Largest focal-length half-width an ``[uncertainty]`` set may have (% of the configured ax, ay).
+MAX_FOCAL_PCT = 50.0
+_CAMERA_UNCERTAINTY_KEYS = ("misalignment_deg", "centre_mm", "focal_pct", "principal_px")
+
+
+def _check_uncertainty_limits(values: Mapping[str, float | None]) -> None:
+    """ValueError naming the key if a misalignment or focal half-width is over its limit."""
+    for key, limit in (("misalignment_deg", MAX_MISALIGNMENT_DEG), ("focal_pct", MAX_FOCAL_PCT)):
+        value = values.get(key)
+        if value is not None and value > limit:
+            raise ValueError(f"{key} must be <= {limit:g}, got {value!r}")
+
+
+@dataclass(frozen=True)
+class CameraUncertaintyConfig:
+    """``[uncertainty.camera1]`` / ``[uncertainty.camera2]``: one camera's half-widths (None: ``[uncertainty]``'s)."""
+
+    misalignment_deg: float | None = spec("float", sign="nonnegative", unit="deg",
+                                          doc="about the camera's own x, y, z axes", default=None)
+    centre_mm: float | None = spec("float", sign="nonnegative", unit="mm", doc="optical centre, per world axis",
+                                   default=None)
+    focal_pct: float | None = spec("float", sign="nonnegative", unit="%", doc="ax and ay together", default=None)
+    principal_px: float | None = spec("float", sign="nonnegative", unit="px", doc="u0 and v0", default=None)
+
+    def __post_init__(self) -> None:
+        _check_uncertainty_limits(dataclasses.asdict(self))
+
+
+@dataclass(frozen=True)
+class UncertaintyConfig:
+    """``[uncertainty]``: half-widths of the box of rigs a certificate covers (docs/theory/robust.md).
+
+    Every rig of the box has the configured cameras perturbed by at most these amounts; the law's K, S,
+    T, L and the weights D stay fixed and the goal's features are taught on each rig. ``camera1``,
+    ``camera2``: the per-camera tables (``[uncertainty.cameraN]``), None when absent.
+    """
+
+    misalignment_deg: float = spec("float", sign="nonnegative", unit="deg",
+                                   doc=f"about each camera's own x, y, z axes (<= {MAX_MISALIGNMENT_DEG:g})",
+                                   default=0.0)
+    centre_mm: float = spec("float", sign="nonnegative", unit="mm", doc="optical centres, per world axis",
+                            default=0.0)
+    focal_pct: float = spec("float", sign="nonnegative", unit="%",
+                            doc=f"ax and ay of both cameras together (<= {MAX_FOCAL_PCT:g})", default=0.0)
+    principal_px: float = spec("float", sign="nonnegative", unit="px", doc="u0 and v0 of both cameras",
+                               default=0.0)
+    marker_mm: float = spec("float", sign="nonnegative", unit="mm", doc="p2 offset, per tool axis", default=0.0)
+    camera1: CameraUncertaintyConfig | None = None
+    camera2: CameraUncertaintyConfig | None = None
+
+    def __post_init__(self) -> None:
+        _check_uncertainty_limits({k: getattr(self, k) for k in _CAMERA_UNCERTAINTY_KEYS})
+
+    def camera(self, index: int) -> dict[str, float]:
+        """The four half-widths of camera ``index`` (1 or 2): its own table's, else ``[uncertainty]``'s."""
+        own = self.camera1 if index == 1 else self.camera2
+        out = {}
+        for key in _CAMERA_UNCERTAINTY_KEYS:
+            value = None if own is None else getattr(own, key)
+            out[key] = float(getattr(self, key) if value is None else value)
+        return out
+
+
+def _parse_uncertainty(table: Any) -> UncertaintyConfig:
+    """``[uncertainty]`` with its optional ``camera1`` / ``camera2`` tables, every key checked."""
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"[uncertainty] must be a table, got {table!r}")
+    top = {k: v for k, v in table.items() if k not in ("camera1", "camera2")}
+    cameras = {name: parse_section(CameraUncertaintyConfig, table[name], f"uncertainty.{name}")
+               for name in ("camera1", "camera2") if name in table}
+    return _build(UncertaintyConfig, {**_check_table(UncertaintyConfig, top, "uncertainty"), **cameras},
+                  "uncertainty")
+
+
 #: Sections every configuration may have: name -> dataclass (camera sections are special).
 _SECTIONS: dict[str, type] = {"markers": MarkersConfig, "robot": RobotConfig, "scenario": ScenarioConfig,
                               "controller": ControllerConfig, "sensing": SensingConfig}
@@ -408,6 +496,8 @@ class Config:
     raw: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
     #: ``[calibration]``: the cameras a calibrated law (kp-nominal) believes; None = exact.
     calibration: tuple[CameraConfig, CameraConfig] | None = None
+    #: ``[uncertainty]``: the box of rigs a certificate covers (zero half-widths when absent).
+    uncertainty: UncertaintyConfig = field(default_factory=UncertaintyConfig)
 
     def with_controller(self, **changes: Any) -> Config:
         """A copy with some ``[controller]`` keys changed (validated like the file)."""
@@ -520,7 +610,7 @@ def check_arm(config: Config, nv: int | None = None) -> Config:
 
 def parse_config(table: Mapping[str, Any], source: str = "<dict>") -> Config:
     """Validate a configuration table (as parsed from TOML) into a :class:`Config`."""
-    allowed = {"camera", "camera1", "camera2", "calibration", *_SECTIONS}
+    allowed = {"camera", "camera1", "camera2", "calibration", "uncertainty", *_SECTIONS}
     unknown = sorted(set(table) - allowed)
     if unknown:
         raise ConfigError(f"{source}: unknown section [{unknown[0]}]; allowed: {', '.join(sorted(allowed))}")
@@ -532,8 +622,9 @@ def parse_config(table: Mapping[str, Any], source: str = "<dict>") -> Config:
         cameras.append(_camera(defaults, table[name], name))
     sections = {key: parse_section(cls, table[key], key) for key, cls in _SECTIONS.items() if key in table}
     calibration = _parse_calibration(table["calibration"], defaults, cameras) if "calibration" in table else None
+    uncertainty = _parse_uncertainty(table["uncertainty"]) if "uncertainty" in table else UncertaintyConfig()
     return _cross_checks(Config(cameras[0], cameras[1], **sections, source=source, raw=dict(table),
-                                calibration=calibration))
+                                calibration=calibration, uncertainty=uncertainty))
 
 
 def _camera(defaults: Mapping[str, Any], table: Any, section: str) -> CameraConfig:
@@ -592,7 +683,9 @@ def schema() -> list[dict[str, Any]]:
     """
     rows = []
     cameras = "camera1 / camera2 (defaults in [camera]; also calibration.camera1 / .camera2)"
-    for section, cls in ((cameras, CameraConfig), *_SECTIONS.items()):
+    tables = ((cameras, CameraConfig), *_SECTIONS.items(), ("uncertainty", UncertaintyConfig),
+              ("uncertainty.camera1 / uncertainty.camera2 (default: [uncertainty]'s)", CameraUncertaintyConfig))
+    for section, cls in tables:
         for f in dataclasses.fields(cls):
             if "kind" not in f.metadata:
                 continue

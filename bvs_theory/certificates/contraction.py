@@ -30,6 +30,7 @@ The tick bound of a start uses q of the smallest profiled region containing it
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -48,6 +49,7 @@ from bvs_theory.certificates.problem import (
     goal_state,
     latency_ticks,
     make_problem,
+    problem_on,
 )
 from bvs_theory.certificates.sampling import (
     Samples,
@@ -58,19 +60,24 @@ from bvs_theory.certificates.sampling import (
     norm_forms,
     radii,
     suprema,
+    suprema_at_levels,
     unit_directions,
 )
+from bvs_theory.certificates.uncertainty import RigUncertainty, draw_rigs, uncertainty_of
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.core.geometry import cross3, pose_mm_deg_to_position_rotation, rotation_from_vector
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, SELECT5_NAMES, feature_error5, features, image_jacobian5
 
-__all__ = ["DEFAULT_SAMPLES", "MARGIN_PX", "METHODS", "Certificate", "Assessment", "GoalState", "certify",
-           "assess", "start_ratio", "ticks_bound", "latency_ticks", "certificate_key", "M_of", "perron_weights",
-           "goal_state", "apply_step", "level_scan"]
+__all__ = ["DEFAULT_SAMPLES", "DEFAULT_RIGS", "MARGIN_PX", "METHODS", "Certificate", "Assessment", "GoalState",
+           "certify", "assess", "start_ratio", "ticks_bound", "latency_ticks", "certificate_key", "M_of",
+           "perron_weights", "goal_state", "apply_step", "level_scan"]
 
 #: Rays from the goal a sampled certificate marches by default.
 DEFAULT_SAMPLES = 64
+#: Seeded uniform rigs of an uncertainty box a sampled robust certificate checks (after the 16 misalignment
+#: corners, :func:`~bvs_theory.certificates.uncertainty.draw_rigs`).
+DEFAULT_RIGS = 16
 METHODS = CERTIFICATE_METHODS
 _LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of the first pass
 _LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
@@ -121,7 +128,14 @@ class Certificate:
         What bounded the level (the first violation found, with its pose).
     goal_pose_mm_deg : ndarray (6,)
     key : str
-        :func:`certificate_key` of the config it was made for.
+        :func:`certificate_key` of the config (and rig uncertainty) it was made for.
+    uncertainty : dict
+        The half-widths of the box of rigs covered (:meth:`RigUncertainty.to_dict`: ``misalignment_deg``,
+        ``centre_mm``, ``focal_pct``, ``principal_px`` per camera, ``marker_mm``); all zero for the
+        configured rig alone. With a box, every other field is the worst over its rigs: the smallest level,
+        the bounds of the rig with the largest q at it, the smallest radii.
+    rigs : int
+        Rigs checked: 1 for the configured rig; the configured rig and the drawn ones for a box (sampled).
     profile : dict
         ``{"level", "contraction", "alpha_min"}``: lists, q and alpha_min of the nested regions
         Omega_c' for increasing levels c' <= c* (the last is c* itself). Omega_c' is certified with its
@@ -149,6 +163,8 @@ class Certificate:
     goal_pose_mm_deg: NDArray[np.float64]
     key: str
     profile: dict[str, list[float]]
+    uncertainty: dict[str, Any] = dataclasses.field(default_factory=lambda: RigUncertainty().to_dict())
+    rigs: int = 1
 
     @property
     def certified(self) -> bool:
@@ -258,7 +274,9 @@ def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDA
 
 # --- certify ----------------------------------------------------------------------------------
 
-def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_SAMPLES, seed: int = 0) -> Certificate:
+def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_SAMPLES, seed: int = 0,
+            uncertainty: RigUncertainty | None = None, rigs: int = DEFAULT_RIGS,
+            signs: ArrayLike | None = None) -> Certificate:
     """Certify the Cartesian-level DP law of ``config`` (docs/theory/certificate.md).
 
     Reads the cameras (``config.rig()``), the markers, ``[scenario] desired_pose``, ``[controller]
@@ -289,14 +307,41 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     Verified mode: the sampled certificate's D, then :func:`bvs_theory.certificates.intervals.verified_level`
     (interval bounds over boxes covering Omega_c), a lower bound on c*.
 
+    Robust (docs/theory/robust.md): ``uncertainty`` (default: the config's ``[uncertainty]``,
+    :func:`~bvs_theory.certificates.uncertainty.uncertainty_of`) is a box of rigs. All zero: the
+    configured rig alone, exactly the certificate above. Otherwise the weights D are chosen on the
+    configured rig as above and kept, with K, S, T and L, on every rig of the box; the goal is re-taught on
+    each. Sampled: the configured rig, the 16 misalignment corners and ``rigs`` seeded uniform rigs
+    (:func:`~bvs_theory.certificates.uncertainty.draw_rigs`, seeded by ``seed``), each sampled on the
+    same rays; c* = the smallest of their sampled levels (**an over-estimate** of the box's c*), A, B
+    and q those of the rig with the largest q at c*, the radii the smallest at c*.
+
+    ``signs`` (5,) of +-1: the S the law uses when given (default: the signs of Js's diagonal at the goal
+    on the configured rig, what the probing move finds); a wrong S is not certified.
+
     Raises
     ------
     ValueError
-        Unknown ``method``, ``samples < 1``, rates not whole multiples.
+        Unknown ``method``, ``samples < 1``, ``rigs < 0``, ``signs`` not 5 values of +-1, rates not whole
+        multiples.
     ConfigError
-        No ``[scenario]``, or the goal is not visible in both cameras with :data:`MARGIN_PX`.
+        No ``[scenario]``, or the goal is not visible in both cameras with :data:`MARGIN_PX` (on some rig
+        of the box: names ``[uncertainty]``).
     """
     prob = make_problem(config, method, samples)
+    unc = uncertainty_of(config) if uncertainty is None else uncertainty
+    if not isinstance(unc, RigUncertainty):
+        raise ValueError(f"uncertainty must be a RigUncertainty, got {type(unc).__name__}")
+    if isinstance(rigs, bool) or not isinstance(rigs, int | np.integer) or rigs < 0:
+        raise ValueError(f"rigs must be an integer >= 0, got {rigs!r}")
+    prob = dataclasses.replace(prob, key=certificate_key(config, unc.to_dict()))
+    if signs is not None:
+        S = np.asarray(signs, dtype=float)
+        if S.shape != (5,) or not np.all(np.abs(S) == 1):
+            raise ValueError(f"signs must be 5 values of +1 or -1, got {np.asarray(signs).tolist()}")
+        prob = dataclasses.replace(prob, signs=S)
+    drawn = [] if unc.is_zero else draw_rigs(unc, prob.rig, prob.off, int(rigs), np.random.default_rng([seed, 1]))
+    box = [problem_on(prob, r.rig, r.off) for r in drawn]  # the goal seen on every rig: before any work
     rng = np.random.default_rng(seed)
     K_S = prob.gain * prob.signs
     X0 = prob.T * prob.Js0 * K_S[None, :]
@@ -315,11 +360,47 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
         if _volume(scan, d, prob.tol) > best[0]:
             best = (_volume(scan, d, prob.tol), d, sam, scan)
     _, d, sam, scan = best  # the joined scan of _sample carries the profile already
+    if box:
+        return _robust(prob, box, d, u, sam, scan, method, samples, seed, unc)
     if method == "verified":
 
         ver = verified_level(prob, d, scan, sam)
         return _certificate(prob, d, ver, None, "verified", samples, rng)
     return _certificate(prob, d, scan, sam, "sampled", samples, rng)
+
+
+def _robust(prob: Problem, box: list[Problem], d: NDArray, u: NDArray, sam: Samples, scan: Level, method: str,
+            samples: int, seed: int, unc: RigUncertainty) -> Certificate:
+    """The sampled robust certificate over the configured rig ``prob`` and the rigs ``box`` (weights ``d``)."""
+    if method == "verified":
+        raise NotImplementedError("a verified certificate over an uncertainty box")
+    runs = [(prob, sam, scan)] + [(p, *_sample(p, d, u)) for p in box]
+    c = min(r[2].c for r in runs)
+    worst = min(runs, key=lambda r: r[2].c)
+    if c <= 0:
+        cert = _certificate(worst[0], d, worst[2], worst[1], "sampled", samples, np.random.default_rng(seed))
+        return dataclasses.replace(cert, key=prob.key, uncertainty=unc.to_dict(), rigs=len(runs),
+                                   signs=prob.signs.copy())
+    levels = np.array([p[0] for p in worst[2].profile if p[0] < c] + [c])
+    per_rig = [suprema_at_levels(s_, d, p.gain, p.L, p.speed, p.rate, levels) for p, s_, _ in runs]
+    qs = np.max(np.stack([r[2] for r in per_rig]), axis=0)  # (m,): the worst rig at each level
+    a_min = np.minimum(per_rig[0][3], per_rig[0][4])  # the saturation depends on the level, not the rig
+    k = int(np.argmax([r[2][-1] for r in per_rig]))
+    A, B, q, a_t, a_r = (x[-1] for x in per_rig[k])
+    p_k, s_k, _ = runs[k]
+    z = np.where(s_k.ok, np.max(np.abs(s_k.e) * d, axis=-1), np.inf)
+    inside = s_k.ok & (np.maximum.accumulate(z, axis=1) <= c)
+    lev = Level(c=float(c), A=A, B=B, q=float(q), alpha_t=float(a_t), alpha_r=float(a_r), inside=inside,
+                limit=f"the worst of {len(runs)} rigs: {worst[2].limit}",
+                profile=tuple((float(lv), float(qv), float(av)) for lv, qv, av in zip(levels, qs, a_min, strict=True)))
+    cert = _certificate(p_k, d, lev, s_k, "sampled", samples, np.random.default_rng(seed))
+    radius_mm, radius_deg = dict(cert.radius_mm), dict(cert.radius_deg)
+    for p, _, _ in runs:
+        r_mm, r_deg = radii(p.rig, p.goal, p.off, d, c, p.Js0, np.random.default_rng(seed))
+        radius_mm = {name: min(v, r_mm[name]) for name, v in radius_mm.items()}
+        radius_deg = {name: min(v, r_deg[name]) for name, v in radius_deg.items()}
+    return dataclasses.replace(cert, key=prob.key, uncertainty=unc.to_dict(), rigs=len(runs), radius_mm=radius_mm,
+                               radius_deg=radius_deg, signs=prob.signs.copy())
 
 
 def _scan(sam: Samples, d: NDArray, prob: Problem, profile: bool = False, level_hint: float | None = None) -> Level:
@@ -457,7 +538,7 @@ def assess(cert: Certificate, config: Config, pose_mm_deg: ArrayLike | None = No
 
 
 def _assess(cert: Certificate, config: Config, pose_mm_deg: ArrayLike | None) -> tuple[float, bool, str | None]:
-    if certificate_key(config) != cert.key:
+    if certificate_key(config, cert.uncertainty) != cert.key:
         raise ValueError("the certificate was made for another config (cameras, markers, goal, gains, rates "
                          "or limits differ): certify this config first")
     if pose_mm_deg is None:

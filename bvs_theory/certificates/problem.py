@@ -8,6 +8,7 @@ work on it and return a :class:`Level`. The theorem is on docs/theory/certificat
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -16,13 +17,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from bvs_theory.certificates.uncertainty import uncertainty_of
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, SELECT5_NAMES, features, image_jacobian5
 
 __all__ = ["CERTIFICATE_METHODS", "MARGIN_PX", "GoalState", "Level", "Problem", "certificate_key", "goal_state",
-           "latency_ticks", "make_problem"]
+           "latency_ticks", "make_problem", "problem_on", "taught_goal"]
 
 #: The certificate's modes: samples of the region (an over-estimate) or interval enclosures (a lower bound).
 CERTIFICATE_METHODS = ("sampled", "verified")
@@ -87,16 +89,22 @@ def latency_ticks(rate_hz: float, frame_rate_hz: float, latency_frames: int) -> 
     return int(m * latency_frames + m - 1)
 
 
-def certificate_key(config: Config) -> str:
+def certificate_key(config: Config, uncertainty: dict | None = None) -> str:
     """A hash of exactly what :func:`certify` reads from ``config`` (cameras, markers, goal, DP gains,
-    rates, latency, saturation, tolerance): equal keys, equal certificates (for a given method, samples
-    and seed). The sweeps cache certificates by it."""
+    rates, latency, saturation, tolerance) and of the rig uncertainty it covers (``uncertainty``: the
+    :meth:`~bvs_theory.certificates.uncertainty.RigUncertainty.to_dict` of the box; None: the config's
+    ``[uncertainty]``; a box of zeros leaves the key of the configured rig alone): equal keys, equal
+    certificates (for a given method, samples and seed). The sweeps cache certificates by it."""
+    if uncertainty is None:
+        uncertainty = uncertainty_of(config).to_dict()
     c, s = config.controller, config.sensing
     goal = None if config.scenario is None else list(config.scenario.desired_pose)
     inputs = {"camera1": repr(config.camera1), "camera2": repr(config.camera2),
               "p2": list(config.markers.p2_offset_mm), "goal": goal, "gain": list(c.gain_per_s),
               "rate": c.rate_hz, "frame_rate": s.frame_rate_hz, "latency": s.latency_frames,
               "speed": c.max_speed_mm_s, "rate_deg": c.max_rate_deg_s, "tol": list(c.tolerance), "margin": MARGIN_PX}
+    if uncertainty is not None and any(np.any(np.asarray(v, dtype=float) != 0) for v in uncertainty.values()):
+        inputs["uncertainty"] = {k: np.asarray(v, dtype=float).tolist() for k, v in sorted(uncertainty.items())}
     return hashlib.sha256(json.dumps(inputs, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -112,6 +120,15 @@ def goal_state(config: Config) -> GoalState:
                           f"{detail}")
     off = config.markers.p2_offset_m
     return GoalState(p, R, R @ off / np.linalg.norm(off), res.s[0])
+
+
+def taught_goal(rig: Rig, p_m: NDArray, R: NDArray, off: NDArray) -> GoalState | None:
+    """The goal pose ``p_m`` (3,), ``R`` (3, 3) taught on ``rig`` with marker offset ``off`` (m): its features
+    there; None if a marker is not in both images with :data:`MARGIN_PX` (or the segment degenerates)."""
+    res = features(rig, p_m, R, off, margin_px=MARGIN_PX)
+    if not res.valid[0]:
+        return None
+    return GoalState(p_m, R, R @ off / np.linalg.norm(off), res.s[0])
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,3 +172,21 @@ def make_problem(config: Config, method: str, samples: int) -> Problem:
     return Problem(rig, goal, off, T, np.asarray(c.gain_per_s, float), np.sign(diag), np.asarray(c.tolerance, float),
                     L, c.max_speed_mm_s, c.max_rate_deg_s, Js0, certificate_key(config),
                     np.asarray(config.scenario.desired_pose, float))
+
+
+def problem_on(prob: Problem, rig: Rig, off: NDArray, *, key: str | None = None) -> Problem:
+    """``prob`` on another rig and marker offset (a rig of an uncertainty box): the goal re-taught there,
+    its Jacobian at the goal recomputed; the law's K, S, T, L, limits and tolerance unchanged.
+
+    Raises
+    ------
+    ConfigError
+        The goal is not in both images of ``rig`` with :data:`MARGIN_PX` (names ``[uncertainty]``).
+    """
+    goal = taught_goal(rig, prob.goal.p_m, prob.goal.R, off)
+    if goal is None:
+        raise ConfigError(f"[uncertainty] the box is too wide: on some of its rigs [scenario] desired_pose is not "
+                          f"visible in both cameras with a {MARGIN_PX:g} px margin")
+    Js0 = image_jacobian5(rig, goal.p_m, goal.R, off)[0] * PER_MM_DEG
+    return dataclasses.replace(prob, rig=rig, goal=goal, off=np.asarray(off, dtype=float), Js0=Js0,
+                               key=prob.key if key is None else key)

@@ -21,7 +21,7 @@ from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, SELECT5_NAMES, feature_error5, features, image_jacobian5
 
 __all__ = ["Samples", "apply_step", "unit_directions", "march", "join_marches",
-           "alphas", "suprema", "level_scan", "norm_forms", "radii"]
+           "alphas", "suprema", "level_scan", "norm_forms", "radii", "suprema_at_levels"]
 
 _AXIS_NAMES = ("X", "Y", "Z")
 _FIRST_BLOCK = 256  # samples (in level order) whose X a scan computes first
@@ -309,6 +309,35 @@ def _suprema_at(levs: NDArray, hi: NDArray, lo: NDArray, scale: NDArray, L: int,
                                           np.maximum(np.abs(1 - alpha * hi_d), np.abs(1 - alpha * lo_d)))
     q = np.max((A + L * np.matmul(B, B)).sum(axis=-1), axis=-1) if m else np.zeros(0)
     return A, B, q, a_t, a_r
+
+
+def suprema_at_levels(sam: Samples, d: NDArray, gain: NDArray, L: int, max_speed_mm_s: float,
+                      max_rate_deg_s: float, levels: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray, NDArray]:
+    """A, B (m, 5, 5), q, alpha_t, alpha_r (m,) of the sampled Omega_c at each of ``levels`` (m,), increasing:
+    the suprema over the samples at level ``<= c`` (a sample's level: the running max of ``||D e||∞`` along
+    its ray, visible samples before a ray's first lost one), with the saturation of ``c``. Fills X there.
+
+    A rig of an uncertainty box is checked at the box's level with it (its own scan may stop higher).
+    """
+    levels = np.asarray(levels, dtype=float)
+    z = np.where(sam.ok, np.max(np.abs(sam.e) * d, axis=-1), np.inf)
+    lev = np.maximum.accumulate(z, axis=1)
+    keep = sam.ok & (lev <= levels[-1])
+    flat = np.flatnonzero(keep)
+    order = np.argsort(lev.ravel()[flat], kind="stable")
+    idx = flat[order]
+    sam.fill(idx)
+    Xs = sam.X.reshape(-1, 25)[idx]
+    if len(idx) == 0:
+        Xs = np.zeros((1, 25))
+        sorted_levs = np.zeros(1)
+    else:
+        sorted_levs = lev.ravel()[idx]
+    cum_max, cum_min = np.maximum.accumulate(Xs, axis=0), np.minimum.accumulate(Xs, axis=0)
+    j = np.maximum(np.searchsorted(sorted_levs, levels, side="right") - 1, 0)
+    consts = ((d[:, None] / d[None, :]).ravel(), L, max_speed_mm_s / float(np.linalg.norm(gain[:3] / d[:3])),
+              max_rate_deg_s / float(np.linalg.norm(gain[3:] / d[3:])))
+    return _suprema_at(levels, cum_max[j], cum_min[j], *consts)
 
 
 def _fmt(pose: NDArray) -> str:
