@@ -218,6 +218,101 @@ def test_interval_enclosures_contain_the_float_model(exp):
                     assert bx.X[i][j].lo[k] - 1e-12 <= X[i, j] <= bx.X[i][j].hi[k] + 1e-12
 
 
+def _mp_model(prob, x, mp):
+    """e (5) and X = T Js K S (5, 5) at chart point ``x`` (5,) in 50-digit mpmath, written here from the
+    camera model (pinhole, markers p1 and p2 = p1 + l n, th = atan2 of the segment), Js by mpmath
+    differentiation along the law's steps; s* the float goal features the certificate uses."""
+    a, b = _basis(prob.goal.d)
+    M = mp.mpf
+    ell = M(float(np.linalg.norm(prob.off)))
+    d0 = [M(float(v)) for v in prob.goal.d]
+    av, bv = [M(float(v)) for v in a], [M(float(v)) for v in b]
+
+    def state(t):
+        p1 = [M(float(prob.goal.p_m[k])) + M(float(x[k])) / 1000 + t[k] / 1000 for k in range(3)]
+        n = [d0[k] + M(float(x[3])) * av[k] + M(float(x[4])) * bv[k] for k in range(3)]
+        norm = mp.sqrt(sum(v * v for v in n))
+        n = [v / norm for v in n]
+        for axis, angle in ((0, t[3]), (2, t[4])):  # rotations about world x, z (deg) at p1
+            c, s_ = mp.cos(mp.radians(angle)), mp.sin(mp.radians(angle))
+            i, j = (1, 2) if axis == 0 else (0, 1)
+            n[i], n[j] = c * n[i] - s_ * n[j], s_ * n[i] + c * n[j]
+        return p1, [p1[k] + ell * n[k] for k in range(3)]
+
+    def feats(t):
+        p1, p2 = state(t)
+        out = []
+        for cam in prob.rig.cameras:
+            R = [[M(float(v)) for v in row] for row in cam.R_wc]
+            tc = [M(float(v)) for v in cam.t_wc_m]
+            k = cam.intrinsics
+            uv = []
+            for P in (p1, p2):
+                pc = [sum(R[r][m] * (P[r] - tc[r]) for r in range(3)) for m in range(3)]
+                uv.append((M(k.ax_px) * pc[0] / pc[2] + M(k.u0_px), M(k.ay_px) * pc[1] / pc[2] + M(k.v0_px)))
+            out.append((uv[0][0], uv[0][1], mp.degrees(mp.atan2(uv[1][1] - uv[0][1], uv[1][0] - uv[0][0]))))
+        return out
+
+    def err(t):
+        (u1, v1, th1), (u2, _, th2) = feats(t)
+        s = prob.goal.s
+        wrap = lambda x: x - 360 * mp.floor((x + 180) / 360)  # noqa: E731
+        return [u1 - M(float(s[0])), u2 - M(float(s[3])), v1 - M(float(s[1])), wrap(th1 - M(float(s[2]))),
+                wrap(th2 - M(float(s[5])))]
+
+    zero = [M(0)] * 5
+    e = err(zero)
+    X = [[None] * 5 for _ in range(5)]
+    for j in range(5):
+        col = mp.mpf(prob.T) * M(float(prob.gain[j] * prob.signs[j]))
+        for i in range(5):
+            X[i][j] = mp.diff(lambda h, i=i, j=j: err([h if m == j else M(0) for m in range(5)])[i], 0) * col
+    return e, X
+
+
+@pytest.mark.parametrize("form", ["natural", "mean-value"])
+def test_interval_enclosures_contain_the_50_digit_model(exp, form):
+    """Rigour against an independent 50-digit evaluation (mpmath): on random boxes of several sizes, e and
+    T Js K S at points of each box (the corners' neighbourhood included) lie inside its enclosure, exactly."""
+    mp = pytest.importorskip("mpmath")
+    from bvs_theory.certificates.intervals import box_enclosures, chart
+    from bvs_theory.certificates.problem import make_problem
+
+    cfg, _ = exp
+    prob = make_problem(cfg, "verified", 1)
+    rng = np.random.default_rng(23)
+    centre = np.asarray(cfg.scenario.desired_pose)
+    xi = chart(prob, centre[None] + np.concatenate([rng.uniform(-15, 15, (6, 3)), rng.uniform(-3, 3, (6, 3))], 1))
+    half = np.array([0.5, 0.5, 0.5, 2e-3, 2e-3]) * rng.uniform(0.1, 4.0, (6, 1))
+    lo, hi = xi - half, xi + half
+    with np.errstate(all="ignore"):
+        bx = box_enclosures(prob, lo, hi, form=form)
+    with mp.workdps(50):
+        for k in range(len(xi)):
+            for t in np.concatenate([rng.uniform(0, 1, (3, 5)), rng.integers(0, 2, (1, 5)).astype(float)]):
+                e, X = _mp_model(prob, lo[k] + t * (hi[k] - lo[k]), mp)
+                for i in range(5):
+                    assert mp.mpf(bx.e[i].lo[k]) <= e[i] <= mp.mpf(bx.e[i].hi[k])
+                    for j in range(5):
+                        assert mp.mpf(bx.X[i][j].lo[k]) <= X[i][j] <= mp.mpf(bx.X[i][j].hi[k])
+
+
+def test_mean_value_enclosures_are_sharper_than_natural_ones(exp):
+    from bvs_theory.certificates.intervals import box_enclosures
+    from bvs_theory.certificates.problem import make_problem
+
+    prob = make_problem(exp[0], "verified", 1)
+    rng = np.random.default_rng(4)
+    lo = rng.uniform(-8, 8, (200, 5)) * np.array([1, 1, 1, 0.01, 0.01])
+    hi = lo + np.array([0.5, 0.5, 0.5, 5e-4, 5e-4])
+    with np.errstate(all="ignore"):
+        nat, mvf = box_enclosures(prob, lo, hi, form="natural"), box_enclosures(prob, lo, hi, form="mean-value")
+    width = lambda bx: np.array([[np.sum(x.hi - x.lo) for x in row] for row in bx.X])  # noqa: E731
+    assert np.all(width(mvf) <= width(nat) * (1 + 1e-12)) and np.sum(width(mvf)) < 0.6 * np.sum(width(nat))
+    e_w = lambda bx: np.array([np.sum(x.hi - x.lo) for x in bx.e])  # noqa: E731
+    assert np.all(e_w(mvf) <= e_w(nat) * (1 + 1e-12))
+
+
 def _basis(d):
     a = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
     a /= np.linalg.norm(a)

@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.certificates.intervals import verified_level
+from bvs_theory.certificates.intervals import goal_offsets, verified_level
 from bvs_theory.certificates.problem import (
     CERTIFICATE_METHODS,
     MARGIN_PX,
@@ -371,9 +371,13 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
 
 def _robust(prob: Problem, box: list[Problem], d: NDArray, u: NDArray, sam: Samples, scan: Level, method: str,
             samples: int, seed: int, unc: RigUncertainty) -> Certificate:
-    """The sampled robust certificate over the configured rig ``prob`` and the rigs ``box`` (weights ``d``)."""
-    if method == "verified":
-        raise NotImplementedError("a verified certificate over an uncertainty box")
+    """The robust certificate over the configured rig ``prob`` and the rigs ``box`` (weights ``d``): sampled on
+    each rig; verified over the whole box by interval parameters (:func:`verified_level`)."""
+    if method == "verified" and unc.marker_mm > 0:
+        raise ValueError("[uncertainty] marker_mm: a verified certificate does not cover an uncertain marker offset")
+    if unc.marker_mm == 0 and not goal_offsets(prob, unc)[2]:
+        raise ConfigError(f"[uncertainty] the box is too wide: [scenario] desired_pose is not proven visible in both "
+                          f"cameras with a {MARGIN_PX:g} px margin on every rig of it")
     runs = [(prob, sam, scan)] + [(p, *_sample(p, d, u)) for p in box]
     c = min(r[2].c for r in runs)
     worst = min(runs, key=lambda r: r[2].c)
@@ -393,7 +397,12 @@ def _robust(prob: Problem, box: list[Problem], d: NDArray, u: NDArray, sam: Samp
     lev = Level(c=float(c), A=A, B=B, q=float(q), alpha_t=float(a_t), alpha_r=float(a_r), inside=inside,
                 limit=f"the worst of {len(runs)} rigs: {worst[2].limit}",
                 profile=tuple((float(lv), float(qv), float(av)) for lv, qv, av in zip(levels, qs, a_min, strict=True)))
-    cert = _certificate(p_k, d, lev, s_k, "sampled", samples, np.random.default_rng(seed))
+    if method == "verified":
+        ver = verified_level(prob, d, lev, sam, uncertainty=unc)
+        cert = _certificate(prob, d, ver, None, "verified", samples, np.random.default_rng(seed))
+        c = ver.c
+    else:
+        cert = _certificate(p_k, d, lev, s_k, "sampled", samples, np.random.default_rng(seed))
     radius_mm, radius_deg = dict(cert.radius_mm), dict(cert.radius_deg)
     for p, _, _ in runs:
         r_mm, r_deg = radii(p.rig, p.goal, p.off, d, c, p.Js0, np.random.default_rng(seed))
