@@ -1,4 +1,5 @@
-"""Time a sampled certificate (at most 50 ms per distinct input, default 64 rays).
+"""Time a sampled certificate (at most 50 ms per distinct input, default 64 rays) and a sampled robust one
+(at most 20 ms per distinct rig of the box).
 
 Run: ``python benchmarks/bench_certificate.py [--repeat N]``. For the shipped experiment and
 simulation configs (and one drawn-like variant of each: a camera misalignment, so no cache
@@ -18,12 +19,15 @@ import time
 import numpy as np
 
 from bvs_theory.certificates.contraction import certify
+from bvs_theory.certificates.uncertainty import RigUncertainty
 from bvs_theory.config import parse_config, read_toml
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 from bvs_theory.experiments import CONFIGS
 from bvs_theory.vision.features import features, image_jacobian5
 
 BUDGET_S = 0.050
+#: CPU budget of a sampled robust certificate per distinct rig of the box.
+BUDGET_PER_RIG_S = 0.020
 
 
 def best_of(fn, repeat: int) -> tuple[float, float]:
@@ -65,6 +69,15 @@ def main(repeat: int = 5) -> None:
         flag = "ok" if t_cpu <= BUDGET_S else "OVER"
         print(f"certify {name:28s} {t * 1e3:6.1f} ms wall, {t_cpu * 1e3:6.1f} ms CPU ({t_cpu / yard_cpu:5.1f} x "
               f"yardstick; budget {BUDGET_S * 1e3:.0f} ms CPU: {flag})")
+    box = RigUncertainty.uniform(misalignment_deg=1.0, centre_mm=5.0, focal_pct=1.0)
+    for name in ("paper_exp", "paper_sim"):
+        config = cfgs[name]
+        rigs = certify(config, uncertainty=box).rigs
+        t, t_cpu = best_of(lambda config=config: certify(config, uncertainty=box), max(1, repeat // 2))
+        per = t_cpu / rigs
+        flag = "ok" if per <= BUDGET_PER_RIG_S else "OVER"
+        print(f"robust {name:29s} {rigs} rigs, {t_cpu * 1e3:6.1f} ms CPU, {per * 1e3:5.1f} ms per rig "
+              f"({per / yard_cpu:5.2f} x yardstick; budget {BUDGET_PER_RIG_S * 1e3:.0f} ms: {flag})")
 
 
 if __name__ == "__main__":
