@@ -699,7 +699,7 @@ def _scalar_delay_counterexample(m: float = 1.5, ticks: int = 60) -> Counterexam
 
 @lru_cache(maxsize=1)
 def experiment_certificates() -> tuple[Certificate, Certificate]:
-    """``(verified, sampled)`` certificates of the shipped ``paper_exp.toml`` (verified takes ~8 s)."""
+    """``(verified, sampled)`` certificates of the shipped ``paper_exp.toml`` (verified takes 10-20 s)."""
     from bvs_theory.certificates.contraction import certify
     from bvs_theory.config import load_config
     from bvs_theory.experiments import CONFIGS

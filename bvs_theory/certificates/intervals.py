@@ -52,7 +52,6 @@ _ROUNDS = 20
 _TRIES = 5
 _SHRINK = 0.6
 _GROW = 1.25
-_BISECTIONS = 3
 _Q_MARGIN = 1e-9
 
 
@@ -513,13 +512,14 @@ def _bounds(bx: BoxEnclosures, d: NDArray, alpha: NDArray,
 
 
 def verified_level(prob: Problem, d: NDArray, sampled: Level, sam: Samples, *,
-                   uncertainty: RigUncertainty | None = None) -> Level:
+                   uncertainty: RigUncertainty | None = None, bisections: int = 0) -> Level:
     """A level ``c <= c*_sampled`` verified by boxes, for the weights ``d`` of the sampled certificate.
 
     The first level tried is the largest profiled sampled level whose sampled q leaves at least half
     the goal's margin ``1 - q(goal)`` (room for the enclosures' overestimation); then x 0.6 per try
-    until one is verified, then x 1.25 while it still verifies (never above the sampled level), then three
-    bisections between the last verified level and the first that was not.
+    until one is verified, then x 1.25 while it still verifies (never above the sampled level), then
+    ``bisections`` bisections between the last verified level and the first that was not (each one more
+    covering: on paper_exp three of them raise the level from 13.7 to 14.1 tolerances at 2.5 x the time).
     ``sam`` are the sampled certificate's rays (they size the chart box Y at each tried level).
     ``uncertainty``: a box of rigs; the bound then holds on every rig of it (:func:`box_enclosures`).
     """
@@ -543,7 +543,7 @@ def verified_level(prob: Problem, d: NDArray, sampled: Level, sam: Samples, *,
             failed = c
             break
         best = better
-    for _ in range(_BISECTIONS if best is not None and failed is not None else 0):  # then between the two
+    for _ in range(bisections if best is not None and failed is not None else 0):  # then between the two
         c = 0.5 * (best.c + failed)
         better, _ = _try(prob, d, c, sam, uncertainty)
         if better is None:
