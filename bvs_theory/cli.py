@@ -488,10 +488,26 @@ def _add_certify(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled rays (default 0)")
     p.add_argument("--pose", nargs=6, type=finite_float, metavar=("X", "Y", "Z", "PSI", "THETA", "PHI"),
                    help="start pose to assess (mm, xyz Euler deg; default: [scenario] initial_pose)")
+    rigs = p.add_argument_group("calibration tolerances", "certify every rig within these half-widths of the "
+                                "configured one (they override the config's [uncertainty] section; "
+                                "docs/theory/robust.md)")
+    for flag, metavar, text in UNCERTAINTY_FLAGS:
+        rigs.add_argument(f"--{flag}", type=finite_float, metavar=metavar, help=text)
+
+
+#: The calibration tolerances of ``bvs certify``: flag, metavar, help.
+UNCERTAINTY_FLAGS = (
+    ("misalignment", "DEG", "misalignment of each camera about its own axes, +-DEG (at most 45)"),
+    ("centre", "MM", "each camera's optical centre, +-MM per axis"),
+    ("focal", "PCT", "each camera's focal length, +-PCT %% (at most 50)"),
+    ("principal", "PX", "each camera's principal point, +-PX per axis"),
+    ("marker", "MM", "the marker p2's offset on the tool, +-MM per axis"),
+)
 
 
 def _run_certify(args: argparse.Namespace) -> int:
     from bvs_theory.certificates.contraction import DEFAULT_SAMPLES, assess, certify
+    from bvs_theory.certificates.uncertainty import uncertainty_of
     from bvs_theory.config import check_position, load_config
 
     if args.pose is not None:
@@ -500,9 +516,15 @@ def _run_certify(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise UserError(str(exc)) from None
     cfg = load_config(config_path(args.config))
+    uncertainty = uncertainty_of(cfg)
+    for flag, *_ in UNCERTAINTY_FLAGS:
+        try:
+            uncertainty = uncertainty.with_overrides(**{flag: getattr(args, flag)})
+        except ValueError as exc:
+            raise UserError(f"--{flag}: {exc}") from None
     try:
         cert = certify(cfg, method="verified" if args.verified else "sampled",
-                       samples=args.samples or DEFAULT_SAMPLES, seed=args.seed)
+                       samples=args.samples or DEFAULT_SAMPLES, seed=args.seed, uncertainty=uncertainty)
         start = assess(cert, cfg, args.pose)
     except ValueError as exc:  # ConfigError is one: main reports both on one line
         raise UserError(str(exc)) from None
@@ -531,6 +553,10 @@ def _print_certificate(c: dict[str, Any], cfg: Any, pose: Sequence[float] | None
           + "  (min_i d_i tol_i = 1)")
     print(f"  signs S     : {nums(c['signs'], 1)}")
     print(f"  latency L   : {c['latency_ticks']} control tick(s)")
+    u = c["uncertainty"]
+    if any(np.any(np.asarray(v) > 0) for v in u.values()):
+        cams = "; ".join(f"{k} +-{nums(np.atleast_1d(v))}" for k, v in u.items() if np.any(np.asarray(v) > 0))
+        print(f"  rigs        : every rig within {cams} (camera 1, camera 2); {c['rigs']} drawn")
     print(f"  condition   : {c['condition']}, q = {c['contraction']:.5f} (rho {c['rho']:.4f}, mu {c['mu']:.4f}; "
           f"saturation alpha_min {c['alpha_min']:.3g})")
     if c["level"] > 0:

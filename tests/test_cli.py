@@ -202,3 +202,15 @@ def test_sweep_actions_are_described_and_their_errors_name_the_action(capsys, tm
         assert out.split("\n\n")[1].strip()  # a description under the usage
     code, _, err = run(capsys, "sweep", "plot", str(tmp_path / "nothing"))
     assert code == 2 and err.startswith("bvs sweep plot: error:")
+
+
+def test_calibration_tolerance_flags_reach_the_certificate_and_are_checked_by_name(capsys):
+    code, out, _ = run(capsys, "certify", "paper_exp", "--misalignment", "1", "--centre", "5", "--json")
+    robust = json.loads(out)
+    assert code == 0 and robust["uncertainty"]["misalignment_deg"] == [1.0, 1.0]
+    code, out, _ = run(capsys, "certify", "paper_exp", "--json")
+    nominal = json.loads(out)
+    assert nominal["uncertainty"]["misalignment_deg"] == [0.0, 0.0] and robust["level"] < nominal["level"]
+    for flag, value in (("--misalignment", "46"), ("--focal", "51"), ("--centre", "-1")):
+        code, _, err = run(capsys, "certify", "paper_exp", flag, value)
+        assert code == 2 and err.startswith(f"bvs certify: error: {flag}:") and err.count("\n") == 1
