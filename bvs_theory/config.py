@@ -36,7 +36,6 @@ raise :class:`ConfigError` naming ``[section] key``. Nothing is half-loaded.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import math
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
@@ -45,11 +44,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from numpy.typing import NDArray
 
 from bvs_theory.control import methods as _methods
+from bvs_theory.control.dp import DEFAULT_TORQUE_KD, joint_damping
 from bvs_theory.control.methods import LEVELS
-from bvs_theory.vision.camera import Intrinsics, Rig, bi_axial_rig
+from bvs_theory.vision.camera import Intrinsics, Rig, rig_of
 
 __all__ = [
     "ConfigError",
@@ -266,7 +265,6 @@ class ScenarioConfig:
 
 
 #: Joint damping of the torque level for a 6-joint arm (Puma560 sized), N m s/rad.
-DEFAULT_TORQUE_KD = (20.0, 20.0, 10.0, 2.0, 2.0, 2.0)
 #: Largest tool position a pose may have, mm (1 km: beyond it the run is not a visual-servoing task and
 #: float64 projections overflow long before the numbers mean anything).
 MAX_POSITION_MM = 1e6
@@ -361,23 +359,6 @@ class ControllerConfig:
         (1 / :attr:`control_rate_hz`) not above ``dt_s``."""
         period = 1.0 / self.control_rate_hz
         return period / max(1, math.ceil(period / self.dt_s - 1e-9))
-
-    def kd_for(self, nv: int, arm: str) -> NDArray[np.float64]:
-        """``torque_kd`` for an arm with ``nv`` joints (the 6-joint default when not given).
-
-        Raises
-        ------
-        ConfigError
-            The length does not match the arm, or no default exists for its joint count.
-        """
-        if self.torque_kd is None:
-            if nv != len(DEFAULT_TORQUE_KD):
-                raise ConfigError(f"[controller] torque_kd is required for {arm} ({nv} joints): the default "
-                                  f"{DEFAULT_TORQUE_KD} is for 6-joint arms")
-            return np.array(DEFAULT_TORQUE_KD)
-        if len(self.torque_kd) != nv:
-            raise ConfigError(f"[controller] torque_kd has {len(self.torque_kd)} values, {arm} has {nv} joints")
-        return np.array(self.torque_kd)
 
     def __post_init__(self) -> None:
         if self.broyden_alpha > 1:
@@ -509,7 +490,7 @@ class Config:
 
     def rig(self) -> Rig:
         """The two cameras of the bi-axial configuration."""
-        return _rig(self.camera1, self.camera2)
+        return rig_of(self.camera1, self.camera2)
 
     @property
     def law_noise_px(self) -> float:
@@ -523,19 +504,7 @@ class Config:
 
     def believed_rig(self) -> Rig:
         """The rig of ``[calibration]`` (what kp-nominal believes); the true rig when absent."""
-        return self.rig() if self.calibration is None else _rig(*self.calibration)
-
-
-@functools.lru_cache(maxsize=1024)
-def _rig(c1: CameraConfig, c2: CameraConfig) -> Rig:
-    """The rig of two camera sections (cached: a run asks for its rig at every stage, a sweep for thousands;
-    a Rig is immutable)."""
-    return bi_axial_rig(
-        (c1.intrinsics(), c2.intrinsics()),
-        np.asarray(c1.position_mm) * 1e-3, np.asarray(c2.position_mm) * 1e-3,
-        math.radians(c1.psi_deg), math.radians(c2.psi_deg),
-        np.radians(c1.misalignment_deg), np.radians(c2.misalignment_deg),
-    )
+        return self.rig() if self.calibration is None else rig_of(*self.calibration)
 
 
 def _check_timing(config: Config) -> Config:
@@ -573,7 +542,7 @@ def check_arm(config: Config, nv: int | None = None) -> Config:
 
     Every per-joint key given (``length="joints"`` in its :func:`spec`: ``[controller] torque_kd``)
     must have one value per joint of ``[robot] model``, even at a level that does not read it; at
-    the torque level the joint damping must also exist for the arm (:meth:`ControllerConfig.kd_for`:
+    the torque level the joint damping must also exist for the arm (:func:`bvs_theory.control.dp.joint_damping`:
     the default is a 6-joint one). The arm is loaded only when one of these checks needs it
     (:func:`bvs_theory.arm.robot.joint_count`, once per model name).
 
@@ -604,7 +573,10 @@ def check_arm(config: Config, nv: int | None = None) -> Config:
         if len(value) != nv:
             raise ConfigError(f"[{section}] {key} has {len(value)} values, {arm} has {nv} joints")
     if config.controller.level == "torque":
-        config.controller.kd_for(nv, arm)
+        try:
+            joint_damping(config.controller.torque_kd, nv, arm)
+        except ValueError as exc:
+            raise ConfigError(str(exc)) from None
     return config
 
 

@@ -13,6 +13,7 @@ from hypothesis import given, settings
 from strategies import finite
 
 from bvs_theory.config import load_config, parse_config
+from bvs_theory.control.dp import joint_damping
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector, wrap_deg
 from bvs_theory.core.version import __version__, git_commit
 from bvs_theory.engine.batch import simulate
@@ -222,7 +223,7 @@ def test_torque_level_vdot_matches_the_exact_expression_not_the_paper(exp_config
             for a, b in zip(q, dq, strict=True)]
     M, Mdot, C, J5 = (np.array([m[i] for m in mats]) for i in range(4))
     c = cfg.controller
-    kd = np.diag(c.kd_for(robot.nv, robot.name))
+    kd = np.diag(joint_damping(c.torque_kd, robot.nv, robot.name))
     paper_sym, dropped, total = lyapunov_vdot_terms(M, Mdot, C, kd, np.diag(c.torque_kp),
                                                     np.diag(res.signs), Js, J5, dq, e)
     assert np.allclose(paper_sym, res.vdot_paper[list(ks)])
@@ -244,7 +245,7 @@ def test_torque_level_applies_paper_eq28(exp_config):
     c = cfg.controller
     for k in range(40, len(res.t_s) - 1, 37):  # after the first frame arrived (latency 1 frame)
         expected = dp_torque(robot.gravity(res.q[k]), res.dq[k], robot.task_jacobian5(res.q[k]), res.e_measured[k],
-                             res.signs, c.torque_kp, c.kd_for(robot.nv, robot.name))
+                             res.signs, c.torque_kp, joint_damping(c.torque_kd, robot.nv, robot.name))
         assert np.allclose(res.tau_Nm[k], expected, rtol=1e-12, atol=1e-9)
 
 

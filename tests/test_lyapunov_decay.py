@@ -30,6 +30,7 @@ from strategies import finite, near_shipped_table, z_direction
 
 from bvs_theory.certificates.contraction import assess, certify, goal_state
 from bvs_theory.config import ConfigError, parse_config, read_toml
+from bvs_theory.control.dp import joint_damping
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
 from bvs_theory.engine import lifecycle as closedloop
 from bvs_theory.engine.batch import simulate
@@ -332,7 +333,7 @@ def test_real_image_jacobian_admits_a_state_with_positive_vdot(path):
     goal = np.asarray(cfg.scenario.desired_pose)
     s_star = features(rig, *pose_mm_deg_to_position_rotation(goal), off).s
     kp = np.diag(np.asarray(c.torque_kp))
-    kd = np.diag(np.asarray(c.kd_for(6, "denso_vs6556"))[:5])
+    kd = np.diag(np.asarray(joint_damping(c.torque_kd, 6, "denso_vs6556"))[:5])
     eye, zero = np.eye(5), np.zeros((5, 5))
 
     def vdot(state):

@@ -18,6 +18,7 @@ from strategies import finite
 
 from bvs_theory.cli import main
 from bvs_theory.config import ConfigError, ControllerConfig, load_config
+from bvs_theory.control.dp import joint_damping
 from bvs_theory.engine import lifecycle as closedloop
 from bvs_theory.engine.batch import simulate
 
@@ -160,7 +161,7 @@ def test_a_per_joint_key_of_the_right_length_is_valid_at_any_level(capsys, tmp_p
     code, out, _ = run_cli(capsys, "config", "--check", path)
     assert code == 0 and "valid" in out
     cfg = load_config(path)
-    assert cfg.with_controller(level="torque").controller.kd_for(6, "puma560").tolist() == [1.0] * 6
+    assert joint_damping(cfg.with_controller(level="torque").controller.torque_kd, 6, "puma560").tolist() == [1.0] * 6
     with pytest.raises(ConfigError, match=r"torque_kd has 7 values, puma560 has 6 joints"):
         cfg.with_controller(torque_kd=[1.0] * 7)  # a changed config is checked against its arm too
 

@@ -16,7 +16,7 @@ from bvs_theory.control.base import EstimatorRecord, MemorylessLaw
 from bvs_theory.vision.features import TWIST5
 from bvs_theory.vision.sensing import Frame
 
-__all__ = ["DecoupledLaw", "dp_torque", "dp_torque_from_wrench", "dp_wrench"]
+__all__ = ["DEFAULT_TORQUE_KD", "DecoupledLaw", "dp_torque", "dp_torque_from_wrench", "dp_wrench", "joint_damping"]
 
 _TWIST5 = np.array(TWIST5)
 
@@ -130,3 +130,27 @@ def dp_torque(
     """
     wrench = np.asarray(kp) * np.asarray(signs) * np.asarray(e)  # (N, N, N, N m, N m)
     return np.asarray(gravity_Nm) - np.asarray(kd) * np.asarray(dq) - np.asarray(J5).T @ wrench
+
+
+#: The torque level's joint damping Kd (N m s/rad) of a 6-joint arm when ``[controller] torque_kd`` is not given.
+DEFAULT_TORQUE_KD = (20.0, 20.0, 10.0, 2.0, 2.0, 2.0)
+
+
+def joint_damping(torque_kd: Sequence[float] | None, nv: int, arm: str) -> NDArray[np.float64]:
+    """The joint damping Kd (nv,) N m s/rad of the torque law for an arm with ``nv`` joints: ``torque_kd``,
+    or :data:`DEFAULT_TORQUE_KD` for a 6-joint arm when it is None.
+
+    Raises
+    ------
+    ValueError
+        The length does not match the arm, or no default exists for its joint count (the message
+        names ``[controller] torque_kd``).
+    """
+    if torque_kd is None:
+        if nv != len(DEFAULT_TORQUE_KD):
+            raise ValueError(f"[controller] torque_kd is required for {arm} ({nv} joints): the default "
+                             f"{DEFAULT_TORQUE_KD} is for 6-joint arms")
+        return np.array(DEFAULT_TORQUE_KD)
+    if len(torque_kd) != nv:
+        raise ValueError(f"[controller] torque_kd has {len(torque_kd)} values, {arm} has {nv} joints")
+    return np.array(torque_kd, dtype=float)

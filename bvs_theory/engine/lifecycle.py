@@ -39,6 +39,7 @@ from bvs_theory.arm.kinematics import kinematics_of, kinetic_energy, tool_kinema
 from bvs_theory.arm.robot import Robot, load_robot
 from bvs_theory.config import Config, ConfigError, check_arm
 from bvs_theory.control import ProbeResult
+from bvs_theory.control.dp import joint_damping
 from bvs_theory.control.estimators import jacobian_from_probes
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation
 from bvs_theory.core.version import provenance
@@ -285,7 +286,7 @@ def start_runs(configs: Sequence[Config], robot: Robot, *, check_goal: bool = Tr
                 inverse_kinematics(robot, *pose_mm_deg_to_position_rotation(sc.desired_pose), q0)
         except IKError as exc:
             meta["warnings"].append(f"desired_pose is not reachable by {robot.name}: {exc}")
-        kd = c.kd_for(robot.nv, robot.name) if c.level == "torque" else None
+        kd = joint_damping(c.torque_kd, robot.nv, robot.name) if c.level == "torque" else None
         out[i] = Started(robot=robot, sensor=sensor, q0=q0, probe=probe, s_star=s_star, kd=kd, meta=meta, wall=wall)
     return out
 
@@ -372,7 +373,7 @@ def finish_run(config: Config, robot: Robot, series: RunSeries, start: Started, 
     nan = np.full(t.size, np.nan)
     V = vdot_measured = vdot_paper = vdot_theory = nan
     if c.level == "torque" and t.size and record == "series":
-        kp, kd, S = np.asarray(c.torque_kp), c.kd_for(robot.nv, robot.name), start.probe.signs
+        kp, kd, S = np.asarray(c.torque_kp), joint_damping(c.torque_kd, robot.nv, robot.name), start.probe.signs
         V = kinetic_energy(robot, q, dq) + 0.5 * np.sum(kp * e * e, axis=1)
         vdot_measured = np.gradient(V, t) if t.size > 1 else nan
         vdot_paper = -np.sum(kd * dq * dq, axis=1)

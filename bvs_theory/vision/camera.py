@@ -19,7 +19,10 @@ the ideal configuration).
 
 from __future__ import annotations
 
+import functools
+import math
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -36,6 +39,8 @@ __all__ = [
     "camera1_rotation",
     "camera2_rotation",
     "bi_axial_rig",
+    "CameraSection",
+    "rig_of",
     "world2cam",
     "cam2pixel",
 ]
@@ -365,4 +370,29 @@ def bi_axial_rig(
     return Rig(
         Camera(k1, camera1_rotation(psi1_rad, misalignment1_rad), t1_m, "camera1"),
         Camera(k2, camera2_rotation(psi2_rad, misalignment2_rad), t2_m, "camera2"),
+    )
+
+
+class CameraSection(Protocol):
+    """What :func:`rig_of` reads of a camera's description (a ``[camera1]`` / ``[camera2]`` section)."""
+
+    position_mm: tuple[float, float, float]
+    psi_deg: float
+    misalignment_deg: tuple[float, float, float]
+
+    def intrinsics(self) -> Intrinsics: ...
+
+
+@functools.lru_cache(maxsize=1024)
+def rig_of(camera1: CameraSection, camera2: CameraSection) -> Rig:
+    """The bi-axial rig of two camera descriptions: centres in mm, tilts and misalignments in deg.
+
+    Cached (a run asks for its rig at every stage, a sweep for thousands; a Rig is immutable), so the
+    descriptions must be hashable (the configuration's frozen sections are).
+    """
+    return bi_axial_rig(
+        (camera1.intrinsics(), camera2.intrinsics()),
+        np.asarray(camera1.position_mm) * 1e-3, np.asarray(camera2.position_mm) * 1e-3,
+        math.radians(camera1.psi_deg), math.radians(camera2.psi_deg),
+        np.radians(camera1.misalignment_deg), np.radians(camera2.misalignment_deg),
     )
