@@ -1,0 +1,337 @@
+"""Rigorous set arithmetic for the trajectory certificate (docs/theory/robust.md): intervals, interval
+derivatives and Lohner-type sets.
+
+* :class:`Interval`: arrays of intervals ``[lo, hi]``; every ``+ - * /`` and ``sqrt`` is rounded one ulp
+  outwards with :func:`numpy.nextafter` (IEEE-754 rounds those correctly to nearest, so the result
+  encloses the exact one). A NaN bound becomes the infinite bound on its side.
+* :class:`Dual`: an interval value and an interval gradient (forward mode): over a box, the value
+  encloses the function's range and the gradient the range of its derivative (each rule is the
+  interval extension of the exact derivative rule). :meth:`Dual.hull` joins two branches of a
+  piecewise C¹ function: value and gradient enclosures both contain either branch's, and so the
+  convex hull of the branch Jacobians (Clarke's generalised Jacobian).
+* :class:`Doubleton`: ``n`` sets ``x = m + C r0 + B r`` in R^N (m (n, N), C (n, N, p), B (n, N, N),
+  the boxes r0 (p,) and r (N,) as intervals), the doubleton of CAPD (Mrozek and Zgliczyński; Lohner's QR
+  method). :func:`lohner_step` maps them by the mean-value form
+  ``F(x) ⊆ [F(m)] + [DF(hull)] (x - m)``: ``C`` follows the midpoint Jacobian, the rest is pushed
+  into ``B r`` with ``B`` the Q factor of the midpoint of ``[DF] B`` (columns ordered by size), so a
+  rotating set is not wrapped into a growing box. Q is not exactly orthogonal in floats: its inverse
+  is enclosed as ``Qᵀ ± e / (1 - e) max|Qᵀ|`` with ``e = ||I - Qᵀ Q||∞`` (a Neumann series).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["Interval", "Dual", "Doubleton", "centres", "const", "inverse_enclosure", "lohner_step", "matmul", "matvec"]
+
+_INF = np.inf
+
+
+class Interval:
+    """Intervals ``[lo, hi]`` on arrays of any shape (broadcasting as numpy), rounded outwards."""
+
+    __slots__ = ("hi", "lo")
+
+    def __init__(self, lo: ArrayLike, hi: ArrayLike | None = None) -> None:
+        lo = np.asarray(lo, dtype=float)
+        hi = lo if hi is None else np.asarray(hi, dtype=float)
+        self.lo = np.where(np.isnan(lo), -_INF, lo)
+        self.hi = np.where(np.isnan(hi), _INF, hi)
+
+    @staticmethod
+    def out(lo: NDArray, hi: NDArray) -> Interval:
+        """``[lo, hi]`` widened by one ulp on each side (the enclosure of a rounded-to-nearest result)."""
+        return Interval(np.nextafter(lo, -_INF), np.nextafter(hi, _INF))
+
+    def __getitem__(self, key: object) -> Interval:
+        return Interval(self.lo[key], self.hi[key])
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return self.lo.shape
+
+    def __add__(self, o: Interval | ArrayLike) -> Interval:
+        if isinstance(o, Interval):
+            return Interval.out(self.lo + o.lo, self.hi + o.hi)
+        o = np.asarray(o, dtype=float)
+        return Interval.out(self.lo + o, self.hi + o)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> Interval:
+        return Interval(-self.hi, -self.lo)
+
+    def __sub__(self, o: Interval | ArrayLike) -> Interval:
+        return self + (-o if isinstance(o, Interval) else -np.asarray(o, dtype=float))
+
+    def __rsub__(self, o: ArrayLike) -> Interval:
+        return (-self) + o
+
+    def __mul__(self, o: Interval | ArrayLike) -> Interval:
+        if not isinstance(o, Interval):
+            o = np.asarray(o, dtype=float)
+            a, b = self.lo * o, self.hi * o
+            return Interval.out(np.minimum(a, b), np.maximum(a, b))
+        p = np.stack(np.broadcast_arrays(self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi))
+        lo, hi = p.min(axis=0), p.max(axis=0)
+        bad = np.isnan(p).any(axis=0)  # 0 * inf: give up on the bound (conservative)
+        return Interval.out(np.where(bad, -_INF, lo), np.where(bad, _INF, hi))
+
+    __rmul__ = __mul__
+
+    def recip(self) -> Interval:
+        """``1 / x``; the whole line where the interval contains 0."""
+        ok = (self.lo > 0) | (self.hi < 0)
+        one = np.ones_like(self.lo)
+        return Interval.out(np.where(ok, one / np.where(ok, self.hi, 1.0), -_INF),
+                            np.where(ok, one / np.where(ok, self.lo, 1.0), _INF))
+
+    def __truediv__(self, o: Interval | ArrayLike) -> Interval:
+        if isinstance(o, Interval):
+            return self * o.recip()
+        o = np.asarray(o, dtype=float)  # division by an exact nonzero float: one rounding
+        a, b = self.lo / o, self.hi / o
+        return Interval.out(np.minimum(a, b), np.maximum(a, b))
+
+    def sqr(self) -> Interval:
+        a, b = self.lo * self.lo, self.hi * self.hi
+        lo = np.where((self.lo <= 0) & (self.hi >= 0), 0.0, np.minimum(a, b))
+        return Interval(np.maximum(np.nextafter(lo, -_INF), 0.0), np.nextafter(np.maximum(a, b), _INF))
+
+    def sqrt(self) -> Interval:
+        """``sqrt(max(x, 0))`` (a negative part is cut off: callers check ``lo >= 0`` where it matters)."""
+        return Interval(np.maximum(np.nextafter(np.sqrt(np.maximum(self.lo, 0.0)), -_INF), 0.0),
+                        np.nextafter(np.sqrt(np.maximum(self.hi, 0.0)), _INF))
+
+    def hull(self, o: Interval) -> Interval:
+        return Interval(np.minimum(self.lo, o.lo), np.maximum(self.hi, o.hi))
+
+    def mid(self) -> NDArray:
+        """A float inside the interval (the rounded midpoint; 0 for a doubly infinite one)."""
+        m = 0.5 * self.lo + 0.5 * self.hi
+        return np.where(np.isfinite(m), np.clip(m, self.lo, self.hi), 0.0)
+
+    def mag(self) -> NDArray:
+        """Upper bound of ``|x|``."""
+        return np.maximum(np.abs(self.lo), np.abs(self.hi))
+
+    def width(self) -> NDArray:
+        return self.hi - self.lo
+
+    def within(self, lo: ArrayLike, hi: ArrayLike) -> NDArray:
+        """Whether every point lies in ``[lo, hi]`` (elementwise)."""
+        return (self.lo >= lo) & (self.hi <= hi)
+
+
+def const(x: ArrayLike, ulps: int = 1) -> Interval:
+    """A float constant known to ``ulps`` units in the last place (a rounded exact value)."""
+    x = np.asarray(x, dtype=float)
+    lo, hi = x, x
+    for _ in range(ulps):
+        lo, hi = np.nextafter(lo, -_INF), np.nextafter(hi, _INF)
+    return Interval(lo, hi)
+
+
+def _iv(x: Interval | ArrayLike) -> Interval:
+    return x if isinstance(x, Interval) else Interval(x)
+
+
+class Dual:
+    """An interval value ``v`` (n,) and gradient ``g`` (n, m) (``g`` None: value only)."""
+
+    __slots__ = ("g", "v")
+
+    def __init__(self, v: Interval, g: Interval | None) -> None:
+        self.v, self.g = v, g
+
+    @staticmethod
+    def var(x: Interval, k: int, m: int) -> Dual:
+        """The independent variable ``k`` of ``m`` with values ``x`` (n,) (``m = 0``: no gradient)."""
+        if m == 0:
+            return Dual(x, None)
+        g = np.zeros(x.shape + (m,))
+        g[..., k] = 1.0
+        return Dual(x, Interval(g))
+
+    def _grad(self, f: Callable[[Interval], Interval]) -> Interval | None:
+        return None if self.g is None else f(self.g)
+
+    def __add__(self, o: Dual | Interval | float) -> Dual:
+        if isinstance(o, Dual):
+            g = self.g if o.g is None else (o.g if self.g is None else self.g + o.g)
+            return Dual(self.v + o.v, g)
+        return Dual(self.v + o, self.g)
+
+    __radd__ = __add__
+
+    def __neg__(self) -> Dual:
+        return Dual(-self.v, self._grad(lambda g: -g))
+
+    def __sub__(self, o: Dual | Interval | float) -> Dual:
+        return self + (-o)
+
+    def __rsub__(self, o: Interval | float) -> Dual:
+        return (-self) + o
+
+    def __mul__(self, o: Dual | Interval | float) -> Dual:
+        if isinstance(o, Dual):
+            parts = [g * w.v[..., None] for g, w in ((self.g, o), (o.g, self)) if g is not None]
+            g = None if not parts else (parts[0] if len(parts) == 1 else parts[0] + parts[1])
+            return Dual(self.v * o.v, g)
+        if isinstance(o, Interval):
+            return Dual(self.v * o, self._grad(lambda g: g * o[..., None] if o.shape else g * o))
+        return Dual(self.v * o, self._grad(lambda g: g * o))
+
+    __rmul__ = __mul__
+
+    def recip(self) -> Dual:
+        r = self.v.recip()
+        return Dual(r, self._grad(lambda g: g * (-r.sqr())[..., None]))
+
+    def __truediv__(self, o: Dual | float) -> Dual:
+        if isinstance(o, Dual):
+            return self * o.recip()
+        return Dual(self.v / o, self._grad(lambda g: g / o))
+
+    def sqr(self) -> Dual:
+        return Dual(self.v.sqr(), self._grad(lambda g: g * (self.v * 2.0)[..., None]))
+
+    def sqrt(self) -> Dual:
+        r = self.v.sqrt()
+        return Dual(r, self._grad(lambda g: g * (r * 2.0).recip()[..., None]))
+
+    def hull(self, o: Dual) -> Dual:
+        g = None if self.g is None or o.g is None else self.g.hull(o.g)
+        return Dual(self.v.hull(o.v), g)
+
+    def where(self, mask: NDArray, o: Dual) -> Dual:
+        """Rows ``mask`` (n,) of ``self``, the others of ``o``."""
+        v = Interval(np.where(mask, self.v.lo, o.v.lo), np.where(mask, self.v.hi, o.v.hi))
+        if self.g is None or o.g is None:
+            return Dual(v, None)
+        return Dual(v, Interval(np.where(mask[..., None], self.g.lo, o.g.lo), np.where(mask[..., None], self.g.hi,
+                                                                                       o.g.hi)))
+
+    def series(self, coeffs: list[Interval], rem: float) -> Dual:
+        """``sum_k a_k x^k + R(x)`` for ``0 <= x <= 1``: an alternating series whose terms decrease, so
+        ``|R| <= rem x^K`` and ``|R'| <= K rem x^(K-1)`` (K = len(coeffs)) bound the truncation."""
+        out = Dual(coeffs[-1] + Interval(np.zeros(self.v.shape)), None)
+        for a in coeffs[-2::-1]:
+            out = out * self + a
+        K = len(coeffs)
+        xh = np.maximum(self.v.hi, 0.0)
+        r = np.nextafter(rem * xh ** K, _INF) * 1.0000001
+        rd = np.nextafter(K * rem * xh ** (K - 1), _INF) * 1.0000001
+        v = out.v + Interval(-r, r)
+        if self.g is None:
+            return Dual(v, None)
+        g = self.g * Interval(-rd, rd)[..., None]
+        return Dual(v, g if out.g is None else out.g + g)
+
+
+def matmul(a: Interval, b: Interval | NDArray) -> Interval:
+    """Interval matrix product ``a @ b`` over the last two axes (each sum rounded outwards)."""
+    b = _iv(b)
+    acc = a[..., :, 0:1] * b[..., 0:1, :]
+    for k in range(1, a.shape[-1]):
+        acc = acc + a[..., :, k:k + 1] * b[..., k:k + 1, :]
+    return acc
+
+
+def matvec(a: Interval | NDArray, x: Interval) -> Interval:
+    """``a @ x`` for matrices (..., N, p) and interval vectors (..., p)."""
+    return matmul(_iv(a), Interval(x.lo[..., None], x.hi[..., None]))[..., 0]
+
+
+def inverse_enclosure(Q: NDArray) -> Interval:
+    """An interval enclosure of ``Q⁻¹`` for nearly orthogonal float matrices ``Q`` (..., N, N); rows whose
+    ``e = ||I - Qᵀ Q||∞ >= 0.5`` get infinite bounds."""
+    Ct = np.swapaxes(Q, -1, -2)
+    E = Interval(np.eye(Q.shape[-1])) - matmul(Interval(Ct), Interval(Q))
+    e = np.max(np.sum(E.mag(), axis=-1), axis=-1)
+    pad = np.where(e < 0.5, np.nextafter(e / (1 - e) * 1.000001, _INF), _INF)
+    pad = pad * np.max(np.abs(Ct), axis=(-1, -2))
+    return Interval(Ct - pad[..., None, None], Ct + pad[..., None, None])
+
+
+@dataclass(frozen=True, eq=False)
+class Doubleton:
+    """``n`` sets ``m + C r0 + B r``: ``m`` (n, N), ``C`` (n, N, p), ``r0`` Interval (n, p), ``B`` (n, N, N),
+    ``r`` Interval (n, N). ``r0`` is the start parameter (a split halves one of its sides)."""
+
+    m: NDArray
+    C: NDArray
+    r0: Interval
+    B: NDArray
+    r: Interval
+
+    @property
+    def n(self) -> int:
+        return self.m.shape[0]
+
+    def hull(self) -> Interval:
+        """The interval hull (n, N) of every set."""
+        return matvec(self.C, self.r0) + matvec(self.B, self.r) + self.m
+
+    def take(self, rows: NDArray) -> Doubleton:
+        return Doubleton(self.m[rows], self.C[rows], self.r0[rows], self.B[rows], self.r[rows])
+
+    @staticmethod
+    def join(parts: list[Doubleton]) -> Doubleton:
+        def cat(f: Callable[[Doubleton], NDArray]) -> NDArray:
+            return np.concatenate([f(p) for p in parts])
+
+        return Doubleton(cat(lambda p: p.m), cat(lambda p: p.C), Interval(cat(lambda p: p.r0.lo), cat(lambda p: p.r0.hi)),
+                         cat(lambda p: p.B), Interval(cat(lambda p: p.r.lo), cat(lambda p: p.r.hi)))
+
+    def split(self, scale: NDArray) -> Doubleton:
+        """Each set halved along its widest generator (a column of C or B times its side of r0 or r,
+        measured in units ``scale`` (N,)); returns 2n sets (the halves of row i at i and n + i)."""
+        cols = np.concatenate([self.C, self.B], axis=-1) / scale[None, :, None]
+        sides = np.concatenate([self.r0.width(), self.r.width()], axis=-1)
+        k = np.argmax(np.max(np.abs(cols), axis=1) * sides, axis=1)
+        p = self.C.shape[-1]
+        rows = np.arange(self.n)
+        lo = np.concatenate([self.r0.lo, self.r.lo], axis=-1)
+        hi = np.concatenate([self.r0.hi, self.r.hi], axis=-1)
+        mid = 0.5 * (lo[rows, k] + hi[rows, k])
+        hi1, lo2 = hi.copy(), lo.copy()
+        hi1[rows, k], lo2[rows, k] = mid, mid
+        a = Doubleton(self.m, self.C, Interval(lo[:, :p], hi1[:, :p]), self.B, Interval(lo[:, p:], hi1[:, p:]))
+        b = Doubleton(self.m, self.C, Interval(lo2[:, :p], hi[:, :p]), self.B, Interval(lo2[:, p:], hi[:, p:]))
+        return Doubleton.join([a, b])
+
+
+def lohner_step(sets: Doubleton, value: Interval, jac: Interval) -> Doubleton:
+    """The images of ``sets`` under a map with ``value`` (n, N) an enclosure of F at the exact centres
+    ``m + C mid(r0) + B mid(r)`` (see :meth:`centres`) and ``jac`` (n, N, N) of DF over the hulls.
+
+    ``F(x) = F(c) + J (x - c)`` with ``J`` in ``jac`` (the mean-value theorem row by row, or Lebourg's
+    for a Lipschitz F whose Clarke Jacobian ``jac`` encloses) and ``x - c = C r0c + B rc`` (``r0c``,
+    ``rc`` the centred boxes); so ``F(x) ∈ y0 + C' r0c + B' r'`` with ``y0 = mid(value)``,
+    ``C' = mid(jac C)``, ``B'`` = Q of ``mid(jac B)`` (columns by decreasing size) and
+    ``r' ⊇ [B'⁻¹] ((jac B) rc + (value - y0) + (jac C - C') r0c)``.
+    """
+    r0c, rc = sets.r0 - sets.r0.mid(), sets.r - sets.r.mid()
+    JC = matmul(jac, sets.C)
+    Cn = JC.mid()
+    JB = matmul(jac, sets.B)
+    A = JB.mid() * np.maximum(rc.mag(), 1e-300)[:, None, :]
+    order = np.argsort(-np.linalg.norm(A, axis=1), axis=-1)
+    A = np.take_along_axis(A, order[:, None, :], axis=-1)
+    Q, R = np.linalg.qr(A)
+    Q = np.where(np.isfinite(Q).all(axis=(-1, -2), keepdims=True), Q, np.eye(Q.shape[-1]))
+    Qi = inverse_enclosure(Q)
+    y0 = value.mid()
+    rest = (value - y0) + matvec(JC - Cn, r0c)
+    r_new = matvec(matmul(Qi, JB), rc) + matvec(Qi, rest)
+    return Doubleton(y0, Cn, r0c, Q, r_new)
+
+
+def centres(sets: Doubleton) -> Interval:
+    """An enclosure (n, N) of the exact centres ``m + C mid(r0) + B mid(r)``."""
+    return matvec(sets.C, Interval(sets.r0.mid())) + matvec(sets.B, Interval(sets.r.mid())) + sets.m
