@@ -16,17 +16,29 @@ derivatives and Lohner-type sets.
   into ``B r`` with ``B`` the Q factor of the midpoint of ``[DF] B`` (columns ordered by size), so a
   rotating set is not wrapped into a growing box. Q is not exactly orthogonal in floats: its inverse
   is enclosed as ``Qᵀ ± e / (1 - e) max|Qᵀ|`` with ``e = ||I - Qᵀ Q||∞`` (a Neumann series).
+* :func:`tick_enclosure`: one tick of the ideal DP loop (:mod:`bvs_theory.certificates.trajectory`) over
+  boxes, with its (Clarke) Jacobian; the rotation by exact alternating series in theta² with remainders.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from fractions import Fraction
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Interval", "Dual", "Doubleton", "centres", "const", "inverse_enclosure", "lohner_step", "matmul", "matvec"]
+from bvs_theory.certificates.problem import MARGIN_PX
+from bvs_theory.vision.features import DEGENERATE_PX
+
+if TYPE_CHECKING:
+    from bvs_theory.certificates.trajectory import LoopModel
+
+__all__ = ["Interval", "Dual", "Doubleton", "centres", "const", "errors_enclosure", "inverse_enclosure",
+           "lohner_step", "matmul", "matvec", "step_enclosure", "tick_enclosure"]
 
 _INF = np.inf
 
@@ -285,8 +297,9 @@ class Doubleton:
         def cat(f: Callable[[Doubleton], NDArray]) -> NDArray:
             return np.concatenate([f(p) for p in parts])
 
-        return Doubleton(cat(lambda p: p.m), cat(lambda p: p.C), Interval(cat(lambda p: p.r0.lo), cat(lambda p: p.r0.hi)),
-                         cat(lambda p: p.B), Interval(cat(lambda p: p.r.lo), cat(lambda p: p.r.hi)))
+        r0 = Interval(cat(lambda p: p.r0.lo), cat(lambda p: p.r0.hi))
+        return Doubleton(cat(lambda p: p.m), cat(lambda p: p.C), r0, cat(lambda p: p.B),
+                         Interval(cat(lambda p: p.r.lo), cat(lambda p: p.r.hi)))
 
     def split(self, scale: NDArray) -> Doubleton:
         """Each set halved along its widest generator (a column of C or B times its side of r0 or r,
@@ -323,7 +336,7 @@ def lohner_step(sets: Doubleton, value: Interval, jac: Interval) -> Doubleton:
     A = JB.mid() * np.maximum(rc.mag(), 1e-300)[:, None, :]
     order = np.argsort(-np.linalg.norm(A, axis=1), axis=-1)
     A = np.take_along_axis(A, order[:, None, :], axis=-1)
-    Q, R = np.linalg.qr(A)
+    Q = np.linalg.qr(A)[0]
     Q = np.where(np.isfinite(Q).all(axis=(-1, -2), keepdims=True), Q, np.eye(Q.shape[-1]))
     Qi = inverse_enclosure(Q)
     y0 = value.mid()
@@ -335,3 +348,141 @@ def lohner_step(sets: Doubleton, value: Interval, jac: Interval) -> Doubleton:
 def centres(sets: Doubleton) -> Interval:
     """An enclosure (n, N) of the exact centres ``m + C mid(r0) + B mid(r)``."""
     return matvec(sets.C, Interval(sets.r0.mid())) + matvec(sets.B, Interval(sets.r.mid())) + sets.m
+
+
+# --- the tick map of the ideal DP loop ---------------------------------------------------------------------------
+
+_DEG = const(180.0 / math.pi, 2)
+_RAD = const(math.pi / 180.0, 2)
+_ANGLE_PAD_DEG = 1e-9  # atan2's last digits, degrees(), and the float (cos, sin) of the goal's angle
+_TERMS = 5
+
+
+def _coeffs(offset: int) -> tuple[list[Interval], float]:
+    """Coefficients of ``sum_k (-1)^k x^k / (2k + offset)!`` (x = theta²) and the next one's size."""
+    a = [Fraction((-1) ** k, math.factorial(2 * k + offset)) for k in range(_TERMS)]
+    return [const(float(c), 1) for c in a], float(Fraction(1, math.factorial(2 * _TERMS + offset))) * (1 + 1e-12)
+
+
+_COS, _SINC, _VERS = _coeffs(0), _coeffs(1), _coeffs(2)  # cos t, sin t / t, (1 - cos t) / t²
+
+
+def _lin(row: NDArray, v: list[Dual], c: float = 0.0) -> Dual:
+    out = v[0] * float(row[0]) + c
+    for k in range(1, len(v)):
+        out = out + v[k] * float(row[k])
+    return out
+
+
+def errors_enclosure(model: LoopModel, xi: list[Dual]) -> tuple[list[Dual], NDArray]:
+    """The errors e (5 Duals, px and deg) at chart states ``xi`` and whether they are proven visible."""
+    p1 = [xi[j] / 1000.0 + float(model.p_star[j]) for j in range(3)]
+    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
+    inv_norm = (xi[3].sqr() + xi[4].sqr() + 1.0).sqrt().recip()
+    p2 = [p1[j] + nt[j] * inv_norm * model.ell for j in range(3)]
+    ok = np.ones(xi[0].v.shape, dtype=bool)
+    e: list[Dual] = [xi[0]] * 5
+    slots = ((0, 2, 3, 0, 1, 2), (1, None, 4, 3, None, 5))  # (e slots u, v, th; s* indices u, v, th)
+    for (Rw, t, ax, ay, u0, v0, W, H), (eu, ev, eth, su, _sv, sth) in zip(model.cams, slots, strict=True):
+        cam = []
+        for P in (p1, p2):
+            dP = [P[j] - float(t[j]) for j in range(3)]
+            Xc, Yc, Zc = (_lin(Rw[:, m], dP) for m in range(3))
+            iz = Zc.recip()
+            u, v = Xc * iz * ax + u0, Yc * iz * ay + v0
+            ok &= (Zc.v.lo > 0) & u.v.within(MARGIN_PX, W - MARGIN_PX) & v.v.within(MARGIN_PX, H - MARGIN_PX)
+            cam.append((Xc, Yc, Zc, u, v))
+        X1, Y1, Z1, u1, v1 = cam[0]
+        e[eu] = u1 - float(model.s_star[su])
+        if ev is not None:
+            e[ev] = v1 - float(model.s_star[1])
+        # The segment's image direction without the cancellation of u(p2) - u(p1): with nc = R_wc^T n,
+        # (du, dv) = l / (Z1 Z2) (ax (ncx Z1 - X1 ncz), ay (ncy Z1 - Y1 ncz)) and l / (Z1 Z2) > 0 in front
+        # of the camera, so th = atan2 of the bracket (any positive multiple of n will do).
+        nc = [_lin(Rw[:, m], nt) for m in range(3)]
+        du = (nc[0] * Z1 - X1 * nc[2]) * ax
+        dv = (nc[1] * Z1 - Y1 * nc[2]) * ay
+        seg = (cam[1][3] - u1).sqr() + (cam[1][4] - v1).sqr()
+        th = math.radians(float(model.s_star[sth]))
+        c, s = math.cos(th), math.sin(th)
+        x, y = du * c + dv * s, dv * c - du * s  # the segment rotated by -th*: angle error = atan2(y, x)
+        r2 = x.sqr() + y.sqr()
+        ok &= (x.v.lo > 0) & (seg.v.lo >= DEGENERATE_PX**2)
+        with np.errstate(all="ignore"):
+            corners = np.stack([np.arctan2(yy, xx) for yy in (y.v.lo, y.v.hi) for xx in (x.v.lo, x.v.hi)])
+        pad = _ANGLE_PAD_DEG
+        val = Interval(np.degrees(corners.min(axis=0)) - pad, np.degrees(corners.max(axis=0)) + pad)
+        val = Interval(np.where(x.v.lo > 0, val.lo, -180.0), np.where(x.v.lo > 0, val.hi, 180.0))
+        grad = None
+        if x.g is not None:
+            grad = (x.v[..., None] * y.g - y.v[..., None] * x.g) * (r2.v.recip() * _DEG)[..., None]
+        e[eth] = Dual(val, grad)
+    return e, ok
+
+
+def _saturate(v: list[Dual], cap: Interval) -> list[Dual]:
+    """``v min(1, cap / |v|)``: the identity, the scaled branch, or (straddling rows) their hull."""
+    r2 = v[0].sqr()
+    for x in v[1:]:
+        r2 = r2 + x.sqr()
+    r = r2.v.sqrt()
+    below, above = r.hi <= cap.lo, r.lo > cap.hi
+    rc = Interval(np.maximum(r.lo, cap.lo), np.maximum(r.hi, cap.lo))  # branch 2 lives where |v| >= cap
+    g = None if r2.g is None else r2.g * (rc * 2.0).recip()[..., None]
+    scale = Dual(rc, g).recip() * cap
+    out = []
+    for x in v:
+        y = x * scale
+        out.append(x.where(below, y.where(above, x.hull(y))))
+    return out
+
+
+def step_enclosure(model: LoopModel, xi: list[Dual], delta: list[Dual]) -> tuple[list[Dual], NDArray]:
+    """``Phi(xi, delta)`` (5 Duals) and whether the step is in the series' range and the result in the
+    chart's hemisphere."""
+    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
+    wx, wz = delta[3] * _RAD, delta[4] * _RAD
+    s2 = wx.sqr() + wz.sqr()
+    ok = s2.v.hi <= 1.0
+    c, sc, f = s2.series(*_COS), s2.series(*_SINC), s2.series(*_VERS)
+    cross = [-(wz * nt[1]), wz * nt[0] - wx * nt[2], wx * nt[1]]
+    fd = f * (wx * nt[0] + wz * nt[2])
+    n2 = [c * nt[0] + sc * cross[0] + fd * wx, c * nt[1] + sc * cross[1], c * nt[2] + sc * cross[2] + fd * wz]
+    q = [n2[0] * model.Minv[i, 0] + n2[1] * model.Minv[i, 1] + n2[2] * model.Minv[i, 2] for i in range(3)]
+    ok &= q[0].v.lo > 0
+    iq = q[0].recip()
+    return [xi[j] + delta[j] for j in range(3)] + [q[1] * iq, q[2] * iq], ok
+
+
+def tick_enclosure(model: LoopModel, x: Interval, grad: bool = True, path: bool = False
+                   ) -> tuple[Interval, Interval | None, NDArray, NDArray]:
+    """Enclosures of one tick F over boxes ``x`` (n, 5(L+1)) of windows.
+
+    Returns the values (n, N), the Jacobian (n, N, N) of F over the boxes (None without ``grad``),
+    ``visible`` (n,) (the features at ``xi_{k-L}`` proven visible) and ``stepped`` (n,) (the step in the
+    series' range, the result in the chart's hemisphere). ``path``: the steps are scaled by ``[0, 1]``
+    (an enclosure of the whole step's path instead of its end).
+    """
+    L, n = model.L, x.shape[0]
+    N = 5 * (L + 1)
+    m = (10 if L else 5) if grad else 0
+    now = [Dual.var(x[:, j], j, m) for j in range(5)]
+    old = [Dual.var(x[:, 5 * L + j], (5 + j) if L else j, m) for j in range(5)] if L else now
+    e, visible = errors_enclosure(model, old)
+    law = [e[i] * model.gain[i] for i in range(5)]
+    delta = _saturate(law[:3], model.cap_mm) + _saturate(law[3:], model.cap_deg)
+    if path:
+        delta = [d * Interval(0.0, 1.0) for d in delta]
+    nxt, stepped = step_enclosure(model, now, delta)
+    y = Interval(np.concatenate([np.stack([v.v.lo for v in nxt], -1), x.lo[:, :N - 5]], -1),
+                 np.concatenate([np.stack([v.v.hi for v in nxt], -1), x.hi[:, :N - 5]], -1))
+    if not grad:
+        return y, None, visible, stepped
+    lo, hi = np.zeros((n, N, N)), np.zeros((n, N, N))
+    glo, ghi = np.stack([v.g.lo for v in nxt], 1), np.stack([v.g.hi for v in nxt], 1)  # (n, 5, m)
+    lo[:, :5, :5], hi[:, :5, :5] = glo[:, :, :5], ghi[:, :, :5]
+    if L:
+        lo[:, :5, 5 * L:], hi[:, :5, 5 * L:] = glo[:, :, 5:], ghi[:, :, 5:]
+    idx = np.arange(N - 5)
+    lo[:, 5 + idx, idx] = hi[:, 5 + idx, idx] = 1.0
+    return y, Interval(lo, hi), visible, stepped

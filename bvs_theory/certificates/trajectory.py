@@ -19,9 +19,8 @@ component of the goal of ``{||D e||∞ <= c*}``, which is Omega_c*. From there t
 (docs/theory/certificate.md) takes over: its induction needs the errors of ``2L + 1`` consecutive ticks
 and the L previous steps' paths in Omega_c*, which landing provides. Every enclosure before landing must be
 proven visible (markers in front of and inside both images with :data:`MARGIN_PX`, the angle errors
-within ±90°, the step small enough for the rotation series); otherwise the start is not proved.
-
-Ideal execution, no noise, no joint limits; the stored float rig (no uncertainty yet).
+within ±90°, the step small enough for the rotation series); otherwise the start is not proved. Ideal
+execution, no noise, no joint limits; the stored float rig (no uncertainty yet).
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from fractions import Fraction
 from typing import Any
 
 import numpy as np
@@ -37,31 +35,27 @@ from numpy.typing import ArrayLike, NDArray
 
 from bvs_theory.certificates.contraction import Certificate, certificate_key, certify, ticks_bound
 from bvs_theory.certificates.problem import MARGIN_PX, Problem, make_problem
-from bvs_theory.certificates.sets import Doubleton, Dual, Interval, centres, const, inverse_enclosure, lohner_step
+from bvs_theory.certificates.sets import (
+    Doubleton,
+    Dual,
+    Interval,
+    centres,
+    errors_enclosure,
+    inverse_enclosure,
+    lohner_step,
+    step_enclosure,
+    tick_enclosure,
+)
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.control.base import saturate
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
-from bvs_theory.vision.features import DEGENERATE_PX, feature_error5, features
+from bvs_theory.vision.features import feature_error5, features
 
-__all__ = ["LoopModel", "CoreBox", "FloatRun", "StartCertificate", "UNCERTAINTY_KEYS", "loop_model", "core_box",
-           "tick_enclosure", "float_loop", "chart_point", "certify_start"]
+__all__ = ["CoreBox", "FloatRun", "StartCertificate", "UNCERTAINTY_KEYS", "core_box", "float_loop", "chart_point",
+           "certify_start", "LoopModel", "loop_model", "tick_enclosure"]
 
 #: The rig-uncertainty half-widths a start certificate reports (all zero: the nominal rig).
 UNCERTAINTY_KEYS = ("misalignment_deg", "centre_mm", "focal_pct", "principal_px", "marker_mm")
-
-_DEG = const(180.0 / math.pi, 2)
-_RAD = const(math.pi / 180.0, 2)
-_ANGLE_PAD_DEG = 1e-9  # atan2's last digits, degrees(), and the float (cos, sin) of the goal's angle
-_TERMS = 5
-
-
-def _coeffs(offset: int) -> tuple[list[Interval], float]:
-    """Coefficients of ``sum_k (-1)^k x^k / (2k + offset)!`` (x = theta²) and the next one's size."""
-    a = [Fraction((-1) ** k, math.factorial(2 * k + offset)) for k in range(_TERMS)]
-    return [const(float(c), 1) for c in a], float(Fraction(1, math.factorial(2 * _TERMS + offset))) * (1 + 1e-12)
-
-
-_COS, _SINC, _VERS = _coeffs(0), _coeffs(1), _coeffs(2)  # cos t, sin t / t, (1 - cos t) / t²
 
 
 @dataclass(frozen=True, eq=False)
@@ -107,125 +101,6 @@ def loop_model(prob: Problem, signs: ArrayLike | None = None) -> LoopModel:
                      prob)
 
 
-def _lin(row: NDArray, v: list[Dual], c: float = 0.0) -> Dual:
-    out = v[0] * float(row[0]) + c
-    for k in range(1, len(v)):
-        out = out + v[k] * float(row[k])
-    return out
-
-
-def _errors(model: LoopModel, xi: list[Dual]) -> tuple[list[Dual], NDArray]:
-    """The errors e (5 Duals, px and deg) at chart states ``xi`` and whether they are proven visible."""
-    p1 = [xi[j] / 1000.0 + float(model.p_star[j]) for j in range(3)]
-    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
-    inv_norm = (xi[3].sqr() + xi[4].sqr() + 1.0).sqrt().recip()
-    p2 = [p1[j] + nt[j] * inv_norm * model.ell for j in range(3)]
-    ok = np.ones(xi[0].v.shape, dtype=bool)
-    e: list[Dual] = [xi[0]] * 5
-    slots = ((0, 2, 3, 0, 1, 2), (1, None, 4, 3, None, 5))  # (e slots u, v, th; s* indices u, v, th)
-    for (Rw, t, ax, ay, u0, v0, W, H), (eu, ev, eth, su, _sv, sth) in zip(model.cams, slots, strict=True):
-        cam = []
-        for P in (p1, p2):
-            dP = [P[j] - float(t[j]) for j in range(3)]
-            Xc, Yc, Zc = (_lin(Rw[:, m], dP) for m in range(3))
-            iz = Zc.recip()
-            u, v = Xc * iz * ax + u0, Yc * iz * ay + v0
-            ok &= (Zc.v.lo > 0) & u.v.within(MARGIN_PX, W - MARGIN_PX) & v.v.within(MARGIN_PX, H - MARGIN_PX)
-            cam.append((Xc, Yc, Zc, u, v))
-        X1, Y1, Z1, u1, v1 = cam[0]
-        e[eu] = u1 - float(model.s_star[su])
-        if ev is not None:
-            e[ev] = v1 - float(model.s_star[1])
-        # The segment's image direction without the cancellation of u(p2) - u(p1): with nc = R_wc^T n,
-        # (du, dv) = l / (Z1 Z2) (ax (ncx Z1 - X1 ncz), ay (ncy Z1 - Y1 ncz)) and l / (Z1 Z2) > 0 in front
-        # of the camera, so th = atan2 of the bracket (any positive multiple of n will do).
-        nc = [_lin(Rw[:, m], nt) for m in range(3)]
-        du = (nc[0] * Z1 - X1 * nc[2]) * ax
-        dv = (nc[1] * Z1 - Y1 * nc[2]) * ay
-        seg = (cam[1][3] - u1).sqr() + (cam[1][4] - v1).sqr()
-        th = math.radians(float(model.s_star[sth]))
-        c, s = math.cos(th), math.sin(th)
-        x, y = du * c + dv * s, dv * c - du * s  # the segment rotated by -th*: angle error = atan2(y, x)
-        r2 = x.sqr() + y.sqr()
-        ok &= (x.v.lo > 0) & (seg.v.lo >= DEGENERATE_PX**2)
-        with np.errstate(all="ignore"):
-            corners = np.stack([np.arctan2(yy, xx) for yy in (y.v.lo, y.v.hi) for xx in (x.v.lo, x.v.hi)])
-        val = Interval(np.degrees(corners.min(axis=0)) - _ANGLE_PAD_DEG, np.degrees(corners.max(axis=0)) + _ANGLE_PAD_DEG)
-        val = Interval(np.where(x.v.lo > 0, val.lo, -180.0), np.where(x.v.lo > 0, val.hi, 180.0))
-        grad = None
-        if x.g is not None:
-            grad = (x.v[..., None] * y.g - y.v[..., None] * x.g) * (r2.v.recip() * _DEG)[..., None]
-        e[eth] = Dual(val, grad)
-    return e, ok
-
-
-def _saturate(v: list[Dual], cap: Interval) -> list[Dual]:
-    """``v min(1, cap / |v|)``: the identity, the scaled branch, or (straddling rows) their hull."""
-    r2 = v[0].sqr()
-    for x in v[1:]:
-        r2 = r2 + x.sqr()
-    r = r2.v.sqrt()
-    below, above = r.hi <= cap.lo, r.lo > cap.hi
-    rc = Interval(np.maximum(r.lo, cap.lo), np.maximum(r.hi, cap.lo))  # branch 2 lives where |v| >= cap
-    g = None if r2.g is None else r2.g * (rc * 2.0).recip()[..., None]
-    scale = Dual(rc, g).recip() * cap
-    out = []
-    for x in v:
-        y = x * scale
-        out.append(x.where(below, y.where(above, x.hull(y))))
-    return out
-
-
-def _step(model: LoopModel, xi: list[Dual], delta: list[Dual]) -> tuple[list[Dual], NDArray]:
-    """``Phi(xi, delta)`` (5 Duals) and whether the step is in the series' range and the result in the
-    chart's hemisphere."""
-    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
-    wx, wz = delta[3] * _RAD, delta[4] * _RAD
-    s2 = wx.sqr() + wz.sqr()
-    ok = s2.v.hi <= 1.0
-    c, sc, f = s2.series(*_COS), s2.series(*_SINC), s2.series(*_VERS)
-    cross = [-(wz * nt[1]), wz * nt[0] - wx * nt[2], wx * nt[1]]
-    fd = f * (wx * nt[0] + wz * nt[2])
-    n2 = [c * nt[0] + sc * cross[0] + fd * wx, c * nt[1] + sc * cross[1], c * nt[2] + sc * cross[2] + fd * wz]
-    q = [n2[0] * model.Minv[i, 0] + n2[1] * model.Minv[i, 1] + n2[2] * model.Minv[i, 2] for i in range(3)]
-    ok &= q[0].v.lo > 0
-    iq = q[0].recip()
-    return [xi[j] + delta[j] for j in range(3)] + [q[1] * iq, q[2] * iq], ok
-
-
-def tick_enclosure(model: LoopModel, x: Interval, grad: bool = True, path: bool = False
-                   ) -> tuple[Interval, Interval | None, NDArray, NDArray]:
-    """Enclosures of one tick F over boxes ``x`` (n, 5(L+1)) of windows.
-
-    Returns the values (n, N), the Jacobian (n, N, N) of F over the boxes (None without ``grad``),
-    ``visible`` (n,) (the features at ``xi_{k-L}`` proven visible) and ``stepped`` (n,) (the step in the
-    series' range, the result in the chart's hemisphere). ``path``: the steps are scaled by ``[0, 1]``
-    (an enclosure of the whole step's path instead of its end).
-    """
-    L, n = model.L, x.shape[0]
-    N = 5 * (L + 1)
-    m = (10 if L else 5) if grad else 0
-    now = [Dual.var(x[:, j], j, m) for j in range(5)]
-    old = [Dual.var(x[:, 5 * L + j], (5 + j) if L else j, m) for j in range(5)] if L else now
-    e, visible = _errors(model, old)
-    law = [e[i] * model.gain[i] for i in range(5)]
-    delta = _saturate(law[:3], model.cap_mm) + _saturate(law[3:], model.cap_deg)
-    if path:
-        delta = [d * Interval(0.0, 1.0) for d in delta]
-    nxt, stepped = _step(model, now, delta)
-    y = Interval(np.concatenate([np.stack([v.v.lo for v in nxt], -1), x.lo[:, :N - 5]], -1),
-                 np.concatenate([np.stack([v.v.hi for v in nxt], -1), x.hi[:, :N - 5]], -1))
-    if not grad:
-        return y, None, visible, stepped
-    lo, hi = np.zeros((n, N, N)), np.zeros((n, N, N))
-    glo, ghi = np.stack([v.g.lo for v in nxt], 1), np.stack([v.g.hi for v in nxt], 1)  # (n, 5, m)
-    lo[:, :5, :5], hi[:, :5, :5] = glo[:, :, :5], ghi[:, :, :5]
-    if L:
-        lo[:, :5, 5 * L:], hi[:, :5, 5 * L:] = glo[:, :, 5:], ghi[:, :, 5:]
-    idx = np.arange(N - 5)
-    lo[:, 5 + idx, idx] = hi[:, 5 + idx, idx] = 1.0
-    return y, Interval(lo, hi), visible, stepped
-
 
 # --- the float loop (a probe, not a proof) ------------------------------------------------------------------------
 
@@ -267,15 +142,14 @@ def float_loop(config: Config, pose_mm_deg: ArrayLike | None = None, ticks: int 
         xs.append(chart_point(model, p, R)[0])
         if k == ticks:
             break
-        dx = saturate(KS * es[max(0, k - prob.L)], prob.T, prob.speed, prob.rate)
-        dxs.append(dx)
+        dxs.append(dx := saturate(KS * es[max(0, k - prob.L)], prob.T, prob.speed, prob.rate))
         p = p + dx[:3] * 1e-3
         R = rotation_from_vector(np.radians([dx[3], 0.0, dx[4]])) @ R
     return FloatRun(np.array(xs), np.array(es), np.array(dxs).reshape(-1, 5), np.array(vis))
 
 
-def _tick_budget(config: Config) -> int:
-    return int(round(config.scenario.duration_s * config.controller.rate_hz))
+def _tick_budget(config: Config) -> int:  # [scenario] duration_s x [controller] rate_hz
+    return round(config.scenario.duration_s * config.controller.rate_hz)
 
 
 # --- the core box -----------------------------------------------------------------------------------------------
@@ -300,9 +174,9 @@ def _error_bound(model: LoopModel, half: NDArray) -> tuple[Interval, bool]:
     """``e`` (5,) over ``[-half, half]``: the mean-value form about the goal intersected with the natural
     enclosure; and whether the box is proven visible."""
     zero = Interval(np.zeros((1,)))
-    e0, ok0 = _errors(model, [Dual(zero, None)] * 5)
+    e0, ok0 = errors_enclosure(model, [Dual(zero, None)] * 5)
     box = [Dual.var(Interval(-half[j:j + 1], half[j:j + 1]), j, 5) for j in range(5)]
-    e, ok = _errors(model, box)
+    e, ok = errors_enclosure(model, box)
     out = []
     for i in range(5):
         mv = e0[i].v
@@ -325,7 +199,7 @@ def core_box(model: LoopModel, cert: Certificate) -> CoreBox | None:
     d, c = np.asarray(cert.weights, dtype=float), float(cert.level)
     if c <= 0:
         return None
-    e, _ = _errors(model, [Dual.var(Interval(np.zeros(1)), j, 5) for j in range(5)])
+    e, _ = errors_enclosure(model, [Dual.var(Interval(np.zeros(1)), j, 5) for j in range(5)])
     J = np.stack([x.g.mid()[0] for x in e])  # (5 errors, 5 chart coordinates)
     P = np.abs(d[:, None] * J) / c
     y0 = np.log(1.0 / (5.0 * np.maximum(P.max(axis=0), 1e-12)))
@@ -352,8 +226,8 @@ def _start_set(model: LoopModel, xi0: Interval, half: NDArray) -> Doubleton:
     now = [Dual(xi0[j:j + 1], None) for j in range(5)]
     box = [Dual.var(Interval(-half[j:j + 1], half[j:j + 1]), j, 5) for j in range(5)]
     zero = [Dual(Interval(np.zeros(1)), None)] * 5
-    c0 = _step(model, now, zero)[0]
-    G = _step(model, now, box)[0]
+    c0 = step_enclosure(model, now, zero)[0]
+    G = step_enclosure(model, now, box)[0]
     c0 = Interval(np.array([x.v.lo[0] for x in c0]), np.array([x.v.hi[0] for x in c0]))
     Glo, Ghi = np.stack([x.g.lo[0] for x in G]), np.stack([x.g.hi[0] for x in G])  # (5, 5)
     Gm = 0.5 * (Glo + Ghi)
@@ -393,10 +267,8 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
     run = np.zeros(sets.n, dtype=int)
     path_ok = np.ones(sets.n, dtype=bool)
     count, landed, K, reason = sets.n, 0.0, 0, ""
-    bar = None
-    if progress:
-        from tqdm import tqdm
-        bar = tqdm(total=budget, desc="ticks", leave=False)
+    from tqdm import tqdm
+    bar = tqdm(total=budget, desc="ticks", leave=False) if progress else None
     tick = 0
     while sets.n:
         hull = sets.hull()
@@ -431,8 +303,8 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
                 path_ok = np.concatenate([path_ok[keep], np.tile(path_ok[rows], 2)])
                 count += len(rows)
                 continue
-            what = ("a marker may leave an image (margin %g px), go behind a camera or turn an angle error "
-                    "past ±90°" % MARGIN_PX) if not (visible[n:] & visible[:n])[bad].all() else \
+            what = (f"a marker may leave an image (margin {MARGIN_PX:g} px), go behind a camera or turn an angle "
+                    "error past ±90°") if not (visible[n:] & visible[:n])[bad].all() else \
                 "a step leaves the rotation series' range or the chart's hemisphere"
             reason = reason or f"visibility: at tick {tick} {what}"
             keep = good
@@ -466,3 +338,163 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
     if bar is not None:
         bar.close()
     return _Outcome(landed, K, count, reason)
+
+
+# --- the certificate --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False, kw_only=True)
+class StartCertificate:
+    """Whether every start at rest in a box reaches the verified core (and so converges).
+
+    ``start_pose`` (6,) mm, deg; ``box_mm``, ``box_deg`` the half-widths; ``uncertainty`` the rig's
+    half-widths (zeros: the nominal rig); ``core_level`` c*; ``core_radius_mm`` (3,) and ``core_radius_deg`` (2,)
+    the core box's half-widths (chart coordinates; the direction ones as angles); ``ticks_bound`` the
+    ticks until within tolerance (landing tick + the core's :func:`ticks_bound`; None when not proved);
+    ``landing_tick`` the last set's landing tick; ``sets`` the sets propagated; ``proved_share`` the
+    share (0-1) of the start box's volume proved; ``seconds`` wall time.
+    """
+
+    proved: bool
+    reason: str
+    start_pose: NDArray
+    box_mm: float
+    box_deg: float
+    uncertainty: dict[str, float] = field(default_factory=lambda: dict.fromkeys(UNCERTAINTY_KEYS, 0.0))
+    core_level: float
+    core_radius_mm: NDArray
+    core_radius_deg: NDArray
+    ticks_bound: int | None
+    landing_tick: int | None
+    sets: int
+    proved_share: float
+    method: str = "verified"
+    seconds: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON types; every key always present."""
+        return {"proved": bool(self.proved), "reason": self.reason, "start_pose": [float(x) for x in self.start_pose],
+                "box_mm": float(self.box_mm), "box_deg": float(self.box_deg),
+                "uncertainty": {k: float(self.uncertainty[k]) for k in UNCERTAINTY_KEYS},
+                "core_level": float(self.core_level), "core_radius_mm": [float(x) for x in self.core_radius_mm],
+                "core_radius_deg": [float(x) for x in self.core_radius_deg], "ticks_bound": self.ticks_bound,
+                "landing_tick": self.landing_tick, "sets": int(self.sets), "proved_share": float(self.proved_share),
+                "method": self.method, "seconds": float(self.seconds)}
+
+
+def _check_half_width(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating) or not (
+            math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
+def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_mm: float = 0.0, box_deg: float = 0.0,
+                  core: Certificate | None = None, max_sets: int = 4096, split_width: float = 0.5,
+                  signs: ArrayLike | None = None, client: Any = None, progress: bool = False) -> StartCertificate:
+    """Prove that every start at rest in a box reaches the verified core of ``config`` (docs/theory/robust.md).
+
+    Parameters
+    ----------
+    config : Config
+        Its ``[scenario]`` (``initial_pose``, ``desired_pose``, ``duration_s``: the tick budget is
+        ``duration_s x rate_hz``), ``[controller]`` and ``[sensing]`` as :func:`certify` reads them.
+    pose_mm_deg : array_like (6,), optional
+        The start (mm, deg); default ``[scenario] initial_pose``.
+    box_mm, box_deg : float
+        Half-widths: every translation of p1 by ``|dX|, |dY|, |dZ| <= box_mm`` and rotation of the
+        line about world x and z by ``<= box_deg`` each (the law's step axes); 0, 0: the point itself.
+    core : Certificate, optional
+        The verified core (default: ``certify(config, method="verified")``); one made for another config
+        (another latency, say) makes the start not proved.
+    max_sets : int
+        The set budget (splits included). ``split_width``: a set whose hull is wider than this many core
+        half-widths in a coordinate is split along its widest generator.
+    signs : array_like (5,), optional
+        The law's S if not the core's probed ones (a start with other signs is not proved: the core's
+        theorem is for its S).
+    client : dask.distributed.Client, optional
+        Propagate the halves of the start box on its workers (``client.map``).
+    progress : bool
+        A tqdm bar over the ticks (serial runs).
+
+    Raises
+    ------
+    ValueError
+        A negative or non-finite half-width, a bad pose or budget (before any work); a sampled ``core``.
+    """
+    t0 = time.perf_counter()
+    box_mm, box_deg = _check_half_width("box_mm", box_mm), _check_half_width("box_deg", box_deg)
+    if isinstance(max_sets, bool) or not isinstance(max_sets, int | np.integer) or max_sets < 1:
+        raise ValueError(f"max_sets must be an integer >= 1, got {max_sets!r}")
+    if not (isinstance(split_width, int | float) and math.isfinite(split_width) and split_width > 0):
+        raise ValueError(f"split_width must be a finite number > 0, got {split_width!r}")
+    if config.scenario is None:
+        raise ConfigError(f"{config.source}: section [scenario] is missing: the start certificate needs it")
+    pose = np.asarray(config.scenario.initial_pose if pose_mm_deg is None else pose_mm_deg, dtype=float)
+    if pose.shape != (6,) or not np.all(np.isfinite(pose)):
+        raise ValueError(f"pose_mm_deg must be 6 finite numbers (X, Y, Z mm, psi, theta, phi deg), got {pose.tolist()}")
+    if core is not None and core.method != "verified":
+        raise ValueError(f"core must be a verified certificate (method 'verified'), got {core.method!r}")
+    prob = make_problem(config, "verified", 1)
+    core = certify(config, method="verified") if core is None else core
+    model = loop_model(prob, signs)
+
+    def result(proved: bool, reason: str, cb: CoreBox | None = None, ticks: int | None = None, sets: int = 0,
+               share: float = 0.0) -> StartCertificate:
+        half = np.full(5, np.nan) if cb is None else cb.half
+        bound = None
+        if proved and cb is not None:
+            rest = ticks_bound(core, cb.ratio)
+            bound = None if rest is None else ticks + rest
+        return StartCertificate(proved=proved and bound is not None, reason=reason if bound is not None or not proved
+                                else "the core gives no tick bound", start_pose=pose, box_mm=box_mm, box_deg=box_deg,
+                                core_level=float(core.level), core_radius_mm=half[:3],
+                                core_radius_deg=np.degrees(np.arctan(half[3:])), ticks_bound=bound,
+                                landing_tick=ticks if proved else None, sets=sets, proved_share=share,
+                                seconds=time.perf_counter() - t0)
+
+    if core.key != certificate_key(config):
+        why = (f"the core certificate is for a latency of {core.latency_ticks} ticks, this loop's is {prob.L}"
+               if core.latency_ticks != prob.L else "the core certificate was made for another config")
+        return result(False, why)
+    if core.level <= 0:
+        return result(False, f"no verified core: {core.reason or core.limit}")
+    cb = core_box(model, core)
+    if cb is None:
+        return result(False, "no box around the goal is proven inside the verified core")
+    p, R = pose_mm_deg_to_position_rotation(pose)
+    with np.errstate(all="ignore"):
+        xi0 = _chart_enclosure(model, p, R)
+        sets = _start_set(model, xi0, np.array([box_mm] * 3 + [box_deg] * 2))
+    budget = _tick_budget(config)
+    if client is not None:
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        pieces = [sets]
+        while len(pieces) < workers and (box_mm > 0 or box_deg > 0):
+            pieces = [sets.take(np.array([i])) for s in pieces for sets in [s.split(np.tile(cb.half, model.L + 1))]
+                      for i in range(2)]
+        futures = client.map(_propagate, [model] * len(pieces), [cb.half] * len(pieces), pieces,
+                             [1.0 / len(pieces)] * len(pieces), [budget] * len(pieces),
+                             [max(1, max_sets // len(pieces))] * len(pieces), [split_width] * len(pieces), pure=False)
+        outs = client.gather(futures)
+    else:
+        outs = [_propagate(model, cb.half, sets, 1.0, budget, max_sets, split_width, progress)]
+    share = float(sum(o.landed_share for o in outs))
+    reason = next((o.reason for o in outs if o.reason), "")
+    count, ticks = sum(o.sets for o in outs), max(o.ticks for o in outs)
+    if not reason and not np.array_equal(model.signs, core.signs):
+        reason = (f"the law's S {model.signs.tolist()} differs from the core's {core.signs.tolist()}: the core does "
+                  "not apply")
+    if not reason and share < 1.0 - 1e-9:
+        reason = f"only {share:.3g} of the start box landed"
+    return result(not reason, reason, cb, ticks, count, min(share, 1.0))
+
+
+def _chart_enclosure(model: LoopModel, p: NDArray, R: NDArray) -> Interval:
+    """The chart coordinates (5,) of the float tool point ``p`` (m) and orientation ``R`` as intervals."""
+    nI = [Interval(R[j, 0]) * float(model.prob.off[0]) + Interval(R[j, 1]) * float(model.prob.off[1])
+          + Interval(R[j, 2]) * float(model.prob.off[2]) for j in range(3)]
+    q = [nI[0] * model.Minv[i, 0] + nI[1] * model.Minv[i, 1] + nI[2] * model.Minv[i, 2] for i in range(3)]
+    dp = [(Interval(p[j]) - float(model.p_star[j])) * 1000.0 for j in range(3)]
+    out = dp + [q[1] / q[0], q[2] / q[0]]
+    return Interval(np.array([x.lo for x in out], dtype=float), np.array([x.hi for x in out], dtype=float))
