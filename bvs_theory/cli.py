@@ -12,6 +12,7 @@ status 0 whatever its status: an unreachable start is the status ``ik_failed`` (
 from __future__ import annotations
 
 import argparse
+import inspect
 import json
 import re
 import sys
@@ -488,6 +489,17 @@ def _add_certify(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the sampled rays (default 0)")
     p.add_argument("--pose", nargs=6, type=finite_float, metavar=("X", "Y", "Z", "PSI", "THETA", "PHI"),
                    help="start pose to assess (mm, xyz Euler deg; default: [scenario] initial_pose)")
+    start = p.add_argument_group("from a start", "prove that the ideal Cartesian loop reaches the verified core from "
+                                 "every start at rest in a box (docs/theory/robust.md)")
+    start.add_argument("--start", action="store_true",
+                       help="the trajectory certificate of the start (--pose, default [scenario] initial_pose)")
+    start.add_argument("--box", nargs=2, type=finite_float, metavar=("MM", "DEG"), default=(0.0, 0.0),
+                       help="half-widths of the start box: MM per translation axis, DEG for the marker line's "
+                            "direction (default 0 0: the point itself)")
+    where = start.add_mutually_exclusive_group()
+    where.add_argument("--workers", type=workers_count, metavar="N",
+                       help="propagate the start box's sets on a local Dask cluster of N processes (default: here)")
+    where.add_argument("--scheduler", metavar="ADDRESS", help="existing Dask scheduler, e.g. tcp://host:8786")
     rigs = p.add_argument_group("calibration tolerances", "certify every rig within these half-widths of the "
                                 "configured one (they override the config's [uncertainty] section; "
                                 "docs/theory/robust.md)")
@@ -522,6 +534,10 @@ def _run_certify(args: argparse.Namespace) -> int:
             uncertainty = uncertainty.with_overrides(**{flag: getattr(args, flag)})
         except ValueError as exc:
             raise UserError(f"--{flag}: {exc}") from None
+    if args.start:
+        return _run_start_certificate(args, cfg, uncertainty)
+    if args.box != (0.0, 0.0) or args.workers is not None or args.scheduler is not None:
+        raise UserError("--box, --workers and --scheduler go with --start")
     try:
         cert = certify(cfg, method="verified" if args.verified else "sampled",
                        samples=args.samples or DEFAULT_SAMPLES, seed=args.seed, uncertainty=uncertainty)
@@ -533,6 +549,48 @@ def _run_certify(args: argparse.Namespace) -> int:
         print_json(out)
         return 0
     _print_certificate(out, cfg, args.pose)
+    return 0
+
+
+def _run_start_certificate(args: argparse.Namespace, cfg: Any, uncertainty: Any) -> int:
+    """``bvs certify CONFIG --start``: the verified core, then the sets from the start box to it."""
+    from bvs_theory.certificates.contraction import certify
+    from bvs_theory.certificates.trajectory import certify_start
+    from bvs_theory.core.cluster import dask_client
+
+    box_mm, box_deg = args.box
+    for name, value in (("--box MM", box_mm), ("--box DEG", box_deg)):
+        if value < 0:
+            raise UserError(f"{name}: a half-width must be >= 0, got {value:g}")
+    robust = {} if uncertainty.is_zero else {"uncertainty": uncertainty}
+    if robust and "uncertainty" not in inspect.signature(certify_start).parameters:
+        raise UserError("--start: the start certificate covers the configured rig only; drop the calibration "
+                        "tolerances")
+    try:
+        core = certify(cfg, method="verified", **robust)
+        with dask_client(args.workers or 0, args.scheduler) as client:
+            proof = certify_start(cfg, pose_mm_deg=args.pose, box_mm=box_mm, box_deg=box_deg, core=core,
+                                  client=client, **robust)
+    except ValueError as exc:  # ConfigError is one
+        raise UserError(str(exc)) from None
+    out = proof.to_dict()
+    if args.json:
+        print_json(out)
+        return 0
+    where = "--pose" if args.pose is not None else "[scenario] initial_pose"
+    pose = " ".join(f"{x:g}" for x in out["start_pose"])
+    verdict = "PROVED" if out["proved"] else f"not proved: {out['reason']}"
+    print(f"start certificate of {cfg.source}: {verdict}")
+    print(f"  start       : {where} ({pose}) +- {box_mm:g} mm per axis, +- {box_deg:g} deg of the line")
+    print(f"  core        : verified level c* {out['core_level']:.4g}; box +-"
+          f"{', '.join(f'{r:.3g}' for r in out['core_radius_mm'])} mm, +-"
+          f"{', '.join(f'{r:.3g}' for r in out['core_radius_deg'])} deg")
+    if out["proved"]:
+        print(f"  reaches it  : within {out['landing_tick']} ticks; within tolerance after at most "
+              f"{out['ticks_bound']} ticks ({out['ticks_bound'] / cfg.controller.rate_hz:.4g} s)")
+    print(f"  sets        : {out['sets']} propagated; {100 * out['proved_share']:.3g} % of the box proved "
+          f"({out['seconds']:.3g} s)")
+    print("  hypotheses  : ideal execution of each commanded step, no measurement noise, no joint limits")
     return 0
 
 

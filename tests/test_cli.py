@@ -214,3 +214,27 @@ def test_calibration_tolerance_flags_reach_the_certificate_and_are_checked_by_na
     for flag, value in (("--misalignment", "46"), ("--focal", "51"), ("--centre", "-1")):
         code, _, err = run(capsys, "certify", "paper_exp", flag, value)
         assert code == 2 and err.startswith(f"bvs certify: error: {flag}:") and err.count("\n") == 1
+
+
+START_KEYS = {"proved", "reason", "start_pose", "box_mm", "box_deg", "uncertainty", "core_level", "core_radius_mm",
+              "core_radius_deg", "ticks_bound", "sets", "proved_share", "method", "seconds"}
+
+
+@pytest.mark.slow
+def test_start_certificate_json_has_every_key_and_exits_0(capsys):
+    code, out, _ = run(capsys, "certify", "paper_exp", "--start", "--json")
+    data = json.loads(out)
+    assert code == 0 and START_KEYS <= set(data) and data["method"] == "verified"
+    assert data["proved"] is True and data["reason"] == "" and data["proved_share"] == 1.0
+    assert data["start_pose"] == [257.7, -190.3, 406.0, -68.3, 35.3, 166.4]  # [scenario] initial_pose of paper_exp
+
+
+@pytest.mark.parametrize(("argv", "message"), [
+    (["--start", "--box", "-1", "0"], "--box MM: a half-width must be >= 0"),
+    (["--start", "--box", "0", "-2"], "--box DEG: a half-width must be >= 0"),
+    (["--box", "1", "1"], "go with --start"),
+    (["--workers", "2"], "go with --start"),
+])
+def test_start_certificate_input_is_checked_before_any_work(capsys, argv, message):
+    code, _, err = run(capsys, "certify", "paper_exp", *argv)
+    assert code == 2 and message in err and err.count("\n") == 1
