@@ -28,7 +28,7 @@ from bvs_theory.sweep.spec import SweepSpec, load_spec, shipped_sweeps
 __all__ = ["REDUCED", "EXTRA_MAPS", "reduced", "run_shipped", "run_one", "write_markdown", "markdown", "main"]
 
 #: Draws per grid cell of each reduced sweep (plain ``bvs reproduce``; under ~3 s each).
-REDUCED = {"calibration": 6, "basin": 6, "sensing": 1, "markers": 3, "gains": 3, "certified": 3}
+REDUCED = {"calibration": 6, "basin": 6, "sensing": 1, "markers": 3, "gains": 3, "certified": 3, "proved": 3}
 #: Row columns mapped beside a sweep's varied values.
 EXTRA_MAPS = {"markers": ["pairing_min_dominance_goal"]}
 

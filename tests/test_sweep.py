@@ -301,3 +301,50 @@ def test_torque_level_runs_of_a_chunk_go_through_one_lockstep_batch(monkeypatch)
         assert row["status"] == expected["status"] and row["message"] == expected["message"]
         for key in ("max_feature_error", "final_position_error_mm", "final_line_direction_error_deg"):
             assert row[key] == pytest.approx(expected[key], rel=1e-9, abs=1e-9), key
+
+
+@pytest.mark.slow
+def test_proofs_put_each_dp_start_certificate_in_its_row(monkeypatch):
+    """``[sweep] proofs``: the Cartesian DP rows get the start certificate of their own config, the others the
+    not-proved columns; a spec without it has no such columns."""
+    import bvs_theory.sweep.engine as sweep_engine
+    from bvs_theory.certificates.trajectory import certify_start
+    from bvs_theory.sweep.spec import run_config
+
+    table = copy.deepcopy(SPEC)
+    table["sweep"] = {**table["sweep"], "samples": 1, "proofs": True, "certificates": False}
+    table["fixed"] = {**table["fixed"], "sensing.pixel_noise_px": 0.0}
+    table["grid"] = {"sensing.latency_frames": [1]}
+    table["random"] = {k: v for k, v in table["random"].items() if k != "sensing.pixel_noise_px"}
+    spec = parse_spec(table)
+    calls = []
+    real = sweep_engine.certify_start
+    monkeypatch.setattr(sweep_engine, "certify_start", lambda config, **kw: calls.append(1) or real(config, **kw))
+    rows = run_chunk(spec, list(range(spec.n_runs)))
+    dp = [r for r in rows if r["method"] == "dp"]
+    other = [r for r in rows if r["method"] != "dp"]
+    assert len(calls) == len(dp) == 1 and other
+    expected = certify_start(run_config(spec, dp[0]["run_id"]))
+    assert dp[0]["proved"] == expected.proved and dp[0]["proof_reason"] == expected.reason
+    assert dp[0]["proved"] and dp[0]["proof_reason"] == "" and dp[0]["proved_ticks"] == expected.ticks_bound
+    assert all(r["proved"] is False and np.isnan(r["proved_ticks"]) for r in other)
+    without = parse_spec(copy.deepcopy(SPEC))
+    assert "proved" not in run_chunk(without, [0])[0]
+
+
+def test_the_proof_check_counts_law_failures_apart_from_the_arms():
+    from bvs_theory.sweep.maps import proof_check
+
+    rows = pd.DataFrame({
+        "run_id": [0, 1, 2, 3, 4, 5], "method": ["dp"] * 5 + ["kp-kalman"], "level": ["cartesian"] * 6,
+        "status": ["converged", "joint_limit", "timeout", "converged", "timeout", "timeout"],
+        "success": [True, False, False, False, False, False],
+        "proved": [True, True, True, True, False, True],
+    })
+    check = proof_check(rows, None)
+    assert (check.proved, check.noise_free, check.successes, check.converged_outside_bounds) == (4, 4, 1, 1)
+    assert check.arm_failures["joint_limit"] == 1 and check.law_failures == [2]  # 4: not proved, 5: not DP
+    assert "FAILS" in check.sentence()
+    noisy = pd.DataFrame({"pixel_noise_px": [0.0, 0.0, 0.5, 0.0]}, index=[0, 1, 2, 3])
+    assert proof_check(rows, noisy).law_failures == [] and "holds" in proof_check(rows, noisy).sentence()
+    assert proof_check(rows.drop(columns="proved"), None) is None

@@ -46,6 +46,8 @@ BAD = {
     "unknown level": (_spec(sweep={"levels": ["joint"]}), r"unknown level 'joint'"),
     "torque with KP": (_spec(sweep={"levels": ["torque"]}), r"'torque' is implemented for method 'dp' only"),
     "bad samples": (_spec(sweep={"samples": 0}), r"\[sweep\] samples must be an integer >= 1, got 0"),
+    "proofs not a bool": (_spec(sweep={"proofs": "yes"}), r"\[sweep\] proofs must be true or false, got 'yes'"),
+    "certificates not a bool": (_spec(sweep={"certificates": 1}), r"\[sweep\] certificates must be true or false"),
     "missing base": (_spec(sweep={"base": "nope.toml"}), r"base 'nope.toml': no such file"),
     "key without section": (_spec(grid={"latency_frames": [0]}), r"\[grid\]: key 'latency_frames' must be"),
     "unknown key section": (_spec(grid={"optics.focal_mm": [1.0]}), r"unknown section 'optics'"),

@@ -30,6 +30,10 @@ markers, goal, gains, rates and latency as drawn) and assessed at its start: on 
 whole multiple of the frame rate) get False, NaN, NaN, as every row of a spec with
 ``[sweep] certificates = false`` (not computed: a certificate costs more than a run). One certificate per distinct
 :func:`~bvs_theory.certificates.contraction.certificate_key`, cached per worker process.
+With ``[sweep] proofs = true`` every row also has ``proved`` (bool), ``proof_reason`` (why not, "" when
+proved) and ``proved_ticks`` (the tick bound; NaN unless proved): the trajectory certificate
+(:func:`bvs_theory.certificates.trajectory.certify_start`) of the row's own start on its own rig, on the
+Cartesian-level DP rows only (:func:`proof_columns`).
 ``status`` is one of :data:`SWEEP_STATUSES`: a closed-loop status,
 ``invalid_setup`` (start or goal not visible, start unreachable or not probeable: the draw,
 not the method, is at fault) or ``error`` (an unexpected exception; ``message`` holds it).
@@ -54,6 +58,7 @@ import numpy as np
 from tqdm import tqdm
 
 from bvs_theory.certificates.contraction import assess, certificate_key, certify
+from bvs_theory.certificates.trajectory import certify_start
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.core.cluster import dask_client, worker_count
 from bvs_theory.core.tomlio import to_toml
@@ -68,7 +73,7 @@ if TYPE_CHECKING:  # pandas is imported where tables are read or written: a Dask
     import pandas as pd
 
 __all__ = ["ROW_COLUMNS", "SWEEP_STATUSES", "SweepError", "SweepReport", "SweepStore", "setup_problem",
-           "pairing_columns", "certificate_columns", "NOT_CERTIFIED",
+           "pairing_columns", "certificate_columns", "NOT_CERTIFIED", "proof_columns", "NOT_PROVED",
            "simulate_configs", "result_row", "run_chunk", "run_sweep", "load_results", "chunk_ids"]
 
 #: Every status a sweep row can have.
@@ -80,6 +85,8 @@ ROW_COLUMNS = ("run_id", "draw", "method", "level", "status", "success", "time_t
 #: Certificates kept per worker process (:func:`certificate_columns`), keyed by ``certificate_key``.
 CERTIFICATE_CACHE_SIZE = 256
 _CERTIFICATES: OrderedDict[str, Any] = OrderedDict()
+#: Verified cores kept per worker process (:func:`proof_columns`), keyed by ``certificate_key``.
+_CORES: OrderedDict[str, Any] = OrderedDict()
 
 
 class SweepError(RuntimeError):
@@ -150,6 +157,36 @@ def certificate_columns(config: Config) -> dict[str, Any]:
             "certified_ticks": float(ticks) if verdict.start_certified and ticks is not None else math.nan}
 
 
+#: The proof columns of a row the start certificate was not asked for or could not be made for.
+NOT_PROVED: dict[str, Any] = {"proved": False, "proof_reason": "", "proved_ticks": math.nan}
+
+
+def proof_columns(config: Config) -> dict[str, Any]:
+    """``proved``, ``proof_reason``, ``proved_ticks`` of a run's own start on its own rig (``[sweep] proofs``).
+
+    The trajectory certificate (:func:`bvs_theory.certificates.trajectory.certify_start`, point start,
+    noise-free: the ideal Cartesian loop) of ``config``'s ``[scenario] initial_pose``, against the verified
+    core of ``config`` (cached like :func:`certificate_columns`'s certificates, by
+    :func:`~bvs_theory.certificates.contraction.certificate_key`). A config either refuses gives
+    ``proved`` False with the refusal as the reason.
+    """
+    try:
+        key = certificate_key(config)
+        core = _CORES.get(key)
+        if core is None:
+            core = certify(config, method="verified")
+            _CORES[key] = core
+            while len(_CORES) > CERTIFICATE_CACHE_SIZE:
+                _CORES.popitem(last=False)
+        else:
+            _CORES.move_to_end(key)
+        proof = certify_start(config, core=core)
+    except (ValueError, ConfigError, np.linalg.LinAlgError) as exc:
+        return {**NOT_PROVED, "proof_reason": f"{type(exc).__name__}: {exc}"}
+    return {"proved": bool(proof.proved), "proof_reason": proof.reason,
+            "proved_ticks": float(proof.ticks_bound) if proof.proved and proof.ticks_bound is not None else math.nan}
+
+
 def _simulate_serial(config: Config) -> tuple[SimResult | BaseException, float]:
     """One run on its own (a config whose group the batch could not run): its result or its exception."""
     start = time.perf_counter()
@@ -218,15 +255,18 @@ def run_chunk(spec: SweepSpec, run_ids: Sequence[int]) -> list[dict[str, Any]]:
             config = run_config(spec, run_id, drawn[key.draw][0])
             problem = setup_problem(config)
             pairing = pairing_columns(config) if problem is None else {}
-            certify = problem is None and key.method == "dp" and spec.certificates
-            cert = certificate_columns(config) if certify else dict(NOT_CERTIFIED)
+            dp = problem is None and key.method == "dp"
+            cert = certificate_columns(config) if dp and spec.certificates else dict(NOT_CERTIFIED)
+            if spec.proofs:
+                cert.update(proof_columns(config) if dp and key.level == "cartesian" else NOT_PROVED)
         except Exception as exc:  # a drawn config that cannot be built or analysed
             row = _nan_row("invalid_setup" if isinstance(exc, ConfigError) else "error", f"{type(exc).__name__}: {exc}")
-            rows.append({**head, **row, "wall_s": 0.0, **NOT_CERTIFIED, **drawn[key.draw][1]})
+            rows.append({**head, **row, "wall_s": 0.0, **NOT_CERTIFIED, **(NOT_PROVED if spec.proofs else {}),
+                         **drawn[key.draw][1]})
             continue
         if problem is not None:
             rows.append({**head, **_nan_row("invalid_setup", problem), "wall_s": 0.0, **NOT_CERTIFIED,
-                         **drawn[key.draw][1]})
+                         **(NOT_PROVED if spec.proofs else {}), **drawn[key.draw][1]})
             continue
         rows.append(None)
         configs.append(config)
@@ -235,6 +275,8 @@ def run_chunk(spec: SweepSpec, run_ids: Sequence[int]) -> list[dict[str, Any]]:
         row = {**head, **result_row(result), "wall_s": wall, **cert, **drawn[draw][1]}
         if row["status"] == "invalid_setup":  # the loop's own start-up refused the draw
             row.update(NOT_CERTIFIED)
+            if spec.proofs:
+                row.update(NOT_PROVED)
         rows[slot] = row
     return [_ordered(r) for r in rows if r is not None]
 

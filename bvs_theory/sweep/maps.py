@@ -26,7 +26,7 @@ from bvs_theory.sweep.spec import run_config
 __all__ = ["Z95", "EXCLUDED", "TUNING_KEY", "TUNED_METHODS", "split_tunings", "wilson_interval", "rated",
            "success_vs", "success_heatmap", "paired_outcomes",
            "method_summary", "RATIO_BINS", "ARM_FAILURES", "success_vs_ratio", "row_budgets", "CertificateCheck",
-           "certificate_check", "write_maps"]
+           "certificate_check", "ProofCheck", "proof_check", "write_maps"]
 
 #: Two-sided 95 % normal quantile (Phi^-1(0.975)).
 Z95 = 1.959963984540054
@@ -298,6 +298,66 @@ def certificate_check(table: pd.DataFrame, budgets: pd.DataFrame | None) -> Cert
                             not_eligible=len(t) - len(e))
 
 
+@dataclass(frozen=True, kw_only=True)
+class ProofCheck:
+    """The trajectory certificate's prediction on a sweep's rows (``[sweep] proofs``): every proved
+    noise-free Cartesian DP run converges, unless the arm fails (docs/theory/robust.md).
+
+    Attributes
+    ----------
+    proved : int
+        Rated Cartesian DP rows with ``proved`` true.
+    noise_free : int
+        Of those, run without pixel noise (the proof's setting); the others are left out.
+    successes : int
+        Noise-free proved rows that succeeded (converged within the paper's bounds).
+    converged_outside_bounds : int
+        Converged (within the run's tolerance) but outside the paper's bounds at the end.
+    arm_failures : dict
+        Noise-free proved rows per status of :data:`ARM_FAILURES` (the arm's failure, not the law's).
+    law_failures : list of int
+        run_id of every other noise-free proved row: a failure of the law the proof rules out.
+    """
+
+    proved: int
+    noise_free: int
+    successes: int
+    converged_outside_bounds: int
+    arm_failures: dict[str, int]
+    law_failures: list[int]
+
+    def sentence(self) -> str:
+        """The check in so many words, with its counts."""
+        arm = ", ".join(f"{s} {n}" for s, n in self.arm_failures.items() if n) or "none"
+        text = (f"Prediction (docs/theory/robust.md): every proved noise-free DP start converges unless the arm "
+                f"fails. {self.proved} DP runs are proved from their start, {self.noise_free} of them noise-free: "
+                f"{self.successes} succeeded, {self.converged_outside_bounds} converged outside the paper's bounds, "
+                f"arm failures: {arm}; law failures: {len(self.law_failures)}")
+        if self.law_failures:
+            ids = ", ".join(str(i) for i in self.law_failures[:20])
+            return text + f" (run_id {ids}): the prediction FAILS."
+        return text + (": the prediction holds." if self.noise_free else ": nothing to check (vacuous).")
+
+
+def proof_check(table: pd.DataFrame, budgets: pd.DataFrame | None) -> ProofCheck | None:
+    """:class:`ProofCheck` of ``table``'s rows (None without a ``proved`` column); ``budgets`` from
+    :func:`row_budgets` (its ``pixel_noise_px``; None: every proved row taken as noise-free)."""
+    if "proved" not in table.columns:
+        return None
+    t = rated(table)
+    t = t[(t["method"] == "dp") & (t["level"] == "cartesian") & t["proved"].astype(bool)]
+    quiet = (np.ones(len(t), dtype=bool) if budgets is None or t.empty
+             else budgets.reindex(t["run_id"].to_numpy())["pixel_noise_px"].to_numpy() == 0)
+    e = t[quiet]
+    converged = e["status"] == "converged"
+    success = e["success"].astype(bool)
+    arm = {s: int((e["status"] == s).sum()) for s in ARM_FAILURES}
+    bad = e[~converged & ~e["status"].isin(ARM_FAILURES)]
+    return ProofCheck(proved=len(t), noise_free=len(e), successes=int(success.sum()),
+                      converged_outside_bounds=int((converged & ~success).sum()), arm_failures=arm,
+                      law_failures=[int(i) for i in bad["run_id"]])
+
+
 def _slug(column: str) -> str:
     return re.sub(r"[^A-Za-z0-9]+", "_", column).strip("_")
 
@@ -357,6 +417,10 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
         if (out / "sweep.json").is_file():
             budgets = row_budgets(out, certified_ids.tolist())
         check = certificate_check(table, budgets)
+    proofs = None
+    if "proved" in table.columns:
+        proved_ids = table.loc[table["proved"].astype(bool), "run_id"]
+        proofs = proof_check(table, row_budgets(out, proved_ids.tolist()) if (out / "sweep.json").is_file() else None)
     counts = table["status"].value_counts()
     md = [f"# Sweep `{name}`: where each method works", "",
           f"{len(table)} runs; statuses: " + ", ".join(f"{s} {c}" for s, c in counts.items()) + ".",
@@ -382,6 +446,11 @@ def write_maps(directory: str | Path, table: pd.DataFrame, varied: Sequence[str]
                                 "certified"]]), "",
                check.sentence() if budgets is not None else
                check.sentence() + " (No stored spec: the time budgets are unknown, nothing is checked.)", ""]
+    if proofs is not None:
+        md += ["## Proved from the start (DP)", "",
+               "`proved`: the trajectory certificate of the row's own start on its own rig (the ideal Cartesian "
+               "loop, no noise, no joint limits) reaches the verified core; `proof_reason` says why not.", "",
+               proofs.sentence(), ""]
     (out / "summary.md").write_text("\n".join(md))
     paths.append(out / "summary.md")
     return paths + figures.paths()

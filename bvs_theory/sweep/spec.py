@@ -9,6 +9,7 @@ A spec names a base configuration and what to vary (docs/theory/sweeps.md)::
     samples = 10                   # random draws per grid cell
     seed = 0
     certificates = true            # optional: DP rows get their certificate columns (default true)
+    proofs = false                 # optional: Cartesian DP rows get the start certificate (default false)
     [fixed]                        # optional: set for every run ("section.key" = value)
     "scenario.duration_s" = 8.0
     [grid]                         # full factorial, in the order written
@@ -133,6 +134,9 @@ class SweepSpec:
     #: Whether the DP rows get their certificate columns (``[sweep] certificates``, default true; a sampled
     #: certificate costs 60-75 ms per distinct rig, more than a run: false leaves them False / NaN).
     certificates: bool = True
+    #: Whether the Cartesian-level DP rows get the trajectory certificate of their own start on their own rig
+    #: (``[sweep] proofs``, default false: a verified core per distinct rig costs seconds).
+    proofs: bool = False
 
     @property
     def n_cells(self) -> int:
@@ -185,10 +189,10 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
     if "sweep" not in table or not isinstance(table["sweep"], Mapping):
         raise ConfigError("sweep spec: section [sweep] is missing (base, methods, levels, samples, seed)")
     sw = table["sweep"]
-    keys = {"base", "methods", "levels", "samples", "seed", "certificates"}
+    keys = {"base", "methods", "levels", "samples", "seed", "certificates", "proofs"}
     if unknown := sorted(set(sw) - keys):
         raise ConfigError(f"[sweep] unknown key {unknown[0]!r}; allowed: {', '.join(sorted(keys))}")
-    if missing := sorted(keys - set(sw) - {"levels", "seed", "certificates"}):
+    if missing := sorted(keys - set(sw) - {"levels", "seed", "certificates", "proofs"}):
         raise ConfigError(f"[sweep] {missing[0]} is missing")
     for key, choices in (("methods", method_names()), ("levels", LEVELS)):
         values = sw.get(key, ["cartesian"])
@@ -201,8 +205,9 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
         v = sw.get(key, 0)
         if isinstance(v, bool) or not isinstance(v, int) or v < (1 if key == "samples" else 0):
             raise ConfigError(f"[sweep] {key} must be an integer >= {1 if key == 'samples' else 0}, got {v!r}")
-    if not isinstance(sw.get("certificates", True), bool):
-        raise ConfigError(f"[sweep] certificates must be true or false, got {sw['certificates']!r}")
+    for flag, default in (("certificates", True), ("proofs", False)):
+        if not isinstance(sw.get(flag, default), bool):
+            raise ConfigError(f"[sweep] {flag} must be true or false, got {sw[flag]!r}")
     levels = sw.get("levels", ["cartesian"])
     for level in levels:
         if any(level not in method(m).levels for m in sw["methods"]):
@@ -248,7 +253,8 @@ def parse_spec(table: Mapping[str, Any], *, spec_dir: Path | None = None, base_t
     return SweepSpec(name=name, table=copy.deepcopy(dict(table)), base_table=copy.deepcopy(dict(base_table)),
                      methods=tuple(sw["methods"]), levels=tuple(sw.get("levels", ["cartesian"])),
                      samples=sw["samples"], seed=sw.get("seed", 0), fixed=tuple(fixed), grid=tuple(grid),
-                     random=tuple(random), certificates=sw.get("certificates", True))
+                     random=tuple(random), certificates=sw.get("certificates", True),
+                     proofs=sw.get("proofs", False))
 
 
 def _table_of(table: Mapping[str, Any], section: str) -> Mapping[str, Any]:
