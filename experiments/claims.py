@@ -56,7 +56,16 @@ from bvs_theory.prove.claims import (
     to_json,
     verdict_of_proof,
 )
-from bvs_theory.sweep.maps import TUNED_METHODS, TUNING_KEY, certificate_check, row_budgets, split_tunings, success_vs
+from bvs_theory.sweep.maps import (
+    TUNED_METHODS,
+    TUNING_KEY,
+    certificate_check,
+    proof_check,
+    rated,
+    row_budgets,
+    split_tunings,
+    success_vs,
+)
 from bvs_theory.vision.analysis import printed_error_checks
 
 __all__ = ["STEM", "SWEEP_NAMES", "Evidence", "load_evidence", "ledger", "write", "main"]
@@ -65,7 +74,7 @@ __all__ = ["STEM", "SWEEP_NAMES", "Evidence", "load_evidence", "ledger", "write"
 STEM = "claims"
 #: The shipped sweeps of ``bvs sweep`` (``experiments/sweeps/<name>.toml``), stored by
 #: ``bvs reproduce --sweeps`` in ``<results>/sweeps/<name>/results.parquet``.
-SWEEP_NAMES = ("calibration", "basin", "sensing", "markers", "gains", "certified")
+SWEEP_NAMES = ("calibration", "basin", "sensing", "markers", "gains", "certified", "proved")
 _SCENARIO_NAMES = {"sim": "simulation", "exp": "experiment"}
 
 
@@ -86,6 +95,10 @@ class Evidence:
         The columns of ``fig07_feature_tracks.csv`` and ``fig08_feature_tracks.csv``.
     sweeps : mapping of sweep name to list of dict
         Rows of each sweep found (``run_id``, ``method``, ``level``, ``status``, ``success``, ...).
+    starts : mapping of scenario to dict
+        ``start_proofs.json``: the start certificate of each shipped start (empty if absent).
+    robust : list of dict
+        ``robust_proofs.json``: the robust cores (and start certificates) of the calibration family.
     """
 
     results_dir: Path
@@ -94,6 +107,8 @@ class Evidence:
     findings: Mapping[str, Any] | None
     tracks: Mapping[str, np.ndarray] | None
     sweeps: Mapping[str, Sequence[Mapping[str, Any]]]
+    starts: Mapping[str, Mapping[str, Any]] = dataclasses.field(default_factory=dict)
+    robust: Sequence[Mapping[str, Any]] = ()
 
     @property
     def quick(self) -> bool:
@@ -115,7 +130,10 @@ def load_evidence(results_dir: Path) -> Evidence:
               if all(f.is_file() for f in track_files) else None)
     sweeps = {name: _split_tunings(rows) for name in SWEEP_NAMES
               if (rows := read_sweep(d / "sweeps" / name)) is not None}
-    return Evidence(results_dir=d, proofs=proofs, runs=runs, findings=findings, tracks=tracks, sweeps=sweeps)
+    starts = json.loads((d / "start_proofs.json").read_text()) if (d / "start_proofs.json").is_file() else {}
+    robust = json.loads((d / "robust_proofs.json").read_text()) if (d / "robust_proofs.json").is_file() else []
+    return Evidence(results_dir=d, proofs=proofs, runs=runs, findings=findings, tracks=tracks, sweeps=sweeps,
+                    starts=starts, robust=robust)
 
 
 def _split_tunings(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -254,7 +272,8 @@ def _reaches_goal(ev: Evidence, scenario: str) -> Claim:
         return pending
     ok = {n: ev.runs[n]["summary"]["status"] == "converged" for n in (cart, torque)}
     evidence = (f"{_run_text(cart, ev.runs[cart])} (Cartesian level); {_run_text(torque, ev.runs[torque])} "
-                f"(torque law eq. 28, 1 kHz); arm: {_robot(ev, cart)}; files runs/{cart}.json, runs/{torque}.json")
+                f"(torque law eq. 28, 1 kHz); arm: {_robot(ev, cart)}; files runs/{cart}.json, runs/{torque}.json"
+                + _start_text(ev, scenario))
     if all(ok.values()):
         verdict, condition = HOLDS, None
     elif ok[cart] or ok[torque]:
@@ -266,6 +285,22 @@ def _reaches_goal(ev: Evidence, scenario: str) -> Claim:
         verdict, condition = FAILS, None
     return Claim(id=spec.id, claim=spec.claim, where=spec.where, verdict=verdict, condition=condition,
                  evidence=evidence, command=f"bvs reproduce --out {ev.results_dir}")
+
+
+def _start_text(ev: Evidence, scenario: str) -> str:
+    """The start certificate of a shipped start in words ("" without ``start_proofs.json``)."""
+    r = ev.starts.get(scenario)
+    if r is None:
+        return ""
+    box = f"the point start +- {r['box_mm']:g} mm / {r['box_deg']:g} deg"
+    rigs = ("the configured rig" if not any(np.any(np.asarray(v) > 0) for v in r["uncertainty"].values())
+            else "every rig within " + ", ".join(f"{k} {v}" for k, v in r["uncertainty"].items()))
+    if r["proved"]:
+        return (f"; trajectory certificate of the shipped start ({box}, {rigs}; ideal Cartesian loop, no noise, no "
+                f"joint limits): proved, it reaches the verified core (c* {r['core_level']:.4g}) within "
+                f"{r['landing_tick']} ticks (start_proofs.json)")
+    return (f"; trajectory certificate of the shipped start ({box}, {rigs}): not proved: {r['reason']} "
+            "(start_proofs.json)")
 
 
 def _runs_against_bounds(ev: Evidence, spec: _Spec, required: Sequence[str], optional: Sequence[str]) -> Claim:
@@ -472,6 +507,23 @@ def _certified_region(ev: Evidence) -> Claim:
         bad += [f"{name} run {i}" for i in check.counterexamples]
     sweeps = ("; the sweeps' certified draws: " + "; ".join(checks)) if checks else \
         "; no sweep with certified draws yet (bvs sweep run experiments/sweeps/certified.toml)"
+    for name, rows in ev.sweeps.items():  # proved from the start ([sweep] proofs): the share and the prediction
+        table = pd.DataFrame(list(rows))
+        if "proved" not in table:
+            continue
+        directory = ev.results_dir / "sweeps" / name
+        ids = table.loc[table["proved"].astype(bool), "run_id"].tolist()
+        check = proof_check(table, row_budgets(directory, ids) if (directory / "sweep.json").is_file() else None)
+        dp = rated(table)
+        dp = dp[(dp["method"] == "dp") & (dp["level"] == "cartesian")]
+        sweeps += (f"; proved from the start ({name} sweep): {check.proved} of {len(dp)} task starts "
+                   f"({100 * check.proved / max(len(dp), 1):.3g} %); " + check.sentence())
+        bad += [f"{name} run {i}" for i in check.law_failures]
+    core = ev.starts.get("exp")
+    if core is not None:
+        sweeps += (f"; the experiment's verified core: c* {core['core_level']:.4g}, box +-"
+                   + ", ".join(f"{x:.3g}" for x in core["core_radius_mm"]) + " mm, +-"
+                   + ", ".join(f"{x:.3g}" for x in core["core_radius_deg"]) + " deg (start_proofs.json)")
     if bad:
         return dataclasses.replace(row, verdict=FAILS, condition=None,
                                    evidence=f"certified draws that did not converge: {', '.join(bad[:10])}. "
@@ -490,8 +542,31 @@ def _global_stability(ev: Evidence) -> Claim:
 
 def _uncalibrated(ev: Evidence) -> Claim:
     spec = _Spec("uncalibrated", "no intrinsic or extrinsic camera parameter is needed", "Abstract; Introduction")
-    return _sweep_row(ev, spec, "calibration", "dp",
-                      "kp-nominal is the calibrated baseline that believes the unperturbed cameras.")
+    row = _sweep_row(ev, spec, "calibration", "dp",
+                     "kp-nominal is the calibrated baseline that believes the unperturbed cameras.")
+    if not ev.robust:
+        return row
+    texts, proved = [], []
+    for r in ev.robust:
+        box = f"{r['delta_deg']:g} deg / {5 * r['delta_deg']:g} mm / {r['delta_deg']:g} %"
+        start = r.get("start")
+        if start is not None:
+            texts.append(f"{box}: robust core c* {r['core_level']:.4g}, the shipped start "
+                         + ("proved" if start["proved"] else f"not proved ({start['reason']})"))
+            if start["proved"]:
+                proved.append(r)
+        else:
+            texts.append(f"{box}: robust verified core c* {r['core_level']:.4g} "
+                         f"({r['core_radius_mm']:.3g} mm, {r['core_radius_deg']:.3g} deg)")
+    evidence = (row.evidence + "; robust certificates of the experiment over the calibration family (misalignment "
+                "delta, centres 5 delta mm, focal lengths delta %; robust_proofs.json): " + "; ".join(texts))
+    if not proved:
+        return dataclasses.replace(row, evidence=evidence)
+    largest = max(proved, key=lambda r: r["delta_deg"])
+    condition = (f"the cameras within {largest['delta_deg']:g} deg of misalignment, {5 * largest['delta_deg']:g} mm "
+                 f"of centre and {largest['delta_deg']:g} % of focal length of the configured ones: the experiment's "
+                 "start is proved to converge on every such rig (ideal Cartesian loop, no noise, no joint limits)")
+    return dataclasses.replace(row, verdict=CONDITIONAL, condition=condition, evidence=evidence)
 
 
 def _sensing(ev: Evidence) -> Claim:

@@ -428,3 +428,50 @@ def test_cli_user_errors(tmp_path, capsys):
     assert main(["claims", "--results", str(tmp_path / "absent")]) == 0
     out, err = capsys.readouterr()
     assert "every claim is open" in err and "19 open" in out
+
+
+def _start(proved: bool, reason: str = "", **uncertainty: float) -> dict:
+    keys = ("misalignment_deg", "centre_mm", "focal_pct", "principal_px", "marker_mm")
+    return {"proved": proved, "reason": reason, "start_pose": [0.0] * 6, "box_mm": 0.0, "box_deg": 0.0,
+            "uncertainty": {k: uncertainty.get(k, 0.0) for k in keys}, "core_level": 13.7,
+            "core_radius_mm": [6.3, 7.8, 5.6], "core_radius_deg": [0.25, 0.51], "ticks_bound": 100 if proved else None,
+            "landing_tick": 64 if proved else None, "sets": 1, "proved_share": float(proved), "method": "verified",
+            "seconds": 1.0}
+
+
+def test_the_shipped_starts_proof_is_cited_by_the_reach_rows_and_the_core_by_the_region(evidence):
+    rows = _rows(_with(evidence, starts={"exp": _start(True), "sim": _start(False, "tick budget")}))
+    assert "trajectory certificate of the shipped start" in rows["exp-dp"].evidence
+    assert "proved, it reaches the verified core (c* 13.7) within 64 ticks" in rows["exp-dp"].evidence
+    assert "not proved: tick budget" in rows["sim-dp"].evidence
+    assert "the experiment's verified core: c* 13.7" in rows["certified-region"].evidence
+    assert "trajectory certificate" not in _rows(evidence)["exp-dp"].evidence  # without the file: nothing claimed
+
+
+def test_uncalibrated_gets_the_largest_proved_calibration_box_as_its_condition(tmp_path, evidence):
+    _write_parquet(tmp_path, "calibration", _sweep_rows(failures={("dp", "cartesian", 1)}))
+    ev = _with(evidence, results_dir=tmp_path, sweeps=L.load_evidence(tmp_path).sweeps)
+    assert _rows(ev)["uncalibrated"].verdict == FAILS
+
+    def family(proved):
+        return [{"delta_deg": d, "uncertainty": {}, "core_level": 10.0 / d, "core_radius_mm": 5.0,
+                 "core_radius_deg": 0.5, "start": _start(p, "" if p else "visibility", misalignment_deg=d)}
+                for d, p in zip((0.5, 1.0, 2.0, 5.0), proved, strict=True)]
+
+    row = _rows(_with(ev, robust=family((True, True, False, False))))["uncalibrated"]
+    assert row.verdict == CONDITIONAL and row.condition.startswith("the cameras within 1 deg of misalignment, 5 mm")
+    assert "2 deg / 10 mm / 2 %: robust core c* 5, the shipped start not proved (visibility)" in row.evidence
+    assert _rows(_with(ev, robust=family((False,) * 4)))["uncalibrated"].verdict == FAILS
+
+
+def test_a_proved_start_that_fails_by_the_law_fails_the_region(tmp_path, evidence):
+    rows = _sweep_rows(n=12, levels=("cartesian",), methods=("dp",))
+    for r in rows:
+        r.update(proved=True, proof_reason="", proved_ticks=50.0)
+    rows[2].update(status="timeout", success=False)
+    _write_parquet(tmp_path, "proved", rows)
+    proof = {"certificate": _proof("certificate", "proved under a condition", "q < 1")}
+    row = _rows(_with(evidence, results_dir=tmp_path, proofs={**evidence.proofs, **proof},
+                      sweeps=L.load_evidence(tmp_path).sweeps))["certified-region"]
+    assert row.verdict == FAILS and f"proved run {rows[2]['run_id']}" in row.evidence
+    assert "proved from the start (proved sweep): 12 of 12 task starts" in row.evidence

@@ -162,14 +162,14 @@ def test_to_toml_round_trips_spec_and_run_tables():
         assert tomllib.loads(to_toml(table)) == table
 
 
-def test_shipped_sweeps_validate_with_at_least_2000_runs():
+def test_shipped_sweeps_validate_with_at_least_2000_runs_or_200_proofs():
     from bvs_theory.experiments.claims import SWEEP_NAMES
 
     names = shipped_sweeps()
     assert set(names) == set(SWEEP_NAMES)  # every shipped sweep is read by the claims ledger, and only those
     for path in names.values():
         spec = load_spec(path)
-        assert spec.n_runs >= 2000, spec.name
+        assert spec.n_runs >= (200 if spec.proofs else 2000), spec.name  # a start certificate costs ~1 s
         run_config(spec, spec.n_runs - 1)
 
 

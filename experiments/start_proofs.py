@@ -1,0 +1,130 @@
+"""Proved from the start: the trajectory certificates of the paper's two shipped starts (docs/theory/robust.md).
+
+For the experiment (``paper_exp.toml``) and the simulation (``paper_sim.toml``): the verified core of the
+Cartesian-level DP law (:func:`bvs_theory.certificates.contraction.certify`, ``method="verified"``) and
+the start certificate of ``[scenario] initial_pose`` against it
+(:func:`bvs_theory.certificates.trajectory.certify_start`, the point start at rest, the configured rig):
+whether the ideal Cartesian loop provably reaches the core, and so converges. Written as
+``start_proofs.json`` (one :meth:`StartCertificate.to_dict` per scenario, under its name) and
+``start_proofs.md``.
+
+With :func:`robust_family` (``bvs reproduce --sweeps``), the same for the experiment on every rig of a
+family of calibration boxes (misalignment δ, centres 5 δ mm, focal lengths δ %, for δ in
+:data:`FAMILY_DEG`): ``robust_proofs.json`` (the robust verified core's level and radii per box, and the
+start certificate where the start certificate covers rig boxes).
+
+Run alone: ``python -m bvs_theory.experiments.start_proofs --out results/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import os
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from bvs_theory.certificates.contraction import certify
+from bvs_theory.certificates.trajectory import certify_start
+from bvs_theory.certificates.uncertainty import RigUncertainty
+from bvs_theory.config import load_config
+from bvs_theory.experiments import CONFIGS
+
+__all__ = ["STEM", "ROBUST_STEM", "SCENARIOS", "FAMILY_DEG", "data", "family_box", "robust_data", "markdown", "main",
+           "robust_family", "cli"]
+
+#: File stems: ``start_proofs.json`` / ``.md`` and ``robust_proofs.json``.
+STEM, ROBUST_STEM = "start_proofs", "robust_proofs"
+#: Scenario -> shipped configuration.
+SCENARIOS: dict[str, Path] = {"exp": CONFIGS / "paper_exp.toml", "sim": CONFIGS / "paper_sim.toml"}
+#: Misalignments (deg) of the calibration family; centres 5 x as many mm, focal lengths as many %.
+FAMILY_DEG = (0.5, 1.0, 2.0, 5.0)
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def data(scenarios: Sequence[str] = tuple(SCENARIOS)) -> dict[str, dict[str, Any]]:
+    """Scenario -> the start certificate's dictionary (:meth:`StartCertificate.to_dict`) of its shipped start."""
+    out = {}
+    for name in scenarios:
+        config = load_config(SCENARIOS[name])
+        out[name] = certify_start(config, core=certify(config, method="verified")).to_dict()
+    return out
+
+
+def family_box(delta_deg: float) -> RigUncertainty:
+    """The calibration box of the family at misalignment ``delta_deg``: centres 5 δ mm, focal lengths δ %."""
+    return RigUncertainty.uniform(misalignment_deg=delta_deg, centre_mm=5.0 * delta_deg, focal_pct=delta_deg)
+
+
+def robust_data(scenario: str = "exp", family: Sequence[float] = FAMILY_DEG) -> list[dict[str, Any]]:
+    """Per box of the family: its half-widths, the robust verified core (level, radii) and, where the start
+    certificate covers rig boxes, the start certificate of the shipped start on every rig of it."""
+    config = load_config(SCENARIOS[scenario])
+    robust_starts = "uncertainty" in inspect.signature(certify_start).parameters
+    rows = []
+    for delta in family:
+        box = family_box(delta)
+        core = certify(config, method="verified", uncertainty=box)
+        row: dict[str, Any] = {"delta_deg": delta, "uncertainty": box.to_dict(), "core_level": core.level,
+                               "core_radius_mm": core.radius_mm["overall"],
+                               "core_radius_deg": core.radius_deg["overall"], "start": None}
+        if robust_starts and core.level > 0:
+            row["start"] = certify_start(config, core=core, uncertainty=box).to_dict()
+        rows.append(row)
+    return rows
+
+
+def markdown(results: dict[str, dict[str, Any]]) -> str:
+    """``start_proofs.md``: one line per scenario."""
+    lines = ["# Proved from the start", "",
+             "The trajectory certificate of each shipped start (the point, at rest, on the configured rig): the ideal "
+             "Cartesian loop with the law's latency and saturation provably reaches the verified core, and so "
+             "converges. Hypotheses: ideal execution of each commanded step, no measurement noise, no joint limits.",
+             "", "| scenario | proved | reason | core level c* | reaches the core (ticks) | sets | seconds |",
+             "|---|---|---|---|---|---|---|"]
+    for name, r in results.items():
+        landing = "-" if r["landing_tick"] is None else str(r["landing_tick"])
+        lines.append(f"| {name} | {'yes' if r['proved'] else 'no'} | {r['reason'] or '-'} | {r['core_level']:.4g} | "
+                     f"{landing} | {r['sets']} | {r['seconds']:.3g} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(out_dir: Path, *, cache: Any = None, quick: bool = False) -> list[Path]:
+    """Write ``start_proofs.json`` and ``.md`` into ``out_dir`` (``cache`` and ``quick`` are not read: the
+    certificates read no run)."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    results = data()
+    js, md = out_dir / f"{STEM}.json", out_dir / f"{STEM}.md"
+    _write_atomic(js, json.dumps(results, indent=2) + "\n")
+    _write_atomic(md, markdown(results))
+    return [md, js]
+
+
+def robust_family(out_dir: Path) -> list[Path]:
+    """Write ``robust_proofs.json`` (:func:`robust_data` of the experiment) into ``out_dir``."""
+    path = Path(out_dir) / f"{ROBUST_STEM}.json"
+    _write_atomic(path, json.dumps(robust_data(), indent=2) + "\n")
+    return [path]
+
+
+def cli(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("results"))
+    parser.add_argument("--robust", action="store_true", help="also the calibration family (minutes)")
+    args = parser.parse_args(argv)
+    paths = main(args.out) + (robust_family(args.out) if args.robust else [])
+    print("\n".join(map(str, paths)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(cli())
