@@ -98,11 +98,11 @@ def markdown(results: dict[str, dict[str, Any]]) -> str:
 
 
 def main(out_dir: Path, *, cache: Any = None, quick: bool = False) -> list[Path]:
-    """Write ``start_proofs.json`` and ``.md`` into ``out_dir`` (``cache`` and ``quick`` are not read: the
-    certificates read no run)."""
+    """Write ``start_proofs.json`` and ``.md`` into ``out_dir`` (``quick``: the experiment only; ``cache`` is
+    not read: the certificates read no run)."""
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    results = data()
+    results = data(("exp",) if quick else tuple(SCENARIOS))
     js, md = out_dir / f"{STEM}.json", out_dir / f"{STEM}.md"
     _write_atomic(js, json.dumps(results, indent=2) + "\n")
     _write_atomic(md, markdown(results))
