@@ -743,6 +743,42 @@ def _experiment(cert_v: Certificate, cert_s: Certificate) -> tuple[Finding, Find
     return f_cert, f_loop, metrics
 
 
+def _robust_and_start(cert_v: Certificate, cert_s: Certificate) -> tuple[list[Finding], list[tuple[str, float]]]:
+    """The robust core of paper_exp.toml over a calibration box (sampled), and the trajectory certificate of its
+    shipped start against the verified core (docs/theory/robust.md)."""
+    from bvs_theory.certificates.contraction import certify
+    from bvs_theory.certificates.trajectory import certify_start
+    from bvs_theory.certificates.uncertainty import RigUncertainty
+    from bvs_theory.config import load_config
+    from bvs_theory.experiments import CONFIGS
+
+    cfg = load_config(CONFIGS / "paper_exp.toml")
+    box = RigUncertainty.uniform(misalignment_deg=1.0, centre_mm=5.0, focal_pct=1.0)
+    robust = certify(cfg, method="sampled", uncertainty=box)
+    start = certify_start(cfg, core=cert_v)
+    f_robust = Finding(claim=f"paper_exp.toml on every drawn rig within 1 deg of misalignment, 5 mm of centre and 1 % "
+                             f"of focal length ({robust.rigs} rigs, the goal taught on each, K, S, D fixed): the "
+                             f"sampled level is positive and at most the nominal one ({robust.level:.4g} <= "
+                             f"{cert_s.level:.4g})",
+                       verdict=CONDITIONAL if 0 < robust.level <= cert_s.level else REFUTED, condition=("1 - q",),
+                       expression=f"0 < c^*_{{robust}} = {robust.level:.4g} \\le c^*_{{nominal}} = {cert_s.level:.4g}",
+                       samples=robust.samples * robust.rigs)
+    f_start = Finding(claim="paper_exp.toml: from its shipped start at rest, the ideal Cartesian loop (latency and "
+                            "saturation included; no noise, no joint limits) provably reaches the verified core "
+                            f"(rigorous Lohner-set enclosures; {start.sets} set(s), landing at tick "
+                            f"{start.landing_tick})" if start.proved else
+                            "paper_exp.toml: the shipped start is not proved to reach the verified core: "
+                            + start.reason,
+                      verdict=CONDITIONAL if start.proved else INCONCLUSIVE,
+                      expression=f"X_{{{start.landing_tick}}} \\subseteq C^{{L+1}},\\ C \\subseteq \\Omega_{{c^*}}",
+                      condition=("every state of the latency window inside the core box C",), samples=start.sets)
+    metrics = [("paper_exp.toml robust (1 deg, 5 mm, 1 %), sampled: level c*", robust.level),
+               ("paper_exp.toml robust (1 deg, 5 mm, 1 %), sampled: radius (mm)", robust.radius_mm["overall"]),
+               ("paper_exp.toml shipped start: proved (1 = yes)", float(start.proved)),
+               ("paper_exp.toml shipped start: landing tick", float(start.landing_tick or math.nan))]
+    return [f_robust, f_start], metrics
+
+
 def _synthetic_checks() -> tuple[list[Finding], list[tuple[str, float]]]:
     """Noise-free and noisy closed loops in a synthetic box with q well below 1 (L = 2)."""
     A, B = _synthetic_box(2)
@@ -789,6 +825,7 @@ def prove() -> ProofResult:
     f_synth, synth_metrics = _synthetic_checks()
     cert_v, cert_s = experiment_certificates()
     f_cert, f_loop, exp_metrics = _experiment(cert_v, cert_s)
+    f_beyond, beyond_metrics = _robust_and_start(cert_v, cert_s)
     ce = _scalar_delay_counterexample()
     f_uncond = Finding(claim="unconditional: the delayed DP loop converges whenever each axis alone is stable "
                              "without delay (|1 - M| < 1), with no condition on q",
@@ -797,11 +834,11 @@ def prove() -> ProofResult:
     lemmas = [*f_delay, *f_rec, f_general, f_tri, *f_avg, f_avg_num, f_window[1], f_exit[0], f_convex[0],
               f_convex[1], f_corner, f_noise[0], f_noise[1], f_noise[2]]
     conditional = [f_window[0], f_window[2], f_exit[1], f_convex[2], f_convex[3], f_noise[3], *f_synth]
-    findings = (f_uncond, *lemmas, *conditional, f_loop, f_cert)
+    findings = (f_uncond, *lemmas, *conditional, f_loop, f_cert, *f_beyond)
     verdict, counterexample = combine(f_uncond, conditional)
     if not all(f.verdict == PROVED for f in lemmas) and verdict == CONDITIONAL:
         verdict = INCONCLUSIVE  # a lemma that fails leaves the theorem unproved
-    metrics = [*exp_metrics, *corner_metrics, *synth_metrics,
+    metrics = [*exp_metrics, *beyond_metrics, *corner_metrics, *synth_metrics,
                ("scalar delay counterexample: |z_60| from z_0 = 1 (M = 1.5, L = 1)", ce.values[0])]
     L = cert_v.latency_ticks
     derivation = (
@@ -845,13 +882,25 @@ def prove() -> ProofResult:
           f"{cert_v.radius_deg['overall']:.3g}°), sampled {cert_s.level:.4g} ($q = {cert_s.contraction:.5g}$; "
           f"{cert_s.radius_mm['overall']:.3g} mm, {cert_s.radius_deg['overall']:.3g}°): verified ≤ sampled, as a "
           "lower and an over-estimate must be. Its $q$ is close to 1, so the certified decay is slow and the "
-          "noise gain $1/(1-q)$ large.\n"
+          "noise gain $1/(1-q)$ large.\n\n"
+          "**7. Beyond the core.** *Robust:* the theorem holds on every rig of a box $\\Theta$ of camera parameters "
+          "when $q(\\Omega_c(\\theta), \\theta) < 1$ for each $\\theta \\in \\Theta$, with $K$, $S$, $T$, "
+          "$L$ and $D$ fixed and the goal's features taught on each rig ($e(y^*; \\theta) = 0$). *From a start:* "
+          "the window bound of step 3 needs only $z_{k-2L}, \\dots, z_k$ in $\\Omega_c$, not a start at rest; "
+          "so once rigorous enclosures of the ideal loop's tick map carry every state of a latency window into a "
+          "box $C$ that is connected, contains the goal and has $\\|D e\\|_\\infty \\le c^*$ on all of it "
+          "(hence $C \\subseteq \\Omega_{c^*}$), the loop converges. " + f_beyond[0].claim + "; "
+          + f_beyond[1].claim + ".\n"
     )
     assumptions = ("z = D e, M(y) = T D Js(y) K S D^-1, Mbar_k the average of M over step k's path (mean value "
                    "theorem along a constant world twist)",
                    "A, B elementwise suprema of |I - M diag(alpha)| and |M| over Omega_c and the saturation corners; "
                    "rho, mu the suprema of the norms",
-                   "L = m latency_frames + m - 1 control ticks, m = rate_hz / frame_rate_hz")
+                   "L = m latency_frames + m - 1 control ticks, m = rate_hz / frame_rate_hz",
+                   "from a start: ideal execution of each commanded step, no measurement noise, no joint limits or "
+                   "reach; rotation about the marker line unobserved and uncommanded",
+                   "robust: every rig in the box (misalignment about each camera's own axes, centre, focal length, "
+                   "principal point), the same K, S, T, L and D, the goal taught on each rig")
     return conclude(id=ID, title="the certified region of the Cartesian-level DP law", claim=CLAIM,
                     paper_equation=PAPER_EQUATION, module=MODULE, started=t0, verdict=verdict, assumptions=assumptions,
                     closed_form="\\|z_{k+1}\\|_\\infty \\le \\|A + L B B\\|_\\infty \\max_{k-2L\\le j\\le k}"
