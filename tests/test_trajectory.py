@@ -13,10 +13,11 @@ from conftest import REPO
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from bvs_theory.certificates import tickmap
 from bvs_theory.certificates import trajectory as tr
 from bvs_theory.certificates.contraction import certify
 from bvs_theory.certificates.problem import make_problem
-from bvs_theory.certificates.sets import Interval
+from bvs_theory.certificates.sets import Interval, quadratic_enclosure
 from bvs_theory.config import load_config, parse_config, read_toml
 from bvs_theory.core.geometry import matrix_to_euler_xyz, pose_mm_deg_to_position_rotation, rotation_from_vector
 from bvs_theory.engine.batch import simulate
@@ -70,13 +71,15 @@ def test_interval_map_encloses_the_float_loop(exp, model):
         assert np.all((x.lo[0, :5] <= run.xi[k + 1] + 1e-7) & (run.xi[k + 1] - 1e-7 <= x.hi[0, :5]))
 
 
-def _mp_tick(model, x):
-    """F at a window x (5 (L+1),) in 50-digit arithmetic, written from the definitions (not from the module)."""
+def _mp_tick(model, x, as_float=True):
+    """F at a window x (5 (L+1),) in 50-digit arithmetic, written from the definitions (not from the module);
+    ``as_float=False``: the first five coordinates as mpf."""
     mp.mp.dps = 50
     L = model.L
     M = mp.matrix(model.M.tolist())
     Minv = M ** -1
-    now, old = [mp.mpf(float(v)) for v in x[:5]], [mp.mpf(float(v)) for v in x[5 * L:5 * L + 5]]
+    now = [v if isinstance(v, mp.mpf) else mp.mpf(float(v)) for v in x[:5]]
+    old = [v if isinstance(v, mp.mpf) else mp.mpf(float(v)) for v in x[5 * L:5 * L + 5]]
     off = [mp.mpf(float(v)) for v in model.prob.off]
     ell = mp.sqrt(sum(v * v for v in off))
 
@@ -119,6 +122,8 @@ def _mp_tick(model, x):
         nn = nn * mp.cos(theta) + kxn * mp.sin(theta) + k * kn * (1 - mp.cos(theta))
     q = Minv * nn
     top = [now[j] + v[j] for j in range(3)] + [q[1] / q[0], q[2] / q[0]]
+    if not as_float:
+        return top
     return [float(c) for c in top] + [float(c) for c in x[:5 * L]]
 
 
@@ -148,6 +153,63 @@ def test_enclosure_contains_mpmath_on_random_small_sets(exp, model):
             col = (np.array(_mp_tick(model, centre + d)) - np.array(_mp_tick(model, centre - d))) / (2 * h[j])
             slack = 1e-6 * (1 + np.abs(col))
             assert np.all((J.lo[0, :, j] - slack <= col) & (col <= J.hi[0, :, j] + slack)), (k, j)
+
+
+def test_second_order_enclosures_contain_mpmath(exp, model):
+    """Second order over random boxes along the float loop: the Hessian enclosure contains the 50-digit second
+    differences at the centre (rows on one saturation branch), the Taylor remainder F(x) - F(c) - DF(c)(x - c)
+    of random points lies in :func:`quadratic_enclosure`, and the values with the mean-value errors about the
+    centre contain the 50-digit images."""
+    rng = np.random.default_rng(11)
+    run = tr.float_loop(exp, ticks=100)
+    L = model.L
+    N = 5 * (L + 1)
+    scale = np.array([0.3, 0.3, 0.3, 2e-4, 2e-4] * (L + 1))
+    checked = 0
+    for k in rng.choice(np.arange(L + 2, 100), size=4, replace=False):
+        centre = np.concatenate([run.xi[k - i] for i in range(L + 1)])
+        half = scale * rng.uniform(0.3, 1.0, scale.shape)
+        box = Interval((centre - half)[None], (centre + half)[None])
+        c = Interval(centre[None])
+        tc = tickmap.tick_jet(model, c, 2)
+        th = tickmap.tick_jet(model, box, 2, centre=c, centre_errors=tc.errors)
+        assert th.visible[0] and th.stepped[0]
+        quad = quadratic_enclosure(th.hess, box - c)
+        mpc = [mp.mpf(float(v)) for v in centre]
+        f0 = _mp_tick(model, mpc, as_float=False)
+        J = np.array(tc.jac.mid()[0, :5])
+        for _ in range(4):
+            pt = centre + half * rng.uniform(-1, 1, centre.shape)
+            fx = np.array(_mp_tick(model, pt))
+            assert np.all((th.value.lo[0] <= fx) & (fx <= th.value.hi[0]))
+            if th.smooth[0]:
+                mpt = [mp.mpf(float(v)) for v in pt]
+                fxm = _mp_tick(model, mpt, as_float=False)
+                for i in range(5):
+                    lin = sum(mp.mpf(float(J[i, j])) * (mpt[j] - mpc[j]) for j in range(N))
+                    rem = float(fxm[i] - f0[i] - lin)
+                    jw = float(np.sum(tc.jac.width()[0, i] * np.abs(pt - centre)))  # the thin Jacobian's own width
+                    assert quad.lo[0, i] - jw <= rem <= quad.hi[0, i] + jw, (k, i)
+        if not th.smooth[0]:
+            continue
+        checked += 1
+        h = [mp.mpf(float(v)) * mp.mpf("1e-6") for v in half]
+        for a in range(N):
+            for b in range(a, N):
+                def at(sa, sb, a=a, b=b, mpc=mpc, h=h):
+                    x = list(mpc)
+                    x[a] += sa * h[a]
+                    x[b] += sb * h[b]
+                    return _mp_tick(model, x, as_float=False)
+
+                pp, pm, mp_, mm = at(1, 1), at(1, -1), at(-1, 1), at(-1, -1)
+                for i in range(5):
+                    hij = float((pp[i] - pm[i] - mp_[i] + mm[i]) / (4 * h[a] * h[b]))
+                    slack = 1e-6 * (1 + abs(hij))
+                    assert th.hess.lo[0, i, a, b] - slack <= hij <= th.hess.hi[0, i, a, b] + slack, (k, i, a, b)
+                    # at the centre itself the enclosure is thin: the derivative rules are checked exactly
+                    assert tc.hess.lo[0, i, a, b] - slack <= hij <= tc.hess.hi[0, i, a, b] + slack, (k, i, a, b)
+    assert checked >= 1
 
 
 @pytest.mark.parametrize(("name", "value"), [("box_mm", -1.0), ("box_mm", math.nan), ("box_deg", math.inf),
@@ -199,18 +261,27 @@ def test_a_tick_budget_too_small_is_not_proved(core):
     assert not cert.proved and cert.reason.startswith("tick budget") and "30 ticks" in cert.reason
 
 
+BOX = (2.0, 0.4)  # mm, deg: proved with a few sets in a few seconds (second order)
+
+
 @pytest.fixture(scope="module")
 def small_box(exp, core):
-    cert = tr.certify_start(exp, core=core, box_mm=0.5, box_deg=0.1)
-    assert cert.proved
+    cert = tr.certify_start(exp, core=core, box_mm=BOX[0], box_deg=BOX[1])
+    assert cert.proved, cert.reason
     return cert
+
+
+@pytest.mark.slow
+def test_the_first_order_form_does_not_prove_the_box_the_second_order_proves(exp, core, small_box):
+    cert = tr.certify_start(exp, core=core, box_mm=BOX[0], box_deg=BOX[1], order=1, max_sets=256)
+    assert not cert.proved and small_box.sets < 64 and small_box.growth < cert.growth
 
 
 @pytest.mark.slow
 @settings(max_examples=8, deadline=None)
 @given(st.lists(st.floats(-1.0, 1.0), min_size=5, max_size=5))
 def test_points_of_a_proved_box_converge_within_the_bound(exp, small_box, u):
-    delta = np.array(u) * np.array([0.5, 0.5, 0.5, 0.1, 0.1])
+    delta = np.array(u) * np.array([BOX[0]] * 3 + [BOX[1]] * 2)
     p, R = pose_mm_deg_to_position_rotation(np.array(exp.scenario.initial_pose))
     R = rotation_from_vector(np.radians([delta[3], 0.0, delta[4]])) @ R
     pose = np.concatenate([(p + delta[:3] * 1e-3) * 1e3, np.degrees(matrix_to_euler_xyz(R))])

@@ -4,41 +4,35 @@ derivatives and Lohner-type sets.
 * :class:`Interval`: arrays of intervals ``[lo, hi]``; every ``+ - * /`` and ``sqrt`` is rounded one ulp
   outwards with :func:`numpy.nextafter` (IEEE-754 rounds those correctly to nearest, so the result
   encloses the exact one). A NaN bound becomes the infinite bound on its side.
-* :class:`Dual`: an interval value and an interval gradient (forward mode): over a box, the value
-  encloses the function's range and the gradient the range of its derivative (each rule is the
-  interval extension of the exact derivative rule). :meth:`Dual.hull` joins two branches of a
-  piecewise C¹ function: value and gradient enclosures both contain either branch's, and so the
-  convex hull of the branch Jacobians (Clarke's generalised Jacobian).
+* :class:`Dual`: an interval value, gradient and (optionally) Hessian (forward mode, second order):
+  over a box, the value encloses the function's range, the gradient and the Hessian the ranges of its
+  derivatives (each rule is the interval extension of the exact derivative rule). :meth:`Dual.hull`
+  joins two branches of a piecewise C¹ function: value and gradient enclosures both contain either
+  branch's, and so the convex hull of the branch Jacobians (Clarke's generalised Jacobian); its
+  Hessian is meaningful only where one branch holds on the whole box.
 * :class:`Doubleton`: ``n`` sets ``x = m + C r0 + B r`` in R^N (m (n, N), C (n, N, p), B (n, N, N),
   the boxes r0 (p,) and r (N,) as intervals), the doubleton of CAPD (Mrozek and Zgliczyński; Lohner's QR
   method). :func:`lohner_step` maps them by the mean-value form
   ``F(x) ⊆ [F(m)] + [DF(hull)] (x - m)``: ``C`` follows the midpoint Jacobian, the rest is pushed
   into ``B r`` with ``B`` the Q factor of the midpoint of ``[DF] B`` (columns ordered by size), so a
   rotating set is not wrapped into a growing box. Q is not exactly orthogonal in floats: its inverse
-  is enclosed as ``Qᵀ ± e / (1 - e) max|Qᵀ|`` with ``e = ||I - Qᵀ Q||∞`` (a Neumann series).
-* :func:`tick_enclosure`: one tick of the ideal DP loop (:mod:`bvs_theory.certificates.trajectory`) over
-  boxes, with its (Clarke) Jacobian; the rotation by exact alternating series in theta² with remainders.
+  is enclosed as ``Qᵀ ± e / (1 - e) max|Qᵀ|`` with ``e = ||I - Qᵀ Q||∞`` (a Neumann series). With the
+  second-order form ``F(x) ⊆ [F(m)] + [DF(m)] (x - m) + (1/2) (x - m)ᵀ [D²F(hull)] (x - m)``
+  (:func:`quadratic_enclosure`) the same step takes the Jacobian at the centre.
+
+The tick map of the loop over these sets is :mod:`bvs_theory.certificates.tickmap`.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from fractions import Fraction
-from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.certificates.problem import MARGIN_PX
-from bvs_theory.vision.features import DEGENERATE_PX
-
-if TYPE_CHECKING:
-    from bvs_theory.certificates.trajectory import LoopModel
-
-__all__ = ["Interval", "Dual", "Doubleton", "centres", "const", "errors_enclosure", "inverse_enclosure",
-           "lohner_step", "matmul", "matvec", "step_enclosure", "tick_enclosure"]
+__all__ = ["Interval", "Dual", "Doubleton", "centres", "const", "interval_sum", "inverse_enclosure", "lohner_step",
+           "matmul", "matvec", "outer", "quadratic_enclosure"]
 
 _INF = np.inf
 
@@ -67,6 +61,8 @@ class Interval:
         return self.lo.shape
 
     def __add__(self, o: Interval | ArrayLike) -> Interval:
+        if isinstance(o, Dual):
+            return NotImplemented
         if isinstance(o, Interval):
             return Interval.out(self.lo + o.lo, self.hi + o.hi)
         o = np.asarray(o, dtype=float)
@@ -78,12 +74,16 @@ class Interval:
         return Interval(-self.hi, -self.lo)
 
     def __sub__(self, o: Interval | ArrayLike) -> Interval:
+        if isinstance(o, Dual):
+            return NotImplemented
         return self + (-o if isinstance(o, Interval) else -np.asarray(o, dtype=float))
 
     def __rsub__(self, o: ArrayLike) -> Interval:
         return (-self) + o
 
     def __mul__(self, o: Interval | ArrayLike) -> Interval:
+        if isinstance(o, Dual):
+            return NotImplemented
         if not isinstance(o, Interval):
             o = np.asarray(o, dtype=float)
             a, b = self.lo * o, self.hi * o
@@ -153,35 +153,58 @@ def _iv(x: Interval | ArrayLike) -> Interval:
 
 
 class Dual:
-    """An interval value ``v`` (n,) and gradient ``g`` (n, m) (``g`` None: value only)."""
+    """An interval value ``v`` (n,), gradient ``g`` (n, m) and Hessian ``h`` (n, m, m) (forward mode).
 
-    __slots__ = ("g", "v")
+    ``g`` None: a value only (a constant); ``h`` None: first order. An operation with a lower-order operand
+    is of the lower order. Every rule is the interval extension of the exact first and second derivative
+    rules, so over a box ``g`` and ``h`` enclose the ranges of the gradient and the Hessian.
+    """
 
-    def __init__(self, v: Interval, g: Interval | None) -> None:
-        self.v, self.g = v, g
+    __slots__ = ("g", "h", "v")
+
+    def __init__(self, v: Interval, g: Interval | None, h: Interval | None = None) -> None:
+        self.v, self.g, self.h = v, g, (None if g is None else h)
 
     @staticmethod
-    def var(x: Interval, k: int, m: int) -> Dual:
-        """The independent variable ``k`` of ``m`` with values ``x`` (n,) (``m = 0``: no gradient)."""
+    def var(x: Interval, k: int, m: int, order: int = 1) -> Dual:
+        """The independent variable ``k`` of ``m`` with values ``x`` (n,) (``m = 0``: no gradient;
+        ``order = 2``: with a (zero) Hessian)."""
         if m == 0:
             return Dual(x, None)
         g = np.zeros(x.shape + (m,))
         g[..., k] = 1.0
-        return Dual(x, Interval(g))
+        h = Interval(np.zeros(x.shape + (m, m))) if order >= 2 else None
+        return Dual(x, Interval(g), h)
 
-    def _grad(self, f: Callable[[Interval], Interval]) -> Interval | None:
-        return None if self.g is None else f(self.g)
+    def embed(self, cols: NDArray, m: int) -> Dual:
+        """The same function of ``m`` variables, its own variables being those at ``cols``."""
+        if self.g is None:
+            return self
+        n = self.v.shape
+        glo, ghi = np.zeros(n + (m,)), np.zeros(n + (m,))
+        glo[..., cols], ghi[..., cols] = self.g.lo, self.g.hi
+        h = None
+        if self.h is not None:
+            hlo, hhi = np.zeros(n + (m, m)), np.zeros(n + (m, m))
+            ix = np.ix_(cols, cols)
+            hlo[(...,) + ix], hhi[(...,) + ix] = self.h.lo, self.h.hi
+            h = Interval(hlo, hhi)
+        return Dual(self.v, Interval(glo, ghi), h)
 
     def __add__(self, o: Dual | Interval | float) -> Dual:
         if isinstance(o, Dual):
-            g = self.g if o.g is None else (o.g if self.g is None else self.g + o.g)
-            return Dual(self.v + o.v, g)
-        return Dual(self.v + o, self.g)
+            if o.g is None:
+                return Dual(self.v + o.v, self.g, self.h)
+            if self.g is None:
+                return Dual(self.v + o.v, o.g, o.h)
+            h = None if self.h is None or o.h is None else self.h + o.h
+            return Dual(self.v + o.v, self.g + o.g, h)
+        return Dual(self.v + o, self.g, self.h)
 
     __radd__ = __add__
 
     def __neg__(self) -> Dual:
-        return Dual(-self.v, self._grad(lambda g: -g))
+        return Dual(-self.v, None if self.g is None else -self.g, None if self.h is None else -self.h)
 
     def __sub__(self, o: Dual | Interval | float) -> Dual:
         return self + (-o)
@@ -189,60 +212,123 @@ class Dual:
     def __rsub__(self, o: Interval | float) -> Dual:
         return (-self) + o
 
+    def scale(self, o: Interval | float) -> Dual:
+        """``self * o`` for a constant ``o`` (a float, a scalar Interval or one per row)."""
+        if isinstance(o, Interval) and o.shape:
+            g = None if self.g is None else self.g * o[..., None]
+            h = None if self.h is None else self.h * o[..., None, None]
+            return Dual(self.v * o, g, h)
+        return Dual(self.v * o, None if self.g is None else self.g * o, None if self.h is None else self.h * o)
+
     def __mul__(self, o: Dual | Interval | float) -> Dual:
-        if isinstance(o, Dual):
-            parts = [g * w.v[..., None] for g, w in ((self.g, o), (o.g, self)) if g is not None]
-            g = None if not parts else (parts[0] if len(parts) == 1 else parts[0] + parts[1])
-            return Dual(self.v * o.v, g)
-        if isinstance(o, Interval):
-            return Dual(self.v * o, self._grad(lambda g: g * o[..., None] if o.shape else g * o))
-        return Dual(self.v * o, self._grad(lambda g: g * o))
+        if not isinstance(o, Dual):
+            return self.scale(o)
+        if o.g is None:
+            return self.scale(o.v)
+        if self.g is None:
+            return o.scale(self.v)
+        g = self.g * o.v[..., None] + o.g * self.v[..., None]
+        h = None
+        if self.h is not None and o.h is not None:
+            h = self.h * o.v[..., None, None] + o.h * self.v[..., None, None] + outer(self.g, o.g) + outer(o.g, self.g)
+        return Dual(self.v * o.v, g, h)
 
     __rmul__ = __mul__
 
+    def _chain(self, v: Interval, d1: Interval, d2: Interval | None) -> Dual:
+        """``phi(self)`` with ``v``, ``d1``, ``d2`` enclosures of phi, phi' and phi'' over ``self.v``."""
+        if self.g is None:
+            return Dual(v, None)
+        g = self.g * d1[..., None]
+        h = None
+        if self.h is not None and d2 is not None:
+            h = self.h * d1[..., None, None] + outer(self.g, self.g) * d2[..., None, None]
+        return Dual(v, g, h)
+
     def recip(self) -> Dual:
         r = self.v.recip()
-        return Dual(r, self._grad(lambda g: g * (-r.sqr())[..., None]))
+        r2 = r.sqr()
+        return self._chain(r, -r2, None if self.h is None else r2 * r * 2.0)
 
     def __truediv__(self, o: Dual | float) -> Dual:
         if isinstance(o, Dual):
             return self * o.recip()
-        return Dual(self.v / o, self._grad(lambda g: g / o))
+        return Dual(self.v / o, None if self.g is None else self.g / o, None if self.h is None else self.h / o)
 
     def sqr(self) -> Dual:
-        return Dual(self.v.sqr(), self._grad(lambda g: g * (self.v * 2.0)[..., None]))
+        two = Interval(np.full(self.v.shape, 2.0))
+        return self._chain(self.v.sqr(), self.v * 2.0, two)
 
     def sqrt(self) -> Dual:
         r = self.v.sqrt()
-        return Dual(r, self._grad(lambda g: g * (r * 2.0).recip()[..., None]))
+        ir = (r * 2.0).recip()
+        return self._chain(r, ir, None if self.h is None else -(ir.sqr() * ir * 2.0))
 
     def hull(self, o: Dual) -> Dual:
         g = None if self.g is None or o.g is None else self.g.hull(o.g)
-        return Dual(self.v.hull(o.v), g)
+        h = None if self.h is None or o.h is None else self.h.hull(o.h)
+        return Dual(self.v.hull(o.v), g, h)
 
     def where(self, mask: NDArray, o: Dual) -> Dual:
         """Rows ``mask`` (n,) of ``self``, the others of ``o``."""
-        v = Interval(np.where(mask, self.v.lo, o.v.lo), np.where(mask, self.v.hi, o.v.hi))
+        def pick(a: Interval, b: Interval, k: int) -> Interval:
+            mk = mask[(...,) + (None,) * k]
+            return Interval(np.where(mk, a.lo, b.lo), np.where(mk, a.hi, b.hi))
+
+        v = pick(self.v, o.v, 0)
         if self.g is None or o.g is None:
             return Dual(v, None)
-        return Dual(v, Interval(np.where(mask[..., None], self.g.lo, o.g.lo), np.where(mask[..., None], self.g.hi,
-                                                                                       o.g.hi)))
+        h = None if self.h is None or o.h is None else pick(self.h, o.h, 2)
+        return Dual(v, pick(self.g, o.g, 1), h)
+
+    def with_value(self, v: Interval) -> Dual:
+        """The same derivatives with another value enclosure (a tighter one of the same function)."""
+        return Dual(v, self.g, self.h)
 
     def series(self, coeffs: list[Interval], rem: float) -> Dual:
-        """``sum_k a_k x^k + R(x)`` for ``0 <= x <= 1``: an alternating series whose terms decrease, so
-        ``|R| <= rem x^K`` and ``|R'| <= K rem x^(K-1)`` (K = len(coeffs)) bound the truncation."""
+        """``sum_k a_k x^k + R(x)`` for ``0 <= x <= 1``: an alternating series whose terms (and those of its
+        first two derivatives) decrease, so ``|R| <= rem x^K``, ``|R'| <= K rem x^(K-1)`` and
+        ``|R''| <= K (K - 1) rem x^(K-2)`` (K = len(coeffs)) bound the truncation."""
         out = Dual(coeffs[-1] + Interval(np.zeros(self.v.shape)), None)
         for a in coeffs[-2::-1]:
             out = out * self + a
         K = len(coeffs)
         xh = np.maximum(self.v.hi, 0.0)
-        r = np.nextafter(rem * xh ** K, _INF) * 1.0000001
-        rd = np.nextafter(K * rem * xh ** (K - 1), _INF) * 1.0000001
-        v = out.v + Interval(-r, r)
+
+        def bound(c: float) -> Interval:
+            b = np.nextafter(c, _INF) * 1.0000001
+            return Interval(-b, b)
+
+        rest = self._chain(bound(rem * xh ** K), bound(K * rem * xh ** (K - 1)),
+                           bound(K * (K - 1) * rem * xh ** (K - 2)))
         if self.g is None:
-            return Dual(v, None)
-        g = self.g * Interval(-rd, rd)[..., None]
-        return Dual(v, g if out.g is None else out.g + g)
+            return Dual(out.v + rest.v, None)
+        return rest + out
+
+
+def outer(a: Interval, b: Interval) -> Interval:
+    """``a_j b_k`` (..., m, m) of interval vectors (..., m)."""
+    return a[..., :, None] * b[..., None, :]
+
+
+def interval_sum(x: Interval, axis: int | tuple[int, ...]) -> Interval:
+    """A rigorous sum over ``axis``: numpy's float sums padded by ``1.01 n u sum|x|`` (u = 2^-53, n terms)."""
+    n = int(np.prod([x.shape[a] for a in np.atleast_1d(axis)]))
+    with np.errstate(invalid="ignore"):
+        lo, hi = np.sum(x.lo, axis=axis), np.sum(x.hi, axis=axis)
+        pad = 1.01 * n * 2.0 ** -53 * np.sum(np.abs(x.lo) + np.abs(x.hi), axis=axis) + n * 1e-300
+    return Interval(np.nextafter(lo - pad, -_INF), np.nextafter(hi + pad, _INF))
+
+
+def quadratic_enclosure(H: Interval, d: Interval) -> Interval:
+    """``(1/2) d^T H_i d`` (..., k) for Hessians ``H`` (..., k, N, N) and offsets ``d`` (..., N): the
+    second-order Taylor remainder ``F(c + d) - F(c) - DF(c) d`` for ``H`` enclosing D²F on the segment."""
+    D = outer(d, d)
+    N = d.shape[-1]
+    idx = np.arange(N)
+    sq = d.sqr()
+    D.lo[..., idx, idx], D.hi[..., idx, idx] = sq.lo, sq.hi
+    return interval_sum(H * D[..., None, :, :], axis=(-1, -2)) * 0.5
 
 
 def matmul(a: Interval, b: Interval | NDArray) -> Interval:
@@ -319,7 +405,7 @@ class Doubleton:
         return Doubleton.join([a, b])
 
 
-def lohner_step(sets: Doubleton, value: Interval, jac: Interval) -> Doubleton:
+def lohner_step(sets: Doubleton, value: Interval, jac: Interval, extra: Interval | None = None) -> Doubleton:
     """The images of ``sets`` under a map with ``value`` (n, N) an enclosure of F at the exact centres
     ``m + C mid(r0) + B mid(r)`` (see :meth:`centres`) and ``jac`` (n, N, N) of DF over the hulls.
 
@@ -327,7 +413,12 @@ def lohner_step(sets: Doubleton, value: Interval, jac: Interval) -> Doubleton:
     for a Lipschitz F whose Clarke Jacobian ``jac`` encloses) and ``x - c = C r0c + B rc`` (``r0c``,
     ``rc`` the centred boxes); so ``F(x) ∈ y0 + C' r0c + B' r'`` with ``y0 = mid(value)``,
     ``C' = mid(jac C)``, ``B'`` = Q of ``mid(jac B)`` (columns by decreasing size) and
-    ``r' ⊇ [B'⁻¹] ((jac B) rc + (value - y0) + (jac C - C') r0c)``.
+    ``r' ⊇ [B'⁻¹] ((jac B) rc + (value - y0) + (jac C - C') r0c + extra)``.
+
+    Second order: with ``jac`` an enclosure of DF at the centres only and ``extra`` (n, N) one of the
+    Taylor remainder ``F(x) - F(c) - DF(c) (x - c)`` over the sets (:func:`quadratic_enclosure`), the
+    same construction encloses the images (the error part then grows by the curvature, not by the
+    spread of DF over the set).
     """
     r0c, rc = sets.r0 - sets.r0.mid(), sets.r - sets.r.mid()
     JC = matmul(jac, sets.C)
@@ -341,6 +432,8 @@ def lohner_step(sets: Doubleton, value: Interval, jac: Interval) -> Doubleton:
     Qi = inverse_enclosure(Q)
     y0 = value.mid()
     rest = (value - y0) + matvec(JC - Cn, r0c)
+    if extra is not None:
+        rest = rest + extra
     r_new = matvec(matmul(Qi, JB), rc) + matvec(Qi, rest)
     return Doubleton(y0, Cn, r0c, Q, r_new)
 
@@ -350,139 +443,3 @@ def centres(sets: Doubleton) -> Interval:
     return matvec(sets.C, Interval(sets.r0.mid())) + matvec(sets.B, Interval(sets.r.mid())) + sets.m
 
 
-# --- the tick map of the ideal DP loop ---------------------------------------------------------------------------
-
-_DEG = const(180.0 / math.pi, 2)
-_RAD = const(math.pi / 180.0, 2)
-_ANGLE_PAD_DEG = 1e-9  # atan2's last digits, degrees(), and the float (cos, sin) of the goal's angle
-_TERMS = 5
-
-
-def _coeffs(offset: int) -> tuple[list[Interval], float]:
-    """Coefficients of ``sum_k (-1)^k x^k / (2k + offset)!`` (x = theta²) and the next one's size."""
-    a = [Fraction((-1) ** k, math.factorial(2 * k + offset)) for k in range(_TERMS)]
-    return [const(float(c), 1) for c in a], float(Fraction(1, math.factorial(2 * _TERMS + offset))) * (1 + 1e-12)
-
-
-_COS, _SINC, _VERS = _coeffs(0), _coeffs(1), _coeffs(2)  # cos t, sin t / t, (1 - cos t) / t²
-
-
-def _lin(row: NDArray, v: list[Dual], c: float = 0.0) -> Dual:
-    out = v[0] * float(row[0]) + c
-    for k in range(1, len(v)):
-        out = out + v[k] * float(row[k])
-    return out
-
-
-def errors_enclosure(model: LoopModel, xi: list[Dual]) -> tuple[list[Dual], NDArray]:
-    """The errors e (5 Duals, px and deg) at chart states ``xi`` and whether they are proven visible."""
-    p1 = [xi[j] / 1000.0 + float(model.p_star[j]) for j in range(3)]
-    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
-    inv_norm = (xi[3].sqr() + xi[4].sqr() + 1.0).sqrt().recip()
-    p2 = [p1[j] + nt[j] * inv_norm * model.ell for j in range(3)]
-    ok = np.ones(xi[0].v.shape, dtype=bool)
-    e: list[Dual] = [xi[0]] * 5
-    slots = ((0, 2, 3, 0, 1, 2), (1, None, 4, 3, None, 5))  # (e slots u, v, th; s* indices u, v, th)
-    for (Rw, t, ax, ay, u0, v0, W, H), (eu, ev, eth, su, _sv, sth) in zip(model.cams, slots, strict=True):
-        cam = []
-        for P in (p1, p2):
-            dP = [P[j] - float(t[j]) for j in range(3)]
-            Xc, Yc, Zc = (_lin(Rw[:, m], dP) for m in range(3))
-            iz = Zc.recip()
-            u, v = Xc * iz * ax + u0, Yc * iz * ay + v0
-            ok &= (Zc.v.lo > 0) & u.v.within(MARGIN_PX, W - MARGIN_PX) & v.v.within(MARGIN_PX, H - MARGIN_PX)
-            cam.append((Xc, Yc, Zc, u, v))
-        X1, Y1, Z1, u1, v1 = cam[0]
-        e[eu] = u1 - float(model.s_star[su])
-        if ev is not None:
-            e[ev] = v1 - float(model.s_star[1])
-        # The segment's image direction without the cancellation of u(p2) - u(p1): with nc = R_wc^T n,
-        # (du, dv) = l / (Z1 Z2) (ax (ncx Z1 - X1 ncz), ay (ncy Z1 - Y1 ncz)) and l / (Z1 Z2) > 0 in front
-        # of the camera, so th = atan2 of the bracket (any positive multiple of n will do).
-        nc = [_lin(Rw[:, m], nt) for m in range(3)]
-        du = (nc[0] * Z1 - X1 * nc[2]) * ax
-        dv = (nc[1] * Z1 - Y1 * nc[2]) * ay
-        seg = (cam[1][3] - u1).sqr() + (cam[1][4] - v1).sqr()
-        th = math.radians(float(model.s_star[sth]))
-        c, s = math.cos(th), math.sin(th)
-        x, y = du * c + dv * s, dv * c - du * s  # the segment rotated by -th*: angle error = atan2(y, x)
-        r2 = x.sqr() + y.sqr()
-        ok &= (x.v.lo > 0) & (seg.v.lo >= DEGENERATE_PX**2)
-        with np.errstate(all="ignore"):
-            corners = np.stack([np.arctan2(yy, xx) for yy in (y.v.lo, y.v.hi) for xx in (x.v.lo, x.v.hi)])
-        pad = _ANGLE_PAD_DEG
-        val = Interval(np.degrees(corners.min(axis=0)) - pad, np.degrees(corners.max(axis=0)) + pad)
-        val = Interval(np.where(x.v.lo > 0, val.lo, -180.0), np.where(x.v.lo > 0, val.hi, 180.0))
-        grad = None
-        if x.g is not None:
-            grad = (x.v[..., None] * y.g - y.v[..., None] * x.g) * (r2.v.recip() * _DEG)[..., None]
-        e[eth] = Dual(val, grad)
-    return e, ok
-
-
-def _saturate(v: list[Dual], cap: Interval) -> list[Dual]:
-    """``v min(1, cap / |v|)``: the identity, the scaled branch, or (straddling rows) their hull."""
-    r2 = v[0].sqr()
-    for x in v[1:]:
-        r2 = r2 + x.sqr()
-    r = r2.v.sqrt()
-    below, above = r.hi <= cap.lo, r.lo > cap.hi
-    rc = Interval(np.maximum(r.lo, cap.lo), np.maximum(r.hi, cap.lo))  # branch 2 lives where |v| >= cap
-    g = None if r2.g is None else r2.g * (rc * 2.0).recip()[..., None]
-    scale = Dual(rc, g).recip() * cap
-    out = []
-    for x in v:
-        y = x * scale
-        out.append(x.where(below, y.where(above, x.hull(y))))
-    return out
-
-
-def step_enclosure(model: LoopModel, xi: list[Dual], delta: list[Dual]) -> tuple[list[Dual], NDArray]:
-    """``Phi(xi, delta)`` (5 Duals) and whether the step is in the series' range and the result in the
-    chart's hemisphere."""
-    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
-    wx, wz = delta[3] * _RAD, delta[4] * _RAD
-    s2 = wx.sqr() + wz.sqr()
-    ok = s2.v.hi <= 1.0
-    c, sc, f = s2.series(*_COS), s2.series(*_SINC), s2.series(*_VERS)
-    cross = [-(wz * nt[1]), wz * nt[0] - wx * nt[2], wx * nt[1]]
-    fd = f * (wx * nt[0] + wz * nt[2])
-    n2 = [c * nt[0] + sc * cross[0] + fd * wx, c * nt[1] + sc * cross[1], c * nt[2] + sc * cross[2] + fd * wz]
-    q = [n2[0] * model.Minv[i, 0] + n2[1] * model.Minv[i, 1] + n2[2] * model.Minv[i, 2] for i in range(3)]
-    ok &= q[0].v.lo > 0
-    iq = q[0].recip()
-    return [xi[j] + delta[j] for j in range(3)] + [q[1] * iq, q[2] * iq], ok
-
-
-def tick_enclosure(model: LoopModel, x: Interval, grad: bool = True, path: bool = False
-                   ) -> tuple[Interval, Interval | None, NDArray, NDArray]:
-    """Enclosures of one tick F over boxes ``x`` (n, 5(L+1)) of windows.
-
-    Returns the values (n, N), the Jacobian (n, N, N) of F over the boxes (None without ``grad``),
-    ``visible`` (n,) (the features at ``xi_{k-L}`` proven visible) and ``stepped`` (n,) (the step in the
-    series' range, the result in the chart's hemisphere). ``path``: the steps are scaled by ``[0, 1]``
-    (an enclosure of the whole step's path instead of its end).
-    """
-    L, n = model.L, x.shape[0]
-    N = 5 * (L + 1)
-    m = (10 if L else 5) if grad else 0
-    now = [Dual.var(x[:, j], j, m) for j in range(5)]
-    old = [Dual.var(x[:, 5 * L + j], (5 + j) if L else j, m) for j in range(5)] if L else now
-    e, visible = errors_enclosure(model, old)
-    law = [e[i] * model.gain[i] for i in range(5)]
-    delta = _saturate(law[:3], model.cap_mm) + _saturate(law[3:], model.cap_deg)
-    if path:
-        delta = [d * Interval(0.0, 1.0) for d in delta]
-    nxt, stepped = step_enclosure(model, now, delta)
-    y = Interval(np.concatenate([np.stack([v.v.lo for v in nxt], -1), x.lo[:, :N - 5]], -1),
-                 np.concatenate([np.stack([v.v.hi for v in nxt], -1), x.hi[:, :N - 5]], -1))
-    if not grad:
-        return y, None, visible, stepped
-    lo, hi = np.zeros((n, N, N)), np.zeros((n, N, N))
-    glo, ghi = np.stack([v.g.lo for v in nxt], 1), np.stack([v.g.hi for v in nxt], 1)  # (n, 5, m)
-    lo[:, :5, :5], hi[:, :5, :5] = glo[:, :, :5], ghi[:, :, :5]
-    if L:
-        lo[:, :5, 5 * L:], hi[:, :5, 5 * L:] = glo[:, :, 5:], ghi[:, :, 5:]
-    idx = np.arange(N - 5)
-    lo[:, 5 + idx, idx] = hi[:, 5 + idx, idx] = 1.0
-    return y, Interval(lo, hi), visible, stepped

@@ -40,12 +40,12 @@ from bvs_theory.certificates.sets import (
     Dual,
     Interval,
     centres,
-    errors_enclosure,
     inverse_enclosure,
     lohner_step,
-    step_enclosure,
-    tick_enclosure,
+    matvec,
+    quadratic_enclosure,
 )
+from bvs_theory.certificates.tickmap import TickJet, errors_enclosure, step_enclosure, tick_enclosure, tick_jet
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.control.base import saturate
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
@@ -248,32 +248,51 @@ class _Outcome:
     ticks: int
     sets: int
     reason: str
+    growth: tuple[float, ...]
 
+
+def _error_part(sets: Doubleton, scale: NDArray) -> NDArray:
+    """The half-widths of ``B r`` (n,) in core half-widths (the largest coordinate): the part of a set the
+    wrapping and the curvature make, apart from the start parameter's image ``C r0``."""
+    return np.max(np.einsum("nij,nj->ni", np.abs(sets.B), 0.5 * sets.r.width()) / scale, axis=1)
 
 def _propagate(model: LoopModel, half: NDArray, sets: Doubleton, share: float, budget: int, max_sets: int,
-               split_width: float, progress: bool = False) -> _Outcome:
+               split_width: float, progress: bool = False, order: int = 2) -> _Outcome:
     """Propagate ``sets`` (carrying ``share`` of the start volume in all) until every one lands in the core
     box ``[-half, half]`` (its windows of ticks K - L..K and the steps between them), fails or exceeds a
-    budget. Sets wider than ``split_width`` core half-widths (any coordinate of the hull) are split."""
+    budget. A set whose one-tick defect (the enclosure of ``F(x) - F(c) - DF(c) (x - c)`` over it: the Taylor
+    remainder on one saturation branch, ``([DF(hull)] - [DF(c)]) (x - c)`` across the switch) exceeds
+    ``split_width`` core half-widths in a coordinate is split along its widest generator before its tick."""
     with np.errstate(all="ignore"):
-        return _propagate_inner(model, half, sets, share, budget, max_sets, split_width, progress)
+        return _propagate_inner(model, half, sets, share, budget, max_sets, split_width, progress, order)
+
+
+def _rows(t: TickJet, rows: NDArray) -> TickJet:
+    def take(x: Interval | None) -> Interval | None:
+        return None if x is None else x[rows]
+
+    return TickJet(t.value[rows], take(t.jac), take(t.hess), t.errors[rows], t.visible[rows], t.stepped[rows],
+                   t.smooth[rows])
 
 
 def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: float, budget: int, max_sets: int,
-                     split_width: float, progress: bool) -> _Outcome:
+                     split_width: float, progress: bool, order: int) -> _Outcome:
     L = model.L
     scale = np.tile(half, L + 1)
     shares = np.full(sets.n, share / sets.n)
     run = np.zeros(sets.n, dtype=int)
     path_ok = np.ones(sets.n, dtype=bool)
     count, landed, K, reason = sets.n, 0.0, 0, ""
+    growth: list[float] = []
     from tqdm import tqdm
     bar = tqdm(total=budget, desc="ticks", leave=False) if progress else None
-    tick = 0
+    tick, fresh = 0, True
     while sets.n:
         hull = sets.hull()
         inside = np.all(hull.within(-scale, scale), axis=1)
-        run = np.where(inside, np.where(path_ok, run + 1, 1), 0)
+        if fresh:  # once per tick (a split re-enters the loop on the same tick)
+            run = np.where(inside, np.where(path_ok, run + 1, 1), 0)
+        fresh = False
         done = run >= L + 1
         if done.any():
             landed += float(shares[done].sum())
@@ -286,10 +305,11 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
             reason = reason or (f"tick budget: {sets.n} set(s) not in the core box after {budget} ticks "
                                 f"([scenario] duration_s x [controller] rate_hz)")
             break
-        both = Interval(np.concatenate([centres(sets).lo, hull.lo]), np.concatenate([centres(sets).hi, hull.hi]))
-        y, J, visible, stepped = tick_enclosure(model, both, grad=True)
+        c = centres(sets)
+        tc = tick_jet(model, c, 1)
+        th = tick_jet(model, hull, order, centre=c, centre_errors=tc.errors)
         n = sets.n
-        good = visible[n:] & stepped[n:] & visible[:n] & stepped[:n]
+        good = tc.visible & tc.stepped & th.visible & th.stepped
         if not good.all():
             bad = ~good
             wide = np.max(hull.width() / scale, axis=1) > 1e-3
@@ -304,40 +324,55 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
                 count += len(rows)
                 continue
             what = (f"a marker may leave an image (margin {MARGIN_PX:g} px), go behind a camera or turn an angle "
-                    "error past ±90°") if not (visible[n:] & visible[:n])[bad].all() else \
+                    "error past ±90°") if not (tc.visible & th.visible)[bad].all() else \
                 "a step leaves the rotation series' range or the chart's hemisphere"
             reason = reason or f"visibility: at tick {tick} {what}"
-            keep = good
-            sets, shares, run, y, J = sets.take(keep), shares[keep], run[keep], y, J
-            sel = np.concatenate([np.flatnonzero(keep), n + np.flatnonzero(keep)])
-            y, J, inside, hull = y[sel], J[sel], inside[keep], hull[keep]
+            keep = np.flatnonzero(good)
+            sets, shares, run, inside, hull, c = (sets.take(keep), shares[keep], run[keep], inside[keep], hull[keep],
+                                                  c[keep])
+            tc, th = _rows(tc, keep), _rows(th, keep)
             n = sets.n
             if not n:
                 break
         if L:
             path_ok = np.zeros(n, dtype=bool)
             if inside.any():
-                pv, _, pvis, pst = tick_enclosure(model, hull[inside], grad=False, path=True)
-                path_ok[inside] = np.all(pv[:, :5].within(-half, half), axis=1) & pvis & pst
-        sets = lohner_step(sets, y[:n], J[n:])
-        wide = np.max(sets.hull().width() / (2 * scale), axis=1) > split_width
+                pt = tick_jet(model, hull[inside], 0, path=True, centre=c[inside], cams=None)
+                path_ok[inside] = np.all(pt.value[:, :5].within(-half, half), axis=1) & pt.visible & pt.stepped
+        jac, extra = th.jac, None
+        second = np.zeros(n, dtype=bool)
+        if order >= 2:
+            quad = quadratic_enclosure(th.hess, hull - c)  # (n, 5): the Taylor remainder of the first five rows
+            second = th.smooth & np.all(np.isfinite(quad.lo) & np.isfinite(quad.hi), axis=1)
+            m3 = second[:, None, None]
+            jac = Interval(np.where(m3, tc.jac.lo, th.jac.lo), np.where(m3, tc.jac.hi, th.jac.hi))
+            zl = np.zeros((n, 5 * L))
+            extra = Interval(np.concatenate([np.where(second[:, None], quad.lo, 0.0), zl], 1),
+                             np.concatenate([np.where(second[:, None], quad.hi, 0.0), zl], 1))
+        with np.errstate(all="ignore"):
+            first = np.max(matvec(th.jac[:, :5] - tc.jac[:, :5], hull - c).mag() / half, axis=1)
+            defect = np.where(second, np.max(quad.mag() / half, axis=1) if order >= 2 else 0.0, first)
+        wide = (defect > split_width) & (np.max(hull.width() / scale, axis=1) > 1e-3)
         if wide.any():
             if count + int(wide.sum()) > max_sets:
                 reason = reason or f"set budget: more than max_sets = {max_sets} sets"
                 break
-            rows = np.flatnonzero(wide)
-            keep = np.flatnonzero(~wide)
+            rows, keep = np.flatnonzero(wide), np.flatnonzero(~wide)
             sets = Doubleton.join([sets.take(keep), sets.take(rows).split(scale)])
             shares = np.concatenate([shares[keep], np.tile(shares[rows] / 2, 2)])
             run = np.concatenate([run[keep], np.tile(run[rows], 2)])
             path_ok = np.concatenate([path_ok[keep], np.tile(path_ok[rows], 2)])
             count += len(rows)
-        tick += 1
+            continue
+        before = _error_part(sets, scale)
+        sets = lohner_step(sets, tc.value, jac, extra)
+        growth.append(float(np.median(_error_part(sets, scale) / np.maximum(before, 1e-300))))
+        tick, fresh = tick + 1, True
         if bar is not None:
             bar.update(1)
     if bar is not None:
         bar.close()
-    return _Outcome(landed, K, count, reason)
+    return _Outcome(landed, K, count, reason, tuple(growth))
 
 
 # --- the certificate --------------------------------------------------------------------------------------------
@@ -351,7 +386,9 @@ class StartCertificate:
     the core box's half-widths (chart coordinates; the direction ones as angles); ``ticks_bound`` the
     ticks until within tolerance (landing tick + the core's :func:`ticks_bound`; None when not proved);
     ``landing_tick`` the last set's landing tick; ``sets`` the sets propagated; ``proved_share`` the
-    share (0-1) of the start box's volume proved; ``seconds`` wall time.
+    share (0-1) of the start box's volume proved; ``seconds`` wall time; ``growth`` the geometric mean over
+    the ticks of the median (over the sets) factor by which a tick multiplies the error part ``B r`` of a
+    set (a diagnostic, not in :meth:`to_dict`; NaN when nothing was propagated).
     """
 
     proved: bool
@@ -369,6 +406,7 @@ class StartCertificate:
     proved_share: float
     method: str = "verified"
     seconds: float
+    growth: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON types; every key always present."""
@@ -390,7 +428,8 @@ def _check_half_width(name: str, value: float) -> float:
 
 def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_mm: float = 0.0, box_deg: float = 0.0,
                   core: Certificate | None = None, max_sets: int = 4096, split_width: float = 0.5,
-                  signs: ArrayLike | None = None, client: Any = None, progress: bool = False) -> StartCertificate:
+                  signs: ArrayLike | None = None, client: Any = None, progress: bool = False,
+                  order: int = 2) -> StartCertificate:
     """Prove that every start at rest in a box reaches the verified core of ``config`` (docs/theory/robust.md).
 
     Parameters
@@ -407,8 +446,9 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
         The verified core (default: ``certify(config, method="verified")``); one made for another config
         (another latency, say) makes the start not proved.
     max_sets : int
-        The set budget (splits included). ``split_width``: a set whose hull is wider than this many core
-        half-widths in a coordinate is split along its widest generator.
+        The set budget (splits included). ``split_width``: a set whose one-tick defect (the part of its image
+        beyond the linear map at its centre) exceeds this many core half-widths in a coordinate is split
+        along its widest generator.
     signs : array_like (5,), optional
         The law's S if not the core's probed ones (a start with other signs is not proved: the core's
         theorem is for its S).
@@ -416,6 +456,9 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
         Propagate the halves of the start box on its workers (``client.map``).
     progress : bool
         A tqdm bar over the ticks (serial runs).
+    order : int
+        2: the second-order Taylor form on sets away from the saturation switch (Jacobian at the centre,
+        interval Hessian over the set); 1: the mean-value form with the Jacobian over the set everywhere.
 
     Raises
     ------
@@ -426,6 +469,8 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
     box_mm, box_deg = _check_half_width("box_mm", box_mm), _check_half_width("box_deg", box_deg)
     if isinstance(max_sets, bool) or not isinstance(max_sets, int | np.integer) or max_sets < 1:
         raise ValueError(f"max_sets must be an integer >= 1, got {max_sets!r}")
+    if order not in (1, 2):
+        raise ValueError(f"order must be 1 or 2, got {order!r}")
     if not (isinstance(split_width, int | float) and math.isfinite(split_width) and split_width > 0):
         raise ValueError(f"split_width must be a finite number > 0, got {split_width!r}")
     if config.scenario is None:
@@ -440,7 +485,7 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
     model = loop_model(prob, signs)
 
     def result(proved: bool, reason: str, cb: CoreBox | None = None, ticks: int | None = None, sets: int = 0,
-               share: float = 0.0) -> StartCertificate:
+               share: float = 0.0, growth: float = math.nan) -> StartCertificate:
         half = np.full(5, np.nan) if cb is None else cb.half
         bound = None
         if proved and cb is not None:
@@ -451,7 +496,7 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
                                 core_level=float(core.level), core_radius_mm=half[:3],
                                 core_radius_deg=np.degrees(np.arctan(half[3:])), ticks_bound=bound,
                                 landing_tick=ticks if proved else None, sets=sets, proved_share=share,
-                                seconds=time.perf_counter() - t0)
+                                seconds=time.perf_counter() - t0, growth=growth)
 
     if core.key != certificate_key(config):
         why = (f"the core certificate is for a latency of {core.latency_ticks} ticks, this loop's is {prob.L}"
@@ -475,10 +520,11 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
                       for i in range(2)]
         futures = client.map(_propagate, [model] * len(pieces), [cb.half] * len(pieces), pieces,
                              [1.0 / len(pieces)] * len(pieces), [budget] * len(pieces),
-                             [max(1, max_sets // len(pieces))] * len(pieces), [split_width] * len(pieces), pure=False)
+                             [max(1, max_sets // len(pieces))] * len(pieces), [split_width] * len(pieces),
+                             [False] * len(pieces), [order] * len(pieces), pure=False)
         outs = client.gather(futures)
     else:
-        outs = [_propagate(model, cb.half, sets, 1.0, budget, max_sets, split_width, progress)]
+        outs = [_propagate(model, cb.half, sets, 1.0, budget, max_sets, split_width, progress, order)]
     share = float(sum(o.landed_share for o in outs))
     reason = next((o.reason for o in outs if o.reason), "")
     count, ticks = sum(o.sets for o in outs), max(o.ticks for o in outs)
@@ -487,7 +533,9 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
                   "not apply")
     if not reason and share < 1.0 - 1e-9:
         reason = f"only {share:.3g} of the start box landed"
-    return result(not reason, reason, cb, ticks, count, min(share, 1.0))
+    g = np.array([x for o in outs for x in o.growth if x > 0 and math.isfinite(x)])
+    growth = float(np.exp(np.mean(np.log(g)))) if g.size else math.nan
+    return result(not reason, reason, cb, ticks, count, min(share, 1.0), growth)
 
 
 def _chart_enclosure(model: LoopModel, p: NDArray, R: NDArray) -> Interval:

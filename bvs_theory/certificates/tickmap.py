@@ -1,0 +1,248 @@
+"""One tick of the ideal DP loop over boxes of windows, with its derivatives (docs/theory/robust.md).
+
+The map F and its chart are those of :mod:`bvs_theory.certificates.trajectory`; here they are evaluated
+in the interval and forward-mode arithmetic of :mod:`bvs_theory.certificates.sets`:
+
+* :func:`errors_enclosure`: the errors e (px, deg) at chart states, on the stored rig or on a rig whose
+  parameters are intervals (a box of rigs) or :class:`~bvs_theory.certificates.sets.Dual` variables;
+* :func:`saturate_enclosure`: the law's saturation, branch by branch (the hull of both branches where a
+  box straddles the switch: then only first derivatives are meaningful);
+* :func:`step_enclosure`: the step ``Phi``; the rotation by exact alternating series in theta² with
+  remainders (value, first and second derivatives);
+* :func:`tick_jet`: F over boxes with its Jacobian and (second order) its Hessian; the errors' value may be
+  tightened by the mean-value form about the box's centre.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from fractions import Fraction
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from bvs_theory.certificates.problem import MARGIN_PX
+from bvs_theory.certificates.sets import Dual, Interval, const, outer
+from bvs_theory.vision.features import DEGENERATE_PX
+
+if TYPE_CHECKING:
+    from bvs_theory.certificates.trajectory import LoopModel
+
+__all__ = ["TickJet", "angle_enclosure", "errors_enclosure", "saturate_enclosure", "step_enclosure", "tick_enclosure",
+           "tick_jet"]
+
+_INF = np.inf
+_DEG = const(180.0 / math.pi, 2)
+_RAD = const(math.pi / 180.0, 2)
+_ANGLE_PAD_DEG = 1e-9  # atan2's last digits, degrees(), and the float (cos, sin) of the goal's angle
+_TERMS = 5
+
+
+def _coeffs(offset: int) -> tuple[list[Interval], float]:
+    """Coefficients of ``sum_k (-1)^k x^k / (2k + offset)!`` (x = theta²) and the next one's size."""
+    a = [Fraction((-1) ** k, math.factorial(2 * k + offset)) for k in range(_TERMS)]
+    return [const(float(c), 1) for c in a], float(Fraction(1, math.factorial(2 * _TERMS + offset))) * (1 + 1e-12)
+
+
+_COS, _SINC, _VERS = _coeffs(0), _coeffs(1), _coeffs(2)  # cos t, sin t / t, (1 - cos t) / t²
+
+
+def _lin(row: Any, v: list[Dual], c: float = 0.0) -> Dual:
+    """``sum_k row[k] v[k] + c`` (``row`` entries floats, Intervals or Duals)."""
+    out = v[0] * row[0] + c
+    for k in range(1, len(v)):
+        out = out + v[k] * row[k]
+    return out
+
+
+def angle_enclosure(x: Dual, y: Dual) -> Dual:
+    """``atan2(y, x)`` in degrees for ``x > 0`` (rows where ``x`` may be <= 0 get ``[-180, 180]``): the value
+    from the box's corners (atan2 is monotone in each argument on the half plane), the derivatives
+    ``(x dy - y dx) / r²`` and their derivative."""
+    r2 = x.sqr() + y.sqr()
+    with np.errstate(all="ignore"):
+        corners = np.stack([np.arctan2(yy, xx) for yy in (y.v.lo, y.v.hi) for xx in (x.v.lo, x.v.hi)])
+    pad = _ANGLE_PAD_DEG
+    val = Interval(np.degrees(corners.min(axis=0)) - pad, np.degrees(corners.max(axis=0)) + pad)
+    val = Interval(np.where(x.v.lo > 0, val.lo, -180.0), np.where(x.v.lo > 0, val.hi, 180.0))
+    if x.g is None or y.g is None:
+        return Dual(val, None)
+    ir2 = r2.v.recip()
+    f = y.g * x.v[..., None] - x.g * y.v[..., None]
+    grad = f * (ir2 * _DEG)[..., None]
+    hess = None
+    if x.h is not None and y.h is not None:
+        df = outer(y.g, x.g) - outer(x.g, y.g) + y.h * x.v[..., None, None] - x.h * y.v[..., None, None]
+        hess = (df * ir2[..., None, None] - outer(f, r2.g) * ir2.sqr()[..., None, None]) * _DEG
+    return Dual(val, grad, hess)
+
+
+def errors_enclosure(model: LoopModel, xi: list[Dual], cams: tuple | None = None) -> tuple[list[Dual], NDArray]:
+    """The errors e (5 Duals, px and deg; u1, u2, v1 less the goal's float features, the angles relative to
+    the goal's) at chart states ``xi`` and whether they are proven visible.
+
+    ``cams``: per camera ``(R_wc (3 x 3), t (3,) m, ax, ay, u0, v0, width, height)`` with entries floats,
+    Intervals (a box of rigs) or Duals (rig parameters as variables); default the stored rig.
+    """
+    cams = model.cams if cams is None else cams
+    p1 = [xi[j] / 1000.0 + float(model.p_star[j]) for j in range(3)]
+    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
+    inv_norm = (xi[3].sqr() + xi[4].sqr() + 1.0).sqrt().recip()
+    p2 = [p1[j] + (nt[j] * inv_norm) * model.ell for j in range(3)]
+    ok = np.ones(xi[0].v.shape, dtype=bool)
+    e: list[Dual] = [xi[0]] * 5
+    slots = ((0, 2, 3, 0, 1, 2), (1, None, 4, 3, None, 5))  # (e slots u, v, th; s* indices u, v, th)
+    for (Rw, t, ax, ay, u0, v0, W, H), (eu, ev, eth, su, _sv, sth) in zip(cams, slots, strict=True):
+        cols = [[Rw[k][m] for k in range(3)] for m in range(3)]
+        cam = []
+        for P in (p1, p2):
+            dP = [P[j] - t[j] for j in range(3)]
+            Xc, Yc, Zc = (_lin(cols[m], dP) for m in range(3))
+            iz = Zc.recip()
+            u, v = (Xc * iz) * ax + u0, (Yc * iz) * ay + v0
+            ok &= (Zc.v.lo > 0) & u.v.within(MARGIN_PX, W - MARGIN_PX) & v.v.within(MARGIN_PX, H - MARGIN_PX)
+            cam.append((Xc, Yc, Zc, u, v))
+        X1, Y1, Z1, u1, v1 = cam[0]
+        e[eu] = u1 - float(model.s_star[su])
+        if ev is not None:
+            e[ev] = v1 - float(model.s_star[1])
+        # The segment's image direction without the cancellation of u(p2) - u(p1): with nc = R_wc^T n,
+        # (du, dv) = l / (Z1 Z2) (ax (ncx Z1 - X1 ncz), ay (ncy Z1 - Y1 ncz)) and l / (Z1 Z2) > 0 in front
+        # of the camera, so th = atan2 of the bracket (any positive multiple of n will do).
+        nc = [_lin(cols[m], nt) for m in range(3)]
+        du = (nc[0] * Z1 - X1 * nc[2]) * ax
+        dv = (nc[1] * Z1 - Y1 * nc[2]) * ay
+        seg = (cam[1][3] - u1).sqr() + (cam[1][4] - v1).sqr()
+        th = math.radians(float(model.s_star[sth]))
+        c, s = math.cos(th), math.sin(th)
+        x, y = du * c + dv * s, dv * c - du * s  # the segment rotated by -th*: angle error = atan2(y, x)
+        ok &= (x.v.lo > 0) & (seg.v.lo >= DEGENERATE_PX**2)
+        e[eth] = angle_enclosure(x, y)
+    return e, ok
+
+
+def saturate_enclosure(v: list[Dual], cap: Interval) -> tuple[list[Dual], NDArray]:
+    """``v min(1, cap / |v|)``: the identity, the scaled branch, or (straddling rows) their hull; and
+    ``smooth`` (n,): one branch holds on the whole box (the Hessians are then those of the map)."""
+    r2 = v[0].sqr()
+    for x in v[1:]:
+        r2 = r2 + x.sqr()
+    r = r2.v.sqrt()
+    below, above = r.hi <= cap.lo, r.lo > cap.hi
+    c2 = max(np.nextafter(float(cap.lo) * float(cap.lo), -_INF), 0.0)
+    r2c = r2.with_value(Interval(np.maximum(r2.v.lo, c2), np.maximum(r2.v.hi, c2)))  # branch 2: |v| >= cap
+    scale = r2c.sqrt().recip() * cap
+    out = []
+    for x in v:
+        y = x * scale
+        out.append(x.where(below, y.where(above, x.hull(y))))
+    return out, below | above
+
+
+def step_enclosure(model: LoopModel, xi: list[Dual], delta: list[Dual]) -> tuple[list[Dual], NDArray]:
+    """``Phi(xi, delta)`` (5 Duals) and whether the step is in the series' range and the result in the
+    chart's hemisphere."""
+    nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
+    wx, wz = delta[3] * _RAD, delta[4] * _RAD
+    s2 = wx.sqr() + wz.sqr()
+    ok = s2.v.hi <= 1.0
+    c, sc, f = s2.series(*_COS), s2.series(*_SINC), s2.series(*_VERS)
+    cross = [-(wz * nt[1]), wz * nt[0] - wx * nt[2], wx * nt[1]]
+    fd = f * (wx * nt[0] + wz * nt[2])
+    n2 = [c * nt[0] + sc * cross[0] + fd * wx, c * nt[1] + sc * cross[1], c * nt[2] + sc * cross[2] + fd * wz]
+    q = [n2[0] * model.Minv[i, 0] + n2[1] * model.Minv[i, 1] + n2[2] * model.Minv[i, 2] for i in range(3)]
+    ok &= q[0].v.lo > 0
+    iq = q[0].recip()
+    return [xi[j] + delta[j] for j in range(3)] + [q[1] * iq, q[2] * iq], ok
+
+
+@dataclass(frozen=True, eq=False)
+class TickJet:
+    """F over ``n`` boxes of windows (N = 5 (L+1)): ``value`` (n, N); ``jac`` (n, N, N) (Clarke, None at
+    order 0); ``hess`` (n, 5, N, N) of the first five rows (the others are shifts; None below order 2,
+    meaningful on ``smooth`` rows only); ``errors`` (n, 5) the errors at ``xi_{k-L}`` (px, deg);
+    ``visible``, ``stepped``, ``smooth`` (n,) as in :func:`tick_jet`."""
+
+    value: Interval
+    jac: Interval | None
+    hess: Interval | None
+    errors: Interval
+    visible: NDArray
+    stepped: NDArray
+    smooth: NDArray
+
+
+def _intersect(a: Interval, b: Interval) -> Interval:
+    lo, hi = np.maximum(a.lo, b.lo), np.minimum(a.hi, b.hi)
+    ok = lo <= hi
+    return Interval(np.where(ok, lo, b.lo), np.where(ok, hi, b.hi))
+
+
+def tick_jet(model: LoopModel, x: Interval, order: int = 1, *, path: bool = False, centre: Interval | None = None,
+             centre_errors: Interval | None = None, goal: Interval | None = None, cams: tuple | None = None) -> TickJet:
+    """Enclosures of one tick F over boxes ``x`` (n, 5(L+1)) of windows, to ``order`` (0, 1 or 2).
+
+    ``visible`` (n,): the features at ``xi_{k-L}`` proven visible; ``stepped`` (n,): the step in the series'
+    range and the result in the chart's hemisphere; ``smooth`` (n,): no saturation switch in the box.
+    ``path``: the steps are scaled by ``[0, 1]`` (an enclosure of the whole step's path instead of its end).
+    ``goal`` (5,): subtracted from the errors (the features at the goal on the same rigs). ``centre`` (n, N)
+    and ``centre_errors`` (n, 5): boxes inside ``x`` and the errors over them; the errors over ``x`` are
+    then also enclosed by the mean-value form ``e(c) + [De(x)] (x - c)`` (needs ``order >= 1``).
+    ``cams``: the rig (:func:`errors_enclosure`).
+    """
+    L, n = model.L, x.shape[0]
+    N = 5 * (L + 1)
+    mo = 5 if order else 0
+    old = [Dual.var(x[:, 5 * L + j], j, mo, order) for j in range(5)]
+    e, visible = errors_enclosure(model, old, cams)
+    if goal is not None:
+        e = [e[i] - goal[i] for i in range(5)]
+    if centre_errors is not None and order:
+        for i in range(5):
+            mv = centre_errors[:, i]
+            for j in range(5):
+                mv = mv + e[i].g[:, j] * (x[:, 5 * L + j] - centre[:, 5 * L + j])
+            e[i] = e[i].with_value(_intersect(e[i].v, mv))
+    law = [e[i] * model.gain[i] for i in range(5)]
+    d_t, sm_t = saturate_enclosure(law[:3], model.cap_mm)
+    d_r, sm_r = saturate_enclosure(law[3:], model.cap_deg)
+    delta = d_t + d_r
+    if path:
+        delta = [d * Interval(0.0, 1.0) for d in delta]
+    if L:
+        m = 10 if order else 0
+        now = [Dual.var(x[:, j], j, m, order) for j in range(5)]
+        delta = [d.embed(np.arange(5, 10), 10) for d in delta] if order else delta
+    else:
+        now = old
+    nxt, stepped = step_enclosure(model, now, delta)
+    y = Interval(np.concatenate([np.stack([v.v.lo for v in nxt], -1), x.lo[:, :N - 5]], -1),
+                 np.concatenate([np.stack([v.v.hi for v in nxt], -1), x.hi[:, :N - 5]], -1))
+    errs = Interval(np.stack([v.v.lo for v in e], -1), np.stack([v.v.hi for v in e], -1))
+    smooth = sm_t & sm_r
+    if not order:
+        return TickJet(y, None, None, errs, visible, stepped, smooth)
+    cols = np.r_[0:5, 5 * L:5 * L + 5] if L else np.arange(5)
+    lo, hi = np.zeros((n, N, N)), np.zeros((n, N, N))
+    glo, ghi = np.stack([v.g.lo for v in nxt], 1), np.stack([v.g.hi for v in nxt], 1)  # (n, 5, m)
+    lo[:, :5, cols], hi[:, :5, cols] = glo, ghi
+    idx = np.arange(N - 5)
+    lo[:, 5 + idx, idx] = hi[:, 5 + idx, idx] = 1.0
+    hess = None
+    if order >= 2:
+        hlo, hhi = np.zeros((n, 5, N, N)), np.zeros((n, 5, N, N))
+        ix = np.ix_(cols, cols)
+        for i, v in enumerate(nxt):
+            hlo[(slice(None), i) + ix], hhi[(slice(None), i) + ix] = v.h.lo, v.h.hi
+        hess = Interval(hlo, hhi)
+    return TickJet(y, Interval(lo, hi), hess, errs, visible, stepped, smooth)
+
+
+def tick_enclosure(model: LoopModel, x: Interval, grad: bool = True, path: bool = False
+                   ) -> tuple[Interval, Interval | None, NDArray, NDArray]:
+    """Enclosures of one tick F over boxes ``x`` (n, 5(L+1)) of windows: the values (n, N), the (Clarke)
+    Jacobian (n, N, N) (None without ``grad``), ``visible`` and ``stepped`` (n,) (:func:`tick_jet`)."""
+    t = tick_jet(model, x, 1 if grad else 0, path=path)
+    return t.value, t.jac, t.visible, t.stepped
