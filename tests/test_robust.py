@@ -190,3 +190,226 @@ def test_a_longer_latency_than_certified_breaks_the_certificate(exp):
     assert longer.latency_ticks == 3 and not longer.certified
     # the certified bounds with the longer delay: q = ||A + L' B B||∞ >= 1
     assert np.max(np.sum(nominal.A + 3 * nominal.B @ nominal.B, axis=1)) >= 1
+
+
+# --- the verified robust certificate: enclosures over a box of rigs, soundness on drawn rigs -------------
+
+BOX = RigUncertainty.uniform(misalignment_deg=1.0, centre_mm=5.0, focal_pct=1.0, principal_px=2.0)
+SMALL_BOX = RigUncertainty.uniform(misalignment_deg=0.1, centre_mm=0.5, focal_pct=0.1)
+
+
+def _theta_rig(cfg, theta):
+    """The rig of parameters ``theta`` (21,) built here: per camera R = R0 exp([delta]x), t = t0 + dt,
+    ax, ay scaled by 1 + f, u0, v0 + dc (docs/theory/robust.md)."""
+    cams = []
+    for i, cam in enumerate(cfg.rig().cameras):
+        t = theta[9 * i: 9 * i + 9]
+        k = cam.intrinsics
+        ki = Intrinsics(k.ax_px * (1 + t[6]), k.ay_px * (1 + t[6]), k.u0_px + t[7], k.v0_px + t[8], k.width_px,
+                        k.height_px)
+        cams.append(Camera(ki, cam.R_wc @ rotation_from_vector(t[:3]), cam.t_wc_m + t[3:6], cam.name))
+    return Rig(*cams)
+
+
+def _chart_state(prob, x):
+    """p1 (3,) and a tool rotation (3, 3) of chart point ``x`` (5,): p1 = p* + x[:3] mm, the line direction
+    (d* + x3 a + x4 b) normalised, the tool rotated by the shortest arc to it."""
+    d0 = prob.goal.d
+    a = np.cross(d0, [1.0, 0.0, 0.0] if abs(d0[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(d0, a)
+    n = d0 + x[3] * a + x[4] * b
+    n /= np.linalg.norm(n)
+    u = prob.off / np.linalg.norm(prob.off)
+    axis = np.cross(u, n)
+    R = rotation_from_vector(axis / np.linalg.norm(axis) * math.atan2(np.linalg.norm(axis), u @ n))
+    return prob.goal.p_m + x[:3] * 1e-3, R
+
+
+def test_robust_enclosures_contain_the_model_on_rigs_drawn_in_sub_boxes(exp):
+    """Every rig of a sub-box of the rig parameters and every state of a chart box: e (against the goal taught
+    on that rig) and T Js K S of image_jacobian5 on the rig built here lie in the enclosures, both forms,
+    for the sub-box and for the whole box."""
+    from bvs_theory.certificates.intervals import box_enclosures, rig_parameters
+    from bvs_theory.certificates.problem import make_problem
+
+    cfg, _ = exp
+    prob = make_problem(cfg, "verified", 1)
+    index, half = rig_parameters(BOX)
+    assert len(index) == 18  # 9 per camera: 3 angles, 3 centre coordinates, focal, 2 principal point
+    rng = np.random.default_rng(31)
+    n = 6
+    xi = rng.uniform(-1, 1, (n, 5)) * [8, 8, 8, 0.01, 0.01]
+    hw = np.array([0.5, 0.5, 0.5, 1e-3, 1e-3]) * rng.uniform(0.2, 3, (n, 1))
+    tc = rng.uniform(-0.5, 0.5, (n, len(half))) * half
+    tw = rng.uniform(0.05, 0.5, (n, 1)) * half
+    KS = prob.gain * prob.signs * prob.T
+    p0, R0 = pose_mm_deg_to_position_rotation(cfg.scenario.desired_pose)
+    for form in ("natural", "mean-value"):
+        with np.errstate(all="ignore"):
+            parts = [box_enclosures(prob, xi - hw, xi + hw, uncertainty=BOX, theta_lo=tc - tw, theta_hi=tc + tw,
+                                    form=form), box_enclosures(prob, xi - hw, xi + hw, uncertainty=BOX, form=form)]
+        for k in range(n):
+            for _ in range(6):
+                theta = np.zeros(21)
+                theta[index] = tc[k] + rng.uniform(-1, 1, len(half)) * tw[k]
+                rig = _theta_rig(cfg, theta)
+                s_star = features(rig, p0, R0, prob.off).s[0]
+                p1, R = _chart_state(prob, xi[k] + rng.uniform(-1, 1, 5) * hw[k])
+                e = feature_error5(features(rig, p1, R, prob.off).s[0], s_star)
+                X = image_jacobian5(rig, p1, R, prob.off)[0] * PER_MM_DEG * KS
+                for bx in parts:
+                    for i in range(5):
+                        assert bx.e[i].lo[k] - 1e-9 <= e[i] <= bx.e[i].hi[k] + 1e-9
+                        for j in range(5):
+                            assert bx.X[i][j].lo[k] - 1e-12 <= X[i, j] <= bx.X[i][j].hi[k] + 1e-12
+
+
+def _mp_rig_model(cfg, prob, x, theta, mp):
+    """e (5) and X = T Js K S (5, 5) at chart point ``x`` (5,) on the rig of parameters ``theta`` (21,), in
+    50-digit mpmath written here: exp([delta]x) by its series, the goal's features taught on the same rig,
+    Js by mpmath differentiation along the law's steps."""
+    M = mp.mpf
+    a = np.cross(prob.goal.d, [1.0, 0.0, 0.0] if abs(prob.goal.d[0]) < 0.9 else [0.0, 1.0, 0.0])
+    a /= np.linalg.norm(a)
+    b = np.cross(prob.goal.d, a)
+    ell = M(float(np.linalg.norm(prob.off)))
+    d0, av, bv = ([M(float(v)) for v in w] for w in (prob.goal.d, a, b))
+    cams = []
+    for i, cam in enumerate(cfg.rig().cameras):
+        t = [M(float(v)) for v in theta[9 * i: 9 * i + 9]]
+        W = mp.matrix([[0, -t[2], t[1]], [t[2], 0, -t[0]], [-t[1], t[0], 0]])
+        E, term = mp.eye(3), mp.eye(3)
+        for m in range(1, 30):
+            term = term * W / m
+            E = E + term
+        R = mp.matrix([[M(float(v)) for v in row] for row in cam.R_wc]) * E
+        tc = [M(float(cam.t_wc_m[r])) + t[3 + r] for r in range(3)]
+        k = cam.intrinsics
+        cams.append((R, tc, M(k.ax_px) * (1 + t[6]), M(k.ay_px) * (1 + t[6]), M(k.u0_px) + t[7], M(k.v0_px) + t[8]))
+
+    def feats(x_, step):
+        p1 = [M(float(prob.goal.p_m[k])) + x_[k] / 1000 + step[k] / 1000 for k in range(3)]
+        n = [d0[k] + x_[3] * av[k] + x_[4] * bv[k] for k in range(3)]
+        norm = mp.sqrt(sum(v * v for v in n))
+        n = [v / norm for v in n]
+        for axis, angle in ((0, step[3]), (2, step[4])):
+            c, s_ = mp.cos(mp.radians(angle)), mp.sin(mp.radians(angle))
+            i, j = (1, 2) if axis == 0 else (0, 1)
+            n[i], n[j] = c * n[i] - s_ * n[j], s_ * n[i] + c * n[j]
+        p2 = [p1[k] + ell * n[k] for k in range(3)]
+        out = []
+        for R, tc, ax, ay, u0, v0 in cams:
+            uv = []
+            for P in (p1, p2):
+                pc = [sum(R[r, m] * (P[r] - tc[r]) for r in range(3)) for m in range(3)]
+                uv.append((ax * pc[0] / pc[2] + u0, ay * pc[1] / pc[2] + v0))
+            out.append((uv[0][0], uv[0][1], mp.degrees(mp.atan2(uv[1][1] - uv[0][1], uv[1][0] - uv[0][0]))))
+        return out
+
+    zero5 = [M(0)] * 5
+    (gu1, gv1, gt1), (gu2, _, gt2) = feats(zero5, zero5)  # the goal taught on this rig
+
+    def err(step):
+        (u1, v1, th1), (u2, _, th2) = feats([M(float(v)) for v in x], step)
+        wrap = lambda y: y - 360 * mp.floor((y + 180) / 360)  # noqa: E731
+        return [u1 - gu1, u2 - gu2, v1 - gv1, wrap(th1 - gt1), wrap(th2 - gt2)]
+
+    e = err(zero5)
+    X = [[None] * 5 for _ in range(5)]
+    for j in range(5):
+        col = M(prob.T) * M(float(prob.gain[j] * prob.signs[j]))
+        for i in range(5):
+            X[i][j] = mp.diff(lambda h, i=i, j=j: err([h if m == j else M(0) for m in range(5)])[i], 0) * col
+    return e, X
+
+
+def test_robust_enclosures_contain_the_50_digit_model_over_a_parameter_box(exp):
+    """Rigour against an independent 50-digit evaluation over a box of rigs: e and T Js K S at states of
+    chart boxes on rigs of sub-boxes of the rig parameters (corners included) lie inside the enclosures."""
+    mp = pytest.importorskip("mpmath")
+    from bvs_theory.certificates.intervals import box_enclosures, rig_parameters
+    from bvs_theory.certificates.problem import make_problem
+
+    cfg, _ = exp
+    prob = make_problem(cfg, "verified", 1)
+    index, half = rig_parameters(BOX)
+    rng = np.random.default_rng(37)
+    n = 3
+    xi = rng.uniform(-1, 1, (n, 5)) * [10, 10, 10, 0.02, 0.02]
+    hw = np.array([0.5, 0.5, 0.5, 2e-3, 2e-3]) * rng.uniform(0.2, 2.0, (n, 1))
+    tc = rng.uniform(-0.5, 0.5, (n, len(half))) * half
+    tw = rng.uniform(0.1, 0.5, (n, 1)) * half
+    # and two point boxes on corner rigs of the box: there the enclosures are tight, the remainder of exp counts
+    xi, hw = np.concatenate([xi, xi[:2]]), np.concatenate([hw, np.zeros((2, 5))])
+    tc = np.concatenate([tc, rng.choice((-1.0, 1.0), (2, len(half))) * half])
+    tw = np.concatenate([tw, np.zeros((2, len(half)))])
+    n = len(xi)
+    with np.errstate(all="ignore"):
+        bx = box_enclosures(prob, xi - hw, xi + hw, uncertainty=BOX, theta_lo=tc - tw, theta_hi=tc + tw)
+    assert max(float(np.max(x.hi[3:] - x.lo[3:])) for x in bx.e) < 1e-8  # tight on the point boxes
+    with mp.workdps(50):
+        for k in range(n):
+            for corner in (False, True):
+                u = rng.integers(0, 2, 5 + len(half)).astype(float) if corner else rng.uniform(0, 1, 5 + len(half))
+                x = xi[k] - hw[k] + 2 * hw[k] * u[:5]
+                theta = np.zeros(21)
+                theta[index] = tc[k] - tw[k] + 2 * tw[k] * u[5:]
+                e, X = _mp_rig_model(cfg, prob, x, theta, mp)
+                for i in range(5):
+                    assert mp.mpf(bx.e[i].lo[k]) <= e[i] <= mp.mpf(bx.e[i].hi[k])
+                    for j in range(5):
+                        assert mp.mpf(bx.X[i][j].lo[k]) <= X[i][j] <= mp.mpf(bx.X[i][j].hi[k])
+
+
+@pytest.fixture(scope="module")
+def verified_small(exp):
+    cfg, _ = exp
+    return certify(cfg, method="verified", uncertainty=SMALL_BOX), certify(cfg, uncertainty=SMALL_BOX)
+
+
+@pytest.mark.slow
+def test_verified_robust_certificate_holds_on_rigs_drawn_in_the_box(exp, verified_small):
+    """Soundness of the verified robust core over 0.1 deg / 0.5 mm / 0.1 %: on rigs drawn in the box (built
+    here), at states of its Omega_c (rays from the goal while ||D e||∞ <= c, seen with the margin; the goal
+    taught on the rig), the pointwise condition with the saturation corners, computed from image_jacobian5,
+    is at most the certified q; the proven radii hold on each rig; verified <= sampled."""
+    cfg, _ = exp
+    cert, sampled = verified_small
+    assert cert.method == "verified" and 0 < cert.level <= sampled.level and cert.contraction < 1
+    assert cert.radius_mm["overall"] <= sampled.radius_mm["overall"] * (1 + 1 / 16)
+    rng = np.random.default_rng(41)
+    d, L, off, c = cert.weights, cert.latency_ticks, cfg.markers.p2_offset_m, cert.level
+    KS = np.asarray(cfg.controller.gain_per_s) * cert.signs / cfg.controller.rate_hz
+    h = SMALL_BOX.half_widths()
+    p0, R0 = pose_mm_deg_to_position_rotation(cfg.scenario.desired_pose)
+    gain = np.asarray(cfg.controller.gain_per_s)  # the saturation's scales of the largest step in Omega_c
+    a_t = min(1.0, cfg.controller.max_speed_mm_s / (c * np.linalg.norm(gain[:3] / d[:3])))
+    a_r = min(1.0, cfg.controller.max_rate_deg_s / (c * np.linalg.norm(gain[3:] / d[3:])))
+    checked = 0
+    for corner in range(6):
+        theta = (rng.choice((-1.0, 1.0), 21) if corner < 3 else rng.uniform(-1, 1, 21)) * h
+        rig = _theta_rig(cfg, theta)
+        s_star = features(rig, p0, R0, off).s[0]
+        for direction in rng.normal(size=(10, 5)):
+            direction *= np.array([1.0, 1.0, 1.0, 0.1, 0.1]) / np.linalg.norm(direction)
+            for t in np.linspace(0.2, 20.0, 30):
+                step = t * direction
+                p = p0 + step[:3] * 1e-3
+                R = rotation_from_vector(np.radians([step[3], 0.0, step[4]])) @ R0
+                res = features(rig, p, R, off, margin_px=5.0)
+                if not res.valid[0] or np.max(np.abs(feature_error5(res.s[0], s_star)) * d) > c:
+                    break
+                M = KS * (d[:, None] * image_jacobian5(rig, p, R, off)[0] * PER_MM_DEG) / d[None, :]
+                for alpha in ([1.0] * 5, [a_t] * 3 + [a_r] * 2):
+                    Ma = M * np.asarray(alpha)
+                    q = np.max(np.sum(np.abs(np.eye(5) - Ma) + L * np.abs(M) @ np.abs(M), axis=1))
+                    assert q <= cert.contraction + 1e-12
+                checked += 1
+        for k in range(3):  # the proven radii along the world axes hold on this rig
+            for sign in (1.0, -1.0):
+                t = np.linspace(0.0, cert.radius_mm["XYZ"[k]], 100)
+                res = features(rig, p0 + sign * t[:, None] * np.eye(3)[k] * 1e-3, np.broadcast_to(R0, (100, 3, 3)),
+                               off, margin_px=5.0)
+                assert res.valid.all() and np.all(np.max(np.abs(feature_error5(res.s, s_star)) * d, axis=1) <= c)
+    assert checked > 100

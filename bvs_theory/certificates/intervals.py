@@ -41,11 +41,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvs_theory.certificates.problem import MARGIN_PX, Level, Problem
-from bvs_theory.certificates.sampling import Samples, alphas
+from bvs_theory.certificates.sampling import RADIUS_POINTS, Samples, alphas, radius_dicts, radius_paths
 from bvs_theory.certificates.uncertainty import RigUncertainty
-from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
+from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
 
-__all__ = ["FORMS", "BoxEnclosures", "Iv", "IvD", "verified_level", "box_enclosures", "chart", "goal_offsets"]
+__all__ = ["FORMS", "BoxEnclosures", "Iv", "IvD", "verified_level", "box_enclosures", "chart",
+           "goal_offsets", "rig_parameters", "proven_inside", "verified_radii", "verified_start"]
 
 _MAX_BOXES = 120_000
 _ROUNDS = 20
@@ -53,6 +54,9 @@ _TRIES = 5
 _SHRINK = 0.6
 _GROW = 1.25
 _Q_MARGIN = 1e-9
+_ULP = 2.0 ** -52
+_CHUNK = 16384
+_TINY = 2.0 ** -1000
 
 
 class Iv:
@@ -63,12 +67,31 @@ class Iv:
     def __init__(self, lo: NDArray | float, hi: NDArray | float | None = None) -> None:
         lo = np.asarray(lo, dtype=float)
         hi = lo if hi is None else np.asarray(hi, dtype=float)
-        self.lo = np.where(np.isnan(lo), -np.inf, lo)
-        self.hi = np.where(np.isnan(hi), np.inf, hi)
+        self.lo = np.fmax(lo, -np.inf)  # NaN (an undefined bound) -> -inf
+        self.hi = np.fmin(hi, np.inf)
+
+    @staticmethod
+    def _raw(lo: NDArray, hi: NDArray) -> Iv:
+        out = Iv.__new__(Iv)
+        out.lo, out.hi = lo, hi
+        return out
 
     @staticmethod
     def _out(lo: NDArray, hi: NDArray) -> Iv:
-        return Iv(np.nextafter(lo, -np.inf), np.nextafter(hi, np.inf))
+        """Outward by at least one ulp: ``x - (|x| 2^-52 + 2^-1000)`` is below the float before x for a
+        normal x (and below any underflowed result); NaN bounds become -inf / +inf."""
+        if np.ndim(lo) == 0 or np.ndim(hi) == 0 or not isinstance(lo, np.ndarray) or not isinstance(hi, np.ndarray):
+            return Iv._raw(np.fmax(np.asarray(lo - (np.abs(lo) * _ULP + _TINY)), -np.inf),
+                           np.fmin(np.asarray(hi + (np.abs(hi) * _ULP + _TINY)), np.inf))
+        a = np.abs(lo)
+        a *= _ULP
+        a += _TINY
+        np.subtract(lo, a, out=a)
+        b = np.abs(hi)
+        b *= _ULP
+        b += _TINY
+        np.add(hi, b, out=b)
+        return Iv._raw(np.fmax(a, -np.inf, out=a), np.fmin(b, np.inf, out=b))
 
     def __add__(self, o: Iv | float) -> Iv:
         if isinstance(o, IvD):
@@ -80,7 +103,7 @@ class Iv:
     __radd__ = __add__
 
     def __neg__(self) -> Iv:
-        return Iv(-self.hi, -self.lo)
+        return Iv._raw(-self.hi, -self.lo)
 
     def __sub__(self, o: Iv | float) -> Iv:
         if isinstance(o, IvD):
@@ -94,9 +117,9 @@ class Iv:
         if isinstance(o, IvD):
             return NotImplemented
         if isinstance(o, Iv):
-            p = np.stack([self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi])
-            p = np.where(np.isnan(p), 0.0, p)  # 0 * inf: the factors' bounds are finite where it matters
-            return Iv._out(p.min(axis=0), p.max(axis=0))
+            a, b, c, d = self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi
+            # fmin / fmax skip a NaN (0 * inf: the product of a zero bound is 0 wherever the factor is finite)
+            return Iv._out(np.fmin(np.fmin(a, b), np.fmin(c, d)), np.fmax(np.fmax(a, b), np.fmax(c, d)))
         o = float(o)
         return Iv._out(self.lo * o, self.hi * o) if o >= 0 else Iv._out(self.hi * o, self.lo * o)
 
@@ -214,8 +237,11 @@ def _dot(row: list, v: list[Iv]) -> Iv:
 
 @dataclass(frozen=True, eq=False)
 class _CameraModel:
-    """A camera's parameters as floats (one rig) or :class:`Iv` (a box of rigs): ``R`` 3 x 3 nested lists
-    (R_wc), ``t`` (3, m), ``ax``, ``ay``, ``u0``, ``v0`` (px), the image size (px)."""
+    """A camera's parameters as floats (one rig) or :class:`Iv` / :class:`IvD` (a box of rigs): ``R`` 3 x 3
+    nested lists (R_wc), ``t`` (3, m), ``ax``, ``ay``, ``u0``, ``v0`` (px), the image size (px); over a box of
+    rigs also its factors ``R = R0 P``: ``R0`` the configured rotation (floats), ``P`` = exp([delta]x)
+    (:func:`_rotation_factor`), so that camera coordinates are taken as ``P^T (R0^T v)`` (the float rotation
+    first: the interval widths of P then meet the camera-frame vector, not the world one)."""
 
     R: list
     t: list
@@ -225,32 +251,122 @@ class _CameraModel:
     v0: Iv | float
     width: float
     height: float
+    R0: list | None = None
+    P: list | None = None
+
+    def to_camera(self, v: list) -> list:
+        """``R_wc^T v`` of a world vector ``v`` (3 entries)."""
+        if self.P is None:
+            return [_dot([self.R[0][m], self.R[1][m], self.R[2][m]], v) for m in range(3)]
+        q = [_dot([self.R0[0][m], self.R0[1][m], self.R0[2][m]], v) for m in range(3)]
+        return [_dot([self.P[0][m], self.P[1][m], self.P[2][m]], q) for m in range(3)]
+
+    def to_world(self, g: list) -> list:
+        """``R_wc g`` of a camera-frame vector ``g`` (3 entries; float 0 allowed)."""
+        h = g if self.P is None else [_dot_sparse(self.P[m], g) for m in range(3)]
+        R = self.R if self.P is None else self.R0
+        return [_dot_sparse(R[j], h) for j in range(3)]
 
 
-def _camera_models(prob: Problem, unc: RigUncertainty | None) -> list[_CameraModel]:
-    """The cameras of ``prob.rig``, or the box ``unc`` around them: ``R = R0 (I + [delta]x + E)`` with
-    ``|delta_i| <= delta`` and ``|E_ij| <= |delta|^2 / 2 + |delta|^3 / 6`` (the remainder of exp([delta]x),
-    ``|delta|^2 <= 3 delta^2``), ``t = t0 + [-eps, eps]``, ``ax = ax0 [1 - f, 1 + f]``, ``u0 = u00 + [-c, c]``."""
+def _dot_sparse(row: list, v: list) -> Iv | IvD:
+    """``sum_j row_j v_j`` skipping the exact float zeros of ``v``."""
+    out = None
+    for coef, x in zip(row, v, strict=True):
+        if isinstance(x, float) and x == 0.0:
+            continue
+        term = x * coef
+        out = term if out is None else out + term
+    return out
+
+
+def rig_parameters(unc: RigUncertainty | None) -> tuple[NDArray, NDArray]:
+    """The rig parameters a box of rigs varies: their indices (p,) into the 21 of
+    :meth:`~bvs_theory.certificates.uncertainty.RigUncertainty.half_widths` (per camera ``delta`` (3, rad),
+    ``dt`` (3, m), ``f`` (1), ``dc`` (2, px); the marker offset is not covered) whose half-width is nonzero,
+    and those half-widths (p,). None or no uncertainty: empty."""
+    if unc is None or unc.is_zero:
+        return np.zeros(0, dtype=int), np.zeros(0)
+    h = unc.half_widths()[:18]
+    index = np.flatnonzero(h > 0)
+    return index, h[index]
+
+
+def _rotation_factor(dlo: NDArray, dhi: NDArray, dv: list, nv: int) -> list[list]:
+    """``P = exp([delta]x)`` over boxes ``[dlo, dhi]`` (n, 3) of ``delta`` (rad) as ``I + [delta]x + E``:
+    ``dv`` the three components (float 0, :class:`Iv` or :class:`IvD` variables). With ``r`` the largest
+    ``|delta|`` on the box, ``|E_ij| <= ||E||_2 <= e^r - 1 - r`` and ``|dE_ij / d delta_l| <= e^r - 1`` (each
+    term of ``sum_k [delta]^k / k!`` differentiated has k factors of 2-norm <= r^(k-1), one [e_l]x of norm
+    1); so ``E`` lies in ``E(c) + (e^r - 1) sum_l |delta_l - c_l|`` around the midpoint c, ``E(c)`` in floats
+    padded by 1e-14. For :class:`IvD` components E carries the gradient bound in the rows of ``delta``."""
+    n = dlo.shape[0]
+    c = 0.5 * (dlo + dhi)
+    r = np.sqrt(np.sum(np.maximum(np.abs(dlo), np.abs(dhi)) ** 2, axis=1)) * (1 + 1e-12)
+    grad = np.expm1(r) * (1 + 1e-12) + _TINY
+    rem = (np.expm1(r) - r) * (1 + 1e-9) + _TINY
+    skew_c = np.zeros((n, 3, 3))
+    skew_c[:, 0, 1], skew_c[:, 0, 2], skew_c[:, 1, 2] = -c[:, 2], c[:, 1], -c[:, 0]
+    skew_c[:, 1, 0], skew_c[:, 2, 0], skew_c[:, 2, 1] = c[:, 2], -c[:, 1], c[:, 0]
+    E_c = rotation_from_vector(c) - np.eye(3) - skew_c
+    spread = grad * np.sum(0.5 * (dhi - dlo), axis=1) + 1e-14
+    skew = [[0.0, -dv[2], dv[1]], [dv[2], 0.0, -dv[0]], [-dv[1], dv[0], 0.0]]
+    rows = [k for k in range(3) if isinstance(dv[k], IvD)]
+    P = [[None] * 3 for _ in range(3)]
+    for i in range(3):
+        for j in range(3):
+            E = Iv(E_c[:, i, j] - spread, E_c[:, i, j] + spread).meet(Iv(-rem, rem))
+            if rows:  # the gradient bound in the rows of the delta variables
+                glo, ghi = np.zeros((nv, n)), np.zeros((nv, n))
+                for k in rows:
+                    at = np.flatnonzero(np.any(dv[k].g.hi != 0, axis=1))
+                    glo[at], ghi[at] = -grad, grad
+                E = IvD(E, Iv(glo, ghi))
+            P[i][j] = E + skew[i][j] + (1.0 if i == j else 0.0)
+    return P
+
+
+def _camera_models(prob: Problem, unc: RigUncertainty | None, theta_lo: NDArray | None = None,
+                   theta_hi: NDArray | None = None, nv: int = 0) -> list[_CameraModel]:
+    """The cameras of ``prob.rig``, or of the rigs ``theta`` in ``[theta_lo, theta_hi]`` (n, p) around them (the
+    parameters of :func:`rig_parameters`; default: the whole box ``unc``, n = 1): ``R = R0 exp([delta]x)``
+    (:func:`_rotation_factor`), ``t = t0 + dt``, ``ax = ax0 (1 + f)``, ``ay = ay0 (1 + f)``, ``u0 = u00 + dc_u``,
+    ``v0 = v00 + dc_v``. ``nv > 0``: the parameters are :class:`IvD` variables, the k-th with the gradient row
+    ``5 + k`` of ``nv`` (the mean-value form in the rig parameters); else :class:`Iv`."""
+    index, half = rig_parameters(unc)
+    if theta_lo is None:
+        theta_lo, theta_hi = -half[None, :], half[None, :]
+    theta_lo, theta_hi = np.atleast_2d(theta_lo), np.atleast_2d(theta_hi)
+    n = theta_lo.shape[0]
+    par: list = [0.0] * 18
+    lo18, hi18 = np.zeros((n, 18)), np.zeros((n, 18))
+    for k, at in enumerate(index):
+        lo18[:, at], hi18[:, at] = theta_lo[:, k], theta_hi[:, k]
+        value = Iv(theta_lo[:, k], theta_hi[:, k])
+        if nv:
+            g = np.zeros((nv, n))
+            g[5 + k] = 1.0
+            par[at] = IvD(value, Iv(g))
+        else:
+            par[at] = value
     out = []
     for i, cam in enumerate(prob.rig.cameras):
         k, R0, t0 = cam.intrinsics, np.asarray(cam.R_wc), np.asarray(cam.t_wc_m)
-        if unc is None or unc.cameras[i].is_zero:
-            out.append(_CameraModel([[float(R0[r, c]) for c in range(3)] for r in range(3)], [float(x) for x in t0],
-                                    k.ax_px, k.ay_px, k.u0_px, k.v0_px, k.width_px, k.height_px))
-            continue
-        tol = unc.cameras[i]
-        dlt = math.radians(tol.misalignment_deg)
-        dn2 = 3 * dlt * dlt
-        rem = 0.5 * dn2 + math.sqrt(dn2) ** 3 / 6.0
-        dv = [Iv(-dlt, dlt) for _ in range(3)]
-        skew = [[0.0, -dv[2], dv[1]], [dv[2], 0.0, -dv[0]], [-dv[1], dv[0], 0.0]]
-        P = [[Iv(-rem, rem) + (1.0 if r == c else 0.0) + skew[r][c] for c in range(3)] for r in range(3)]
-        R = [[_dot([P[m][c] for m in range(3)], [Iv(float(R0[r, m])) for m in range(3)]) for c in range(3)]
-             for r in range(3)]
-        eps, f, cpx = tol.centre_mm * 1e-3, tol.focal_pct / 100.0, tol.principal_px
-        out.append(_CameraModel(R, [Iv(float(x)) + Iv(-eps, eps) for x in t0], Iv(1 - f, 1 + f) * k.ax_px,
-                                Iv(1 - f, 1 + f) * k.ay_px, Iv(-cpx, cpx) + k.u0_px, Iv(-cpx, cpx) + k.v0_px,
-                                k.width_px, k.height_px))
+        q = par[9 * i: 9 * i + 9]
+        if any(not isinstance(x, float) for x in q[:3]):
+            P = _rotation_factor(lo18[:, 9 * i: 9 * i + 3], hi18[:, 9 * i: 9 * i + 3], q[:3], nv)
+            R = [[_dot([float(R0[r, m]) for m in range(3)], [P[m][c] for m in range(3)]) for c in range(3)]
+                 for r in range(3)]
+        else:
+            R = [[float(R0[r, c]) for c in range(3)] for r in range(3)]
+        t = [q[3 + j] + float(t0[j]) if not isinstance(q[3 + j], float) else float(t0[j]) for j in range(3)]
+        f = q[6]
+        ax = k.ax_px if isinstance(f, float) else (f + 1.0) * k.ax_px
+        ay = k.ay_px if isinstance(f, float) else (f + 1.0) * k.ay_px
+        u0 = k.u0_px if isinstance(q[7], float) else q[7] + k.u0_px
+        v0 = k.v0_px if isinstance(q[8], float) else q[8] + k.v0_px
+        robust = any(not isinstance(x, float) for x in q[:3])
+        out.append(_CameraModel(R, t, ax, ay, u0, v0, k.width_px, k.height_px,
+                                [[float(R0[r, c]) for c in range(3)] for r in range(3)] if robust else None,
+                                P if robust else None))
     return out
 
 
@@ -278,17 +394,45 @@ def _angle_error(du: Iv, dv: Iv, theta_star_rad: float) -> tuple[Iv, NDArray]:
 class BoxEnclosures:
     """Per box (n boxes): ``e`` (5 Iv (n,): px, px, px, deg, deg), ``X`` (5 x 5 Iv (n,) of T Js K S),
     ``visible`` (n,) proven: both markers in front of both cameras and inside both images with the margin;
-    ``form`` the enclosure used (``"natural"`` or ``"mean-value"``)."""
+    ``form`` the enclosure used (``"natural"`` or ``"mean-value"``).
+
+    Over a box of rigs (mean-value form) also the centred form's parts in the rig parameters: ``X_state``
+    (5 x 5 Iv (n,)) = ``X(m) + [dX/dxi] (Y - m_y)`` and ``X_theta`` (5 x 5 Iv (p, n)) = ``[dX/dtheta]`` over
+    the joint box, around ``theta_mid`` (n, p): for every sub-box C of the box's rig parameters,
+    ``X(Y, C) ⊆ X_state + X_theta (C - theta_mid)``."""
 
     e: list[Iv]
     X: list[list[Iv]]
     visible: NDArray
     form: str = "natural"
+    X_state: list[list[Iv]] | None = None
+    X_theta: list[list[Iv]] | None = None
+    theta_mid: NDArray | None = None
 
     def take(self, keep: NDArray) -> BoxEnclosures:
         """The boxes at ``keep`` (a mask or index)."""
-        return BoxEnclosures([x.take(keep) for x in self.e], [[x.take(keep) for x in row] for row in self.X],
-                             self.visible[keep], self.form)
+        def rows(M: list[list[Iv]] | None) -> list[list[Iv]] | None:
+            return None if M is None else [[x.take(keep) for x in row] for row in M]
+
+        return BoxEnclosures([x.take(keep) for x in self.e], rows(self.X), self.visible[keep], self.form,
+                             rows(self.X_state), rows(self.X_theta),
+                             None if self.theta_mid is None else self.theta_mid[keep])
+
+    @staticmethod
+    def concat(parts: list[BoxEnclosures]) -> BoxEnclosures:
+        """The boxes of ``parts`` in order (the same form and rig parameters)."""
+        def cat(xs: list[Iv]) -> Iv:
+            return Iv._raw(np.concatenate([x.lo for x in xs], axis=-1), np.concatenate([x.hi for x in xs], axis=-1))
+
+        def rows(name: str) -> list[list[Iv]] | None:
+            if getattr(parts[0], name) is None:
+                return None
+            return [[cat([getattr(b, name)[i][j] for b in parts]) for j in range(5)] for i in range(5)]
+
+        tm = None if parts[0].theta_mid is None else np.concatenate([b.theta_mid for b in parts])
+        return BoxEnclosures([cat([b.e[i] for b in parts]) for i in range(5)], rows("X"),
+                             np.concatenate([b.visible for b in parts]), parts[0].form, rows("X_state"),
+                             rows("X_theta"), tm)
 
 
 #: The record of :func:`box_enclosures` (the name it had first).
@@ -323,11 +467,10 @@ def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
     slots = (((0, 0), (2, 1), 3, 2), ((1, 3), None, 4, 5))
     for k, (u_slot, v_slot, th_slot, th_index) in zip(cams, slots, strict=True):
         Rw, t = k.R, k.t
-        col_ = [[Rw[0][m], Rw[1][m], Rw[2][m]] for m in range(3)]
         pc = []
         for P in (p1, p2):  # Pc = R_wc^T (P - t), pixels and visibility of both markers
             dP = [P[j] - t[j] for j in range(3)]
-            Xc, Yc, Zc = (_dot(col_[m], dP) for m in range(3))
+            Xc, Yc, Zc = k.to_camera(dP)
             iz = Zc.recip()
             u, v = Xc * iz * k.ax + k.u0, Yc * iz * k.ay + k.v0
             visible &= (Zc.lo > 0) & (u.lo >= MARGIN_PX) & (u.hi <= k.width - MARGIN_PX)
@@ -341,7 +484,7 @@ def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
         # (du, dv) = l / (Z1 Z2) (a / ..., b / ...), a = ax (ncx Z1 - X1 ncz), b = ay (ncy Z1 - Y1 ncz), and
         # l / (Z1 Z2) > 0 in front of the camera, so th = atan2(b, a). A translation moves p1 and p2 alike
         # (n fixed); a rotation w about world x or z moves n by w x n with p1 fixed.
-        nc = [_dot(col_[m], n_) for m in range(3)]
+        nc = k.to_camera(n_)
         a_ = (nc[0] * Z1 - X1 * nc[2]) * k.ax
         b_ = (nc[1] * Z1 - Y1 * nc[2]) * k.ay
         ir2 = (a_.sqr() + b_.sqr()).recip()
@@ -358,16 +501,23 @@ def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
         smooth &= ok
         if not want_X:
             continue
-        gu = [(X1 * iz1 * (-Rw[j][2]) + Rw[j][0]) * iz1 * k.ax for j in range(3)]  # du/dp1 (px/m)
-        gv = [(Y1 * iz1 * (-Rw[j][2]) + Rw[j][1]) * iz1 * k.ay for j in range(3)]
+        if k.P is None:
+            gu = [(X1 * iz1 * (-Rw[j][2]) + Rw[j][0]) * iz1 * k.ax for j in range(3)]  # du/dp1 (px/m)
+            gv = [(Y1 * iz1 * (-Rw[j][2]) + Rw[j][1]) * iz1 * k.ay for j in range(3)]
+            da = [(nc[0] * Rw[j][2] - nc[2] * Rw[j][0]) * k.ax for j in range(3)]
+            db = [(nc[1] * Rw[j][2] - nc[2] * Rw[j][1]) * k.ay for j in range(3)]
+        else:  # the same, as R_wc (d/dPc): du/dPc = ax iz (1, 0, -Xc iz), da/dPc1 = ax (-ncz, 0, ncx), ...
+            fu, fv = iz1 * k.ax, iz1 * k.ay
+            gu = k.to_world([fu, 0.0, -(X1 * iz1 * fu)])
+            gv = k.to_world([0.0, fv, -(Y1 * iz1 * fv)])
+            da = k.to_world([-(nc[2] * k.ax), 0.0, nc[0] * k.ax])
+            db = k.to_world([0.0, -(nc[2] * k.ay), nc[1] * k.ay])
         rows[u_slot[0]] = [*gu, zero, zero]
         if v_slot is not None:
             rows[v_slot[0]] = [*gv, zero, zero]
-        da = [(nc[0] * Rw[j][2] - nc[2] * Rw[j][0]) * k.ax for j in range(3)]
-        db = [(nc[1] * Rw[j][2] - nc[2] * Rw[j][1]) * k.ay for j in range(3)]
         for axis in (0, 2):
             wn = _cross([Iv(np.full(n, float(axis == m))) for m in range(3)], n_)  # e_axis x n
-            dnc = [_dot(col_[m], wn) for m in range(3)]
+            dnc = k.to_camera(wn)
             da.append((dnc[0] * Z1 - X1 * dnc[2]) * k.ax)
             db.append((dnc[1] * Z1 - Y1 * dnc[2]) * k.ay)
         rows[th_slot] = [(a_ * db[j] - b_ * da[j]) * ir2 * (180.0 / math.pi) for j in range(5)]
@@ -379,24 +529,26 @@ def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
     return e, X, visible, smooth
 
 
-def _variables(lo: NDArray, hi: NDArray) -> list[IvD]:
-    """The chart coordinates over boxes (n, 5) as IvD: value the box, gradient the unit vectors."""
+def _variables(lo: NDArray, hi: NDArray, nv: int = 5) -> list[IvD]:
+    """The chart coordinates over boxes (n, 5) as IvD: value the box, gradient the unit vectors (rows 0-4
+    of ``nv``; rows 5.. are the rig parameters' of :func:`_camera_models`)."""
     n = lo.shape[0]
     out = []
     for k in range(5):
-        unit = np.zeros((5, n))
+        unit = np.zeros((nv, n))
         unit[k] = 1.0
         out.append(IvD(Iv(lo[:, k], hi[:, k]), Iv(unit)))
     return out
 
 
 def _mean_value(centre: Iv, grad: Iv | None, offsets: list[Iv]) -> Iv:
-    """``centre + sum_k grad_k offsets_k`` (grad (5, n), offsets 5 Iv (n,))."""
+    """``centre + sum_k grad_k offsets_k`` (grad (nv, n), offsets nv Iv (n,))."""
     out = centre
     if grad is None:
         return out
-    for k in range(5):
-        out = out + Iv(grad.lo[k], grad.hi[k]) * offsets[k]
+    for k, off in enumerate(offsets):
+        if np.any(grad.lo[k] != 0) or np.any(grad.hi[k] != 0):
+            out = out + Iv(grad.lo[k], grad.hi[k]) * off
     return out
 
 
@@ -406,25 +558,28 @@ def goal_offsets(prob: Problem, uncertainty: RigUncertainty | None) -> tuple[lis
     whether the goal is proven visible with the margin on every rig of the box."""
     cams = _camera_models(prob, uncertainty)
     e0, _, visible, smooth = _evaluate(prob, [Iv(np.zeros(1)) for _ in range(5)], 1, want_X=False, cams=cams)
-    return e0, bool(smooth[0]), bool(visible[0])
+    return [x.v if isinstance(x, IvD) else x for x in e0], bool(smooth[0]), bool(visible[0])
 
 
 def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean-value",
-                   uncertainty: RigUncertainty | None = None) -> BoxEnclosures:
+                   uncertainty: RigUncertainty | None = None, theta_lo: NDArray | None = None,
+                   theta_hi: NDArray | None = None) -> BoxEnclosures:
     """Interval enclosures over chart boxes ``[lo, hi]`` (n, 5): the errors, ``T Js K S`` and visibility.
 
     ``form="natural"``: the natural interval extension of the model. ``form="mean-value"`` (default): each
     quantity is also enclosed by mean-value forms and the intersection kept (all are rigorous):
 
-    * X: ``X(m) + [dX/dxi](Y) (Y - m)``, m the box's midpoint;
-    * e: ``e(m) + [de/dxi](Y) (Y - m)`` and, through the goal (chart origin, where e = 0 on every rig),
-      ``[de/dxi](hull(0, Y)) Y``; the angle errors only where proven away from the cut at +-180 deg on the
-      box (and on the hull for the second form).
+    * X: ``X(m) + [dX/d(xi, theta)](Y x Theta) ((Y, Theta) - m)``, m the midpoint of the joint box of state
+      and rig parameters (the rig parameters only with ``uncertainty``);
+    * e: the same centred form, and, through the goal (chart origin, where e = 0 on every rig),
+      ``[de/dxi](hull(0, Y) x Theta) Y``; the angle errors only where proven away from the cut at +-180 deg on
+      the box (and on the hull for the second form).
 
-    ``uncertainty``: a box of rigs (docs/theory/robust.md; the marker offset is not covered): the camera
-    parameters enter as intervals (:func:`_camera_models`) and every enclosure holds for every rig of the
-    box, the goal's features re-taught on each (``e = s(Y; theta) - s*(theta)``; through the goal the form
-    needs no ``s*`` at all).
+    ``uncertainty``: a box of rigs (docs/theory/robust.md; the marker offset is not covered): every enclosure
+    holds for every rig of it, the goal's features re-taught on each (``e = s(Y; theta) - s(0; theta)``, both
+    terms differentiated in theta, so the centred form subtracts their gradients). ``theta_lo``, ``theta_hi``
+    (n, p): per box a sub-box of the rig parameters of :func:`rig_parameters` (units of
+    :meth:`~bvs_theory.certificates.uncertainty.RigUncertainty.half_widths`; default: the whole box).
     """
     if form not in FORMS:
         raise ValueError(f"form must be one of {', '.join(FORMS)}, got {form!r}")
@@ -432,40 +587,73 @@ def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean
         raise ValueError("interval enclosures do not cover an uncertain marker offset (marker_mm > 0)")
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     n = lo.shape[0]
-    cams = _camera_models(prob, uncertainty)
-    robust = uncertainty is not None and not uncertainty.is_zero
-    if robust:
-        e0, smooth0, _ = goal_offsets(prob, uncertainty)
-    else:
-        e0, smooth0 = [Iv(np.zeros(1)) for _ in range(5)], True
+    _, half = rig_parameters(uncertainty)
+    p = len(half)
+    robust = p > 0
+    if theta_lo is None:
+        theta_lo, theta_hi = np.broadcast_to(-half, (n, p)), np.broadcast_to(half, (n, p))
+    theta_lo, theta_hi = np.asarray(theta_lo, dtype=float), np.asarray(theta_hi, dtype=float)
+    if theta_lo.shape != (n, p) or theta_hi.shape != (n, p):
+        raise ValueError(f"theta_lo, theta_hi must be ({n}, {p}) (boxes, rig parameters), got {theta_lo.shape}")
+    if robust and (np.any(theta_lo < -half * (1 + 1e-12)) or np.any(theta_hi > half * (1 + 1e-12))):
+        raise ValueError("theta_lo, theta_hi must lie in the box of rigs")
+    zeros = [Iv(np.zeros(n)) for _ in range(5)]
 
     def value(x: Iv | IvD) -> Iv:
         return x.v if isinstance(x, IvD) else x
 
+    def grad(x: Iv | IvD) -> Iv | None:
+        return x.g if isinstance(x, IvD) else None
+
+    cams_i = _camera_models(prob, uncertainty, theta_lo, theta_hi) if robust else None
     if form == "natural":
-        e, X, visible, smooth = _evaluate(prob, [Iv(lo[:, k], hi[:, k]) for k in range(5)], n, cams=cams)
+        e, X, visible, smooth = _evaluate(prob, [Iv(lo[:, k], hi[:, k]) for k in range(5)], n, cams=cams_i)
         if robust:
+            e0, _, _, smooth0 = _evaluate(prob, zeros, n, want_X=False, cams=cams_i)
             e = [_cut(e[i] - e0[i], smooth & smooth0) if i >= 3 else e[i] - e0[i] for i in range(5)]
         return BoxEnclosures(e, X, visible, form)
-    mid = np.clip(0.5 * (lo + hi), lo, hi)
-    offsets = [Iv(lo[:, k], hi[:, k]) - Iv(mid[:, k]) for k in range(5)]
-    e_d, X_d, visible, smooth = _evaluate(prob, _variables(lo, hi), n, cams=cams)
-    e_m, X_m, _, _ = _evaluate(prob, [Iv(mid[:, k]) for k in range(5)], n, cams=cams)
+    nv = 5 + p
+    jlo, jhi = np.concatenate([lo, theta_lo], axis=1), np.concatenate([hi, theta_hi], axis=1)
+    mid = np.clip(0.5 * (jlo + jhi), jlo, jhi)
+    offsets = [Iv(jlo[:, k], jhi[:, k]) - Iv(mid[:, k]) for k in range(nv)]
+    cams_d = _camera_models(prob, uncertainty, theta_lo, theta_hi, nv=nv) if robust else None
+    cams_m = _camera_models(prob, uncertainty, mid[:, 5:], mid[:, 5:]) if robust else None
+    e_d, X_d, visible, smooth = _evaluate(prob, _variables(lo, hi, nv), n, cams=cams_d)
+    e_m, X_m, _, _ = _evaluate(prob, [Iv(mid[:, k]) for k in range(5)], n, cams=cams_m)
+    if robust:
+        e0_d, _, _, smooth0 = _evaluate(prob, zeros, n, want_X=False, cams=cams_d)
+        e0_m, _, _, _ = _evaluate(prob, zeros, n, want_X=False, cams=cams_m)
+    else:
+        e0_d, e0_m, smooth0 = [0.0] * 5, [0.0] * 5, np.ones(n, dtype=bool)
     hlo, hhi = np.minimum(lo, 0.0), np.maximum(hi, 0.0)
-    e_h, _, _, smooth_h = _evaluate(prob, _variables(hlo, hhi), n, want_X=False, cams=cams)
+    e_h, _, _, smooth_h = _evaluate(prob, _variables(hlo, hhi), n, want_X=False, cams=cams_i)
     through_goal = [Iv(lo[:, k], hi[:, k]) for k in range(5)]
     e_out = []
     for i in range(5):
-        natural = value(e_d[i]) - e0[i]
-        centred = _mean_value(e_m[i] - e0[i], e_d[i].g if isinstance(e_d[i], IvD) else None, offsets)
-        goal = _mean_value(Iv(np.zeros(n)), e_h[i].g if isinstance(e_h[i], IvD) else None, through_goal)
+        diff = e_d[i] - e0_d[i]
+        natural = value(diff)
+        centred = _mean_value(value(e_m[i] - e0_m[i]), grad(diff), offsets)
+        goal = _mean_value(Iv(np.zeros(n)), grad(e_h[i]), through_goal)
         if i >= 3:  # angle errors: the forms hold where the error is differentiable on the box / the hull
             natural, centred = _cut(natural, smooth & smooth0), _cut(centred, smooth & smooth0)
             goal = _cut(goal, smooth_h & smooth0)
         e_out.append(natural.meet(centred).meet(goal))
-    X_out = [[value(X_d[i][j]).meet(_mean_value(X_m[i][j], X_d[i][j].g if isinstance(X_d[i][j], IvD) else None,
-                                                 offsets)) for j in range(5)] for i in range(5)]
-    return BoxEnclosures(e_out, X_out, visible, form)
+    if not robust:
+        X_out = [[value(X_d[i][j]).meet(_mean_value(value(X_m[i][j]), grad(X_d[i][j]), offsets)) for j in range(5)]
+                 for i in range(5)]
+        return BoxEnclosures(e_out, X_out, visible, form)
+    X_state = [[_mean_value(value(X_m[i][j]), grad(X_d[i][j]), offsets[:5]) for j in range(5)] for i in range(5)]
+    X_theta = [[_theta_rows(grad(X_d[i][j]), p, n) for j in range(5)] for i in range(5)]
+    X_out = [[value(X_d[i][j]).meet(_mean_value(X_state[i][j], X_theta[i][j], offsets[5:])) for j in range(5)]
+             for i in range(5)]
+    return BoxEnclosures(e_out, X_out, visible, form, X_state, X_theta, mid[:, 5:].copy())
+
+
+def _theta_rows(g: Iv | None, p: int, n: int) -> Iv:
+    """The rig parameters' rows (p, n) of a gradient (5 + p, n) (zero for a constant)."""
+    if g is None:
+        return Iv(np.zeros((p, n)))
+    return Iv._raw(np.broadcast_to(g.lo[5:], (p, n)), np.broadcast_to(g.hi[5:], (p, n)))
 
 
 def _cut(x: Iv, ok: NDArray) -> Iv:
@@ -530,9 +718,11 @@ def verified_level(prob: Problem, d: NDArray, sampled: Level, sam: Samples, *,
         target = 1 - 0.5 * (1 - levels[0][1])
         c = max([p[0] for p in levels if p[1] <= target] or [levels[0][0]])
     best = None
+    verified: list[tuple[float, float, float]] = []  # every level verified on the way: the profile
     for _ in range(_TRIES if c > 0 else 0):  # down by 0.6 until one level is verified
         best, limit = _try(prob, d, c, sam, uncertainty)
         if best is not None:
+            verified += best.profile
             break
         c *= _SHRINK
     failed = None
@@ -543,6 +733,7 @@ def verified_level(prob: Problem, d: NDArray, sampled: Level, sam: Samples, *,
             failed = c
             break
         best = better
+        verified += best.profile
     for _ in range(bisections if best is not None and failed is not None else 0):  # then between the two
         c = 0.5 * (best.c + failed)
         better, _ = _try(prob, d, c, sam, uncertainty)
@@ -550,9 +741,11 @@ def verified_level(prob: Problem, d: NDArray, sampled: Level, sam: Samples, *,
             failed = c
         else:
             best = better
+            verified += best.profile
     if best is not None:
-        return dataclasses.replace(best, limit=f"verified at {best.c:.4g} ({best.boxes} boxes); sampled level "
-                                               f"{sampled.c:.4g}")
+        return dataclasses.replace(best, profile=tuple(sorted(verified)),
+                                   limit=f"verified at {best.c:.4g} ({best.boxes} boxes); sampled level "
+                                         f"{sampled.c:.4g}")
     return Level(c=0.0, A=np.full((5, 5), np.nan), B=np.full((5, 5), np.nan), q=math.nan, alpha_t=1.0, alpha_r=1.0,
                  limit=limit)
 
@@ -602,7 +795,7 @@ def _cover(prob: Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yh
     lo, hi = Ylo + grid * width, Ylo + (grid + 1) * width
     with np.errstate(all="ignore"):
         for _ in range(_ROUNDS):
-            bx = box_enclosures(prob, lo, hi, uncertainty=uncertainty)
+            bx = _enclose(prob, lo, hi, uncertainty)
             out = np.max(np.stack([bx.e[i].mig() * d[i] for i in range(5)]), axis=0) > c
             lo, hi = lo[~out], hi[~out]
             bx = bx.take(~out)
@@ -629,6 +822,15 @@ def _cover(prob: Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yh
     return None, f"level {c:.4g}: not verified after {_ROUNDS} rounds of splitting"
 
 
+def _enclose(prob: Problem, lo: NDArray, hi: NDArray, uncertainty: RigUncertainty | None) -> BoxEnclosures:
+    """:func:`box_enclosures` (mean-value) in chunks of :data:`_CHUNK` boxes (the gradients over a box of rigs
+    are (5 + p, n) per quantity)."""
+    if lo.shape[0] <= _CHUNK:
+        return box_enclosures(prob, lo, hi, uncertainty=uncertainty)
+    return BoxEnclosures.concat([box_enclosures(prob, lo[k:k + _CHUNK], hi[k:k + _CHUNK], uncertainty=uncertainty)
+                                 for k in range(0, lo.shape[0], _CHUNK)])
+
+
 def _bisect(lo: NDArray, hi: NDArray, which: NDArray, extent: NDArray) -> tuple[NDArray, NDArray]:
     """Bisect the boxes ``which`` along their widest side relative to ``extent``."""
     k = np.argmax((hi[which] - lo[which]) / extent, axis=1)
@@ -639,3 +841,96 @@ def _bisect(lo: NDArray, hi: NDArray, which: NDArray, extent: NDArray) -> tuple[
     hi1[rows, k] = mid
     lo2[rows, k] = mid
     return np.concatenate([lo[~which], lo1, lo2]), np.concatenate([hi[~which], hi1, hi2])
+
+
+# --- what a verified certificate derives from boxes: radii and starts -------------------------------------
+
+def proven_inside(prob: Problem, d: NDArray, c: float, lo: NDArray, hi: NDArray,
+                  uncertainty: RigUncertainty | None = None) -> tuple[NDArray, NDArray]:
+    """Chart boxes ``[lo, hi]`` (n, 5) proven inside ``{||D e||∞ <= c}`` with both markers in front of and
+    inside both images with the margin (on every rig of ``uncertainty``): the mask (n,) and the upper bounds
+    (n,) of ``||D e||∞`` on each box (mean-value enclosures)."""
+    with np.errstate(all="ignore"):
+        bx = _enclose(prob, np.asarray(lo, dtype=float), np.asarray(hi, dtype=float), uncertainty)
+    z = np.max(np.stack([bx.e[i].mag() * d[i] for i in range(5)]), axis=0)
+    return bx.visible & (z <= c), z
+
+
+def _leading(ok: NDArray) -> NDArray:
+    """The number of leading True entries of each row of ``ok`` (P, K)."""
+    return np.sum(np.logical_and.accumulate(ok, axis=1), axis=1)
+
+
+def _rotation_pieces(prob: Problem, axes: NDArray, r_max_deg: NDArray, k: int) -> tuple[NDArray, NDArray]:
+    """Chart boxes (Q, k, 5) enclosing the line direction rotated about ``axes`` (Q, 3) by angles in
+    ``[r_j, r_{j+1}]`` (the grid of ``k`` steps to ``r_max_deg`` (Q,) <= 90 deg): ``n = cos(phi) d* +
+    sin(phi) (w x d*) + (1 - cos(phi)) (w . d*) w`` with sin, cos monotone on [0, 90] deg (their float values
+    padded by 1e-15), then the chart ``(n . a, n . b) / (n . d*)`` in interval arithmetic."""
+    grid = np.radians(np.linspace(0.0, 1.0, k + 1)[None, :] * r_max_deg[:, None])  # (Q, k + 1)
+    plo, phi_ = grid[:, :-1].ravel(), grid[:, 1:].ravel()
+    sin = Iv(np.sin(plo) - 1e-15, np.sin(phi_) + 1e-15)
+    cos = Iv(np.cos(phi_) - 1e-15, np.cos(plo) + 1e-15)
+    ds = prob.goal.d
+    a, b = _normal_basis(ds)
+    w = np.repeat(axes, k, axis=0)  # (Q k, 3)
+    wxd = np.cross(w, ds)  # float products: padded by 1e-15 (their rounding is ~1e-16)
+    wdw = (w @ ds)[:, None] * w
+    one_minus = 1.0 - cos
+    n_ = [cos * float(ds[j]) + sin * Iv(wxd[:, j] - 1e-15, wxd[:, j] + 1e-15)
+          + one_minus * Iv(wdw[:, j] - 1e-15, wdw[:, j] + 1e-15) for j in range(3)]
+    dn = _dot([float(ds[j]) for j in range(3)], n_)
+    wa = _dot([float(a[j]) for j in range(3)], n_) / dn
+    wb = _dot([float(b[j]) for j in range(3)], n_) / dn
+    lo = np.zeros((len(plo), 5))
+    hi = np.zeros((len(plo), 5))
+    lo[:, 3], hi[:, 3], lo[:, 4], hi[:, 4] = wa.lo, wa.hi, wb.lo, wb.hi
+    return lo.reshape(len(axes), k, 5), hi.reshape(len(axes), k, 5)
+
+
+def verified_radii(prob: Problem, d: NDArray, c: float, rng: np.random.Generator, *,
+                   uncertainty: RigUncertainty | None = None,
+                   pieces: int = 2 * RADIUS_POINTS) -> tuple[dict[str, float], dict[str, float]]:
+    """Radii (mm, deg) of Omega_c proven by boxes, on the seeded paths of
+    :func:`~bvs_theory.certificates.sampling.radius_paths` (those of the sampled radii): each path cut into
+    ``pieces`` pieces, each piece enclosed in a chart box (exactly for a translation; :func:`_rotation_pieces`
+    for a rotation); the radius of a path is the end of the last of its leading pieces proven inside
+    ``{||D e||∞ <= c}`` and visible (:func:`proven_inside`, on every rig of ``uncertainty``). The path up to
+    it is connected to the goal inside the level set, so it lies in Omega_c: a lower bound of the radius
+    along that path (the record is the smallest over the seeded paths, as in the sampled mode)."""
+    if c <= 0:
+        return {"overall": 0.0, "X": 0.0, "Y": 0.0, "Z": 0.0}, {"overall": 0.0, "rot X": 0.0, "rot Z": 0.0}
+    paths = radius_paths(prob.rig, prob.goal, prob.off, d, c, prob.Js0, rng)
+    t = np.linspace(0.0, 1.0, pieces + 1)
+    ends = t[None, :] * paths.r_max_mm[:, None]  # (P, k + 1) mm
+    a_ = ends[:, :-1, None] * paths.dirs[:, None, :]
+    b_ = ends[:, 1:, None] * paths.dirs[:, None, :]
+    P = len(paths.dirs)
+    tlo, thi = np.zeros((P, pieces, 5)), np.zeros((P, pieces, 5))
+    tlo[..., :3], thi[..., :3] = np.minimum(a_, b_), np.maximum(a_, b_)
+    rlo, rhi = _rotation_pieces(prob, paths.axes, paths.r_max_deg, pieces)
+    lo = np.concatenate([tlo.reshape(-1, 5), rlo.reshape(-1, 5)])
+    hi = np.concatenate([thi.reshape(-1, 5), rhi.reshape(-1, 5)])
+    ok, _ = proven_inside(prob, d, c, lo, hi, uncertainty)
+    n_mm = _leading(ok[:P * pieces].reshape(P, pieces))
+    n_deg = _leading(ok[P * pieces:].reshape(len(paths.axes), pieces))
+    r_mm = ends[np.arange(P), n_mm]
+    r_deg = t[n_deg] * paths.r_max_deg
+    return radius_dicts(r_mm, r_deg)
+
+
+def verified_start(prob: Problem, d: NDArray, c: float, xi0: NDArray, *, uncertainty: RigUncertainty | None = None,
+                   pieces: int = 64) -> tuple[float, bool]:
+    """A start at chart point ``xi0`` (5,) against a verified level ``c``: an upper bound of ``||D e(y0)||∞``
+    (on every rig of ``uncertainty``; from a box of ``1e-9`` relative around ``xi0``, for the rounding of the
+    chart) and whether the straight chart path from the goal to it is proven inside ``{||D e||∞ <= c}`` and
+    visible, piece by piece (``pieces`` boxes; then the start is in Omega_c, its connected component)."""
+    xi0 = np.asarray(xi0, dtype=float)
+    pad = 1e-9 * (np.abs(xi0) + 1e-9)
+    t = np.linspace(0.0, 1.0, pieces + 1)
+    a_, b_ = t[:-1, None] * xi0, t[1:, None] * xi0
+    lo = np.concatenate([np.minimum(a_, b_), (xi0 - pad)[None]])
+    hi = np.concatenate([np.maximum(a_, b_), (xi0 + pad)[None]])
+    hi[-2] = np.maximum(hi[-2], xi0 + pad)
+    lo[-2] = np.minimum(lo[-2], xi0 - pad)
+    ok, z = proven_inside(prob, d, c, lo, hi, uncertainty)
+    return float(z[-1]), bool(ok[:-1].all())

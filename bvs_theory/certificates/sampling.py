@@ -20,8 +20,9 @@ from bvs_theory.core.geometry import matrix_to_euler_xyz, rotation_from_vector
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import PER_MM_DEG, SELECT5_NAMES, feature_error5, features, image_jacobian5
 
-__all__ = ["Samples", "apply_step", "unit_directions", "march", "join_marches",
-           "alphas", "suprema", "level_scan", "norm_forms", "radii", "suprema_at_levels"]
+__all__ = ["RADIUS_POINTS", "RadiusPaths", "Samples", "apply_step", "unit_directions", "march", "join_marches",
+           "alphas", "suprema", "level_scan", "norm_forms", "radii", "radius_dicts", "radius_paths",
+           "suprema_at_levels"]
 
 _AXIS_NAMES = ("X", "Y", "Z")
 _FIRST_BLOCK = 256  # samples (in level order) whose X a scan computes first
@@ -361,6 +362,8 @@ def norm_forms(X: NDArray, d: NDArray, a_t: float, a_r: float) -> tuple[float, f
 # --- radii ------------------------------------------------------------------------------------
 
 _RADIUS_CAP_MM, _RADIUS_CAP_DEG, _RADIUS_POINTS = 1000.0, 90.0, 40
+#: Grid steps of a radius path (to 2.5 x its linearised radius).
+RADIUS_POINTS = _RADIUS_POINTS
 
 
 def _radius(rig: Rig, goal: GoalState, off: NDArray, poses: NDArray, d: NDArray, c: float) -> NDArray:
@@ -374,22 +377,26 @@ def _radius(rig: Rig, goal: GoalState, off: NDArray, poses: NDArray, d: NDArray,
     return np.sum(inside, axis=1)  # points inside, from the first one on
 
 
-def radii(rig: Rig, goal: GoalState, off: NDArray, d: NDArray, c: float, Js0: NDArray,
-           rng: np.random.Generator) -> tuple[dict[str, float], dict[str, float]]:
-    if c <= 0:
-        return {"overall": 0.0, "X": 0.0, "Y": 0.0, "Z": 0.0}, {"overall": 0.0, "rot X": 0.0, "rot Z": 0.0}
-    # Translations: +-X, +-Y, +-Z and 26 seeded directions; grid to 2.5x the linearised radius.
+@dataclass(frozen=True, eq=False)
+class RadiusPaths:
+    """The paths the radii are measured on: translations of p1 along ``dirs`` (P, 3) unit world vectors up to
+    ``r_max_mm`` (P,), and rotations of the line about ``axes`` (Q, 3) unit world vectors at p1 up to
+    ``r_max_deg`` (Q,) (the first four: +-world x, +-world z; then axes normal to d*), each on a grid of
+    :data:`_RADIUS_POINTS` steps (2.5 x the linearised radius, capped)."""
+
+    dirs: NDArray
+    r_max_mm: NDArray
+    axes: NDArray
+    r_max_deg: NDArray
+
+
+def radius_paths(rig: Rig, goal: GoalState, off: NDArray, d: NDArray, c: float, Js0: NDArray,
+                 rng: np.random.Generator) -> RadiusPaths:
+    """The seeded paths of :func:`radii` (the same in the sampled and the verified mode)."""
     dirs = rng.normal(size=(26, 3))
     dirs = np.concatenate([np.eye(3), -np.eye(3), dirs / np.linalg.norm(dirs, axis=1, keepdims=True)])
     lin = c / np.max(np.abs((d[:, None] * Js0[:, :3]) @ dirs.T), axis=0)
-    r_max = np.minimum(2.5 * lin, _RADIUS_CAP_MM)
-    grid = np.linspace(0.0, 1.0, _RADIUS_POINTS + 1)[None, :] * r_max[:, None]  # (P, K)
-    p = goal.p_m + grid[..., None] * dirs[:, None, :] * 1e-3
-    R = np.broadcast_to(goal.R, p.shape[:2] + (3, 3))
-    n_in = _radius(rig, goal, off, (p, R), d, c)
-    r = np.where(n_in > 0, grid[np.arange(len(dirs)), np.maximum(n_in - 1, 0)], 0.0)
-    radius_mm = {"overall": float(r.min()), **{name: float(min(r[i], r[i + 3])) for i, name in enumerate(_AXIS_NAMES)}}
-    # Rotations of the line: about world x and z (+-) and 24 axes normal to d.
+    r_mm = np.minimum(2.5 * lin, _RADIUS_CAP_MM)
     a = np.cross(goal.d, [1.0, 0.0, 0.0] if abs(goal.d[0]) < 0.9 else [0.0, 1.0, 0.0])
     a /= np.linalg.norm(a)
     b = np.cross(goal.d, a)
@@ -400,12 +407,36 @@ def radii(rig: Rig, goal: GoalState, off: NDArray, d: NDArray, c: float, Js0: ND
     w = np.radians(1e-3) * axes
     res = features(rig, np.broadcast_to(goal.p_m, (len(axes), 3)), rotation_from_vector(w) @ goal.R, off)
     slope = np.max(np.abs(feature_error5(res.s, goal.s)) * d, axis=-1) / 1e-3  # per deg
-    r_max = np.minimum(2.5 * c / np.maximum(slope, 1e-12), _RADIUS_CAP_DEG)
-    grid = np.linspace(0.0, 1.0, _RADIUS_POINTS + 1)[None, :] * r_max[:, None]  # (P, K) deg
+    r_deg = np.minimum(2.5 * c / np.maximum(slope, 1e-12), _RADIUS_CAP_DEG)
+    return RadiusPaths(dirs, r_mm, axes, r_deg)
+
+
+def radius_dicts(r_mm: NDArray, r_deg: NDArray) -> tuple[dict[str, float], dict[str, float]]:
+    """The radii's records from the radius per path (P,) mm and (Q,) deg of :class:`RadiusPaths`."""
+    radius_mm = {"overall": float(r_mm.min()),
+                 **{name: float(min(r_mm[i], r_mm[i + 3])) for i, name in enumerate(_AXIS_NAMES)}}
+    radius_deg = {"overall": float(r_deg[4:].min()), "rot X": float(min(r_deg[0], r_deg[1])),
+                  "rot Z": float(min(r_deg[2], r_deg[3]))}
+    return radius_mm, radius_deg
+
+
+def radii(rig: Rig, goal: GoalState, off: NDArray, d: NDArray, c: float, Js0: NDArray,
+          rng: np.random.Generator) -> tuple[dict[str, float], dict[str, float]]:
+    """Sampled radii (mm, deg) of Omega_c on the paths of :func:`radius_paths`: the last grid point before the
+    first one outside (an over-estimate: the points between grid points are not checked)."""
+    if c <= 0:
+        return {"overall": 0.0, "X": 0.0, "Y": 0.0, "Z": 0.0}, {"overall": 0.0, "rot X": 0.0, "rot Z": 0.0}
+    paths = radius_paths(rig, goal, off, d, c, Js0, rng)
+    dirs, axes = paths.dirs, paths.axes
+    grid = np.linspace(0.0, 1.0, _RADIUS_POINTS + 1)[None, :] * paths.r_max_mm[:, None]  # (P, K)
+    p = goal.p_m + grid[..., None] * dirs[:, None, :] * 1e-3
+    R = np.broadcast_to(goal.R, p.shape[:2] + (3, 3))
+    n_in = _radius(rig, goal, off, (p, R), d, c)
+    r_mm = np.where(n_in > 0, grid[np.arange(len(dirs)), np.maximum(n_in - 1, 0)], 0.0)
+    grid = np.linspace(0.0, 1.0, _RADIUS_POINTS + 1)[None, :] * paths.r_max_deg[:, None]  # (P, K) deg
     w = np.radians(grid)[..., None] * axes[:, None, :]
     R = rotation_from_vector(w) @ goal.R
     p = np.broadcast_to(goal.p_m, R.shape[:2] + (3,))
     n_in = _radius(rig, goal, off, (p, R), d, c)
-    r = np.where(n_in > 0, grid[np.arange(len(axes)), np.maximum(n_in - 1, 0)], 0.0)
-    radius_deg = {"overall": float(r[4:].min()), "rot X": float(min(r[0], r[1])), "rot Z": float(min(r[2], r[3]))}
-    return radius_mm, radius_deg
+    r_deg = np.where(n_in > 0, grid[np.arange(len(axes)), np.maximum(n_in - 1, 0)], 0.0)
+    return radius_dicts(r_mm, r_deg)

@@ -117,6 +117,12 @@ class RigUncertainty:
         out["marker_mm"] = float(self.marker_mm)
         return out
 
+    @classmethod
+    def from_dict(cls, table: dict[str, Any]) -> RigUncertainty:
+        """The box of :meth:`to_dict` (a certificate's ``uncertainty``)."""
+        cams = [CameraTolerance(**{k: float(table[k][i]) for k in _CAMERA_KEYS}) for i in (0, 1)]
+        return cls(cams[0], cams[1], float(table.get("marker_mm", 0.0)))
+
     def half_widths(self) -> NDArray[np.float64]:
         """The box's half-widths in SI as one vector (21,): per camera ``delta`` (3, rad), ``dt`` (3, m),
         ``f`` (1, relative), ``dc`` (2, px); then ``dm`` (3, m)."""
