@@ -291,3 +291,21 @@ def test_points_of_a_proved_box_converge_within_the_bound(exp, small_box, u):
     half = np.concatenate([small_box.core_radius_mm, np.tan(np.radians(small_box.core_radius_deg))])
     assert np.all(np.abs(run.xi[small_box.landing_tick]) <= half)
     assert np.all(np.abs(run.e[-1]) <= np.asarray(exp.controller.tolerance))
+
+
+def test_an_uncertainty_box_without_a_robust_core_is_not_proved(exp, core):
+    """A box of rigs wider than where the robust core holds (level 0) is not proved, and says so; the box is
+    reported per key."""
+    import dataclasses
+
+    from bvs_theory.certificates.problem import certificate_key
+    from bvs_theory.certificates.uncertainty import RigUncertainty
+
+    unc = RigUncertainty.uniform(misalignment_deg=1.0, centre_mm=5.0, focal_pct=1.0)
+    dead = dataclasses.replace(core, level=0.0, key=certificate_key(exp, unc.to_dict()), reason="q >= 1")
+    cert = tr.certify_start(exp, core=dead, uncertainty=unc)
+    assert not cert.proved and cert.reason.startswith("no verified core")
+    assert cert.to_dict()["uncertainty"] == {"misalignment_deg": 1.0, "centre_mm": 5.0, "focal_pct": 1.0,
+                                             "principal_px": 0.0, "marker_mm": 0.0}
+    cert = tr.certify_start(exp, core=core, uncertainty=unc)  # the nominal core is not the robust one
+    assert not cert.proved and "another config" in cert.reason

@@ -20,7 +20,7 @@ component of the goal of ``{||D e||∞ <= c*}``, which is Omega_c*. From there t
 and the L previous steps' paths in Omega_c*, which landing provides. Every enclosure before landing must be
 proven visible (markers in front of and inside both images with :data:`MARGIN_PX`, the angle errors
 within ±90°, the step small enough for the rotation series); otherwise the start is not proved. Ideal
-execution, no noise, no joint limits; the stored float rig (no uncertainty yet).
+execution, no noise, no joint limits; the stored float rig (a box of rigs is reported as not proved).
 """
 
 from __future__ import annotations
@@ -46,6 +46,7 @@ from bvs_theory.certificates.sets import (
     quadratic_enclosure,
 )
 from bvs_theory.certificates.tickmap import TickJet, errors_enclosure, step_enclosure, tick_enclosure, tick_jet
+from bvs_theory.certificates.uncertainty import RigUncertainty
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.control.base import saturate
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
@@ -429,7 +430,7 @@ def _check_half_width(name: str, value: float) -> float:
 def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_mm: float = 0.0, box_deg: float = 0.0,
                   core: Certificate | None = None, max_sets: int = 4096, split_width: float = 0.5,
                   signs: ArrayLike | None = None, client: Any = None, progress: bool = False,
-                  order: int = 2) -> StartCertificate:
+                  order: int = 2, uncertainty: RigUncertainty | None = None) -> StartCertificate:
     """Prove that every start at rest in a box reaches the verified core of ``config`` (docs/theory/robust.md).
 
     Parameters
@@ -456,6 +457,11 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
         Propagate the halves of the start box on its workers (``client.map``).
     progress : bool
         A tqdm bar over the ticks (serial runs).
+    uncertainty : RigUncertainty, optional
+        A box of rigs (default: the stored rig alone). The core must then be the robust verified core of
+        the same box (default: ``certify(config, method="verified", uncertainty=uncertainty)``); a core of
+        level 0 makes the start not proved. The enclosure of the tick map over a box of rigs is not
+        implemented: a nonzero box is reported as not proved, with that reason.
     order : int
         2: the second-order Taylor form on sets away from the saturation switch (Jacobian at the centre,
         interval Hessian over the set); 1: the mean-value form with the Jacobian over the set everywhere.
@@ -478,10 +484,18 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
     pose = np.asarray(config.scenario.initial_pose if pose_mm_deg is None else pose_mm_deg, dtype=float)
     if pose.shape != (6,) or not np.all(np.isfinite(pose)):
         raise ValueError(f"pose_mm_deg must be 6 finite numbers (X, Y, Z mm, psi, theta, phi deg), got {pose.tolist()}")
+    unc = RigUncertainty() if uncertainty is None else uncertainty
+    if not isinstance(unc, RigUncertainty):
+        raise ValueError(f"uncertainty must be a RigUncertainty, got {type(unc).__name__}")
+    if unc.marker_mm > 0:
+        raise ValueError("uncertainty: marker_mm > 0 is not covered (the chart is the marker line's direction)")
+    box_of_rigs = {k: float(np.max(np.asarray(v, dtype=float))) for k, v in unc.to_dict().items()}
     if core is not None and core.method != "verified":
         raise ValueError(f"core must be a verified certificate (method 'verified'), got {core.method!r}")
     prob = make_problem(config, "verified", 1)
-    core = certify(config, method="verified") if core is None else core
+    if core is None:
+        core = certify(config, method="verified", uncertainty=unc) if not unc.is_zero else certify(config,
+                                                                                                  method="verified")
     model = loop_model(prob, signs)
 
     def result(proved: bool, reason: str, cb: CoreBox | None = None, ticks: int | None = None, sets: int = 0,
@@ -496,14 +510,17 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
                                 core_level=float(core.level), core_radius_mm=half[:3],
                                 core_radius_deg=np.degrees(np.arctan(half[3:])), ticks_bound=bound,
                                 landing_tick=ticks if proved else None, sets=sets, proved_share=share,
-                                seconds=time.perf_counter() - t0, growth=growth)
+                                seconds=time.perf_counter() - t0, growth=growth, uncertainty=box_of_rigs)
 
-    if core.key != certificate_key(config):
+    if core.key != certificate_key(config, unc.to_dict()):
         why = (f"the core certificate is for a latency of {core.latency_ticks} ticks, this loop's is {prob.L}"
                if core.latency_ticks != prob.L else "the core certificate was made for another config")
         return result(False, why)
     if core.level <= 0:
         return result(False, f"no verified core: {core.reason or core.limit}")
+    if not unc.is_zero:
+        return result(False, "rig uncertainty: the start enclosure over a box of rigs is not implemented (the "
+                             f"robust core has c* = {core.level:.4g}); only the stored rig is proved")
     cb = core_box(model, core)
     if cb is None:
         return result(False, "no box around the goal is proven inside the verified core")
