@@ -1,8 +1,10 @@
 """Time the start certificate on paper_exp (targets: the point start proved; ``--box 5 1`` in <= 60 s; point
 starts drawn within 150 mm / 30 deg of the goal >= 90 % proved, <= 5 s each).
 
-Run: ``python benchmarks/bench_trajectory.py [--box MM DEG] [--random N] [--seed S] [--max-sets N]``. The
-verified core is computed once (its time is printed apart) and passed to every start.
+Run: ``python benchmarks/bench_trajectory.py [--box MM DEG] [--order 1|2] [--random N] [--seed S]
+[--max-sets N]``. The verified core is computed once (its time is printed apart) and passed to every start;
+``growth`` is the geometric mean over the ticks of the median factor by which one tick multiplies a set's
+error part (``--order 1``: the mean-value form with the Jacobian over the set, for comparison).
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ def main() -> None:
     ap.add_argument("--random", type=int, default=0, help="point starts drawn around the goal")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--max-sets", type=int, default=4096)
+    ap.add_argument("--order", type=int, default=2, choices=(1, 2))
     args = ap.parse_args()
     cfg = load_config(Path(__file__).resolve().parents[1] / "experiments" / "configs" / "paper_exp.toml")
     t0 = time.perf_counter()
@@ -54,10 +57,13 @@ def main() -> None:
           f"{np.round(cert.core_radius_mm, 2).tolist()} mm, {np.round(cert.core_radius_deg, 3).tolist()} deg "
           f"{cert.reason}")
     if args.box is not None:
-        cert = certify_start(cfg, core=core, box_mm=args.box[0], box_deg=args.box[1], max_sets=args.max_sets)
+        cert = certify_start(cfg, core=core, box_mm=args.box[0], box_deg=args.box[1], max_sets=args.max_sets,
+                             order=args.order)
         verdict = "within" if cert.seconds <= BOX_BUDGET_S else "OVER"
         print(f"box {args.box[0]:g} mm / {args.box[1]:g} deg: proved={cert.proved} share {cert.proved_share:.3g}, "
-              f"{cert.sets} sets, {cert.seconds:.1f} s ({verdict} {BOX_BUDGET_S:g} s) {cert.reason}")
+              f"{cert.sets} sets, {cert.seconds:.1f} s ({verdict} {BOX_BUDGET_S:g} s), growth {cert.growth:.3f} "
+              "per tick "
+              f"(order {args.order}) {cert.reason}")
     if args.random:
         rng = np.random.default_rng(args.seed)
         proved, times = 0, []
