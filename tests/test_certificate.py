@@ -560,3 +560,71 @@ def test_certificate_sits_below_the_engine():
     for forbidden in ("bvs_theory.engine.lifecycle", "bvs_theory.engine.batch", "bvs_theory.sweep.engine",
                       "bvs_theory.experiments", "bvs_theory.proofs", "bvs_theory.cli", "bvs_theory.arm.robot"):
         assert forbidden not in loaded
+
+
+# --- the weights' fixed point, and what verified mode derives from boxes ------------------------------------
+
+def test_fixed_point_iterated_never_lowers_the_level_and_stops():
+    """D -> Omega_c -> A, B -> D iterated: each accepted step enlarges the region without lowering the level,
+    so the level with more steps is never below the one-step level; on the simulation it rises."""
+    for path, rises in ((EXP_TOML, False), (SIM_TOML, True)):
+        cfg = load_config(path)
+        one, many = certify(cfg, fixed_point=1), certify(cfg, fixed_point=8)
+        assert many.level >= one.level
+        assert (many.level > 1.1 * one.level) == rises
+        assert certify(cfg).to_dict() == many.to_dict()  # the default iterates
+        tol = np.asarray(cfg.controller.tolerance)
+        volumes = [5 * math.log(c.level) - np.sum(np.log(c.weights * tol)) for c in (one, many)]
+        assert volumes[1] >= volumes[0] - 1e-9
+
+
+def _inside(cfg, cert_weights, level, p, R):
+    """Is the state (p (N, 3), R (N, 3, 3)) visible with the margin and at ||D e||∞ <= level (features here)?"""
+    goal = goal_state(cfg)
+    res = features(cfg.rig(), p, R, cfg.markers.p2_offset_m, margin_px=MARGIN_PX)
+    z = np.max(np.abs(feature_error5(res.s, goal.s)) * cert_weights, axis=-1)
+    return res.valid & (z <= level)
+
+
+def test_verified_radii_are_inside_the_level_set_and_below_the_sampled_ones(exp):
+    """The radii proven by boxes: every point of the axis paths up to them is in {||D e||∞ <= c} and seen
+    (checked here on 400 points per path), and none exceeds the sampled radius by more than its grid step."""
+    from bvs_theory.certificates.intervals import verified_radii
+    from bvs_theory.certificates.problem import make_problem
+
+    cfg, cert = exp
+    prob = make_problem(cfg, "verified", 1)
+    c = 0.7 * cert.level
+    r_mm, r_deg = verified_radii(prob, cert.weights, c, np.random.default_rng(0))
+    from bvs_theory.certificates.sampling import radii
+
+    s_mm, s_deg = radii(prob.rig, prob.goal, prob.off, cert.weights, c, prob.Js0, np.random.default_rng(0))
+    assert 0 < r_mm["overall"] and 0 < r_deg["overall"]
+    goal = goal_state(cfg)
+    for k, name in enumerate(("X", "Y", "Z")):
+        assert 0 < r_mm[name] <= s_mm[name] * (1 + 1 / 16)
+        for sign in (1.0, -1.0):
+            t = np.linspace(0.0, r_mm[name], 400)
+            p = goal.p_m + sign * t[:, None] * np.eye(3)[k] * 1e-3
+            assert _inside(cfg, cert.weights, c, p, np.broadcast_to(goal.R, (400, 3, 3))).all()
+    for axis, name in ((0, "rot X"), (2, "rot Z")):
+        assert 0 < r_deg[name] <= s_deg[name] * (1 + 1 / 16)
+        for sign in (1.0, -1.0):
+            w = np.radians(np.linspace(0.0, r_deg[name], 400))[:, None] * np.eye(3)[axis] * sign
+            R = rotation_from_vector(w) @ goal.R
+            assert _inside(cfg, cert.weights, c, np.broadcast_to(goal.p_m, (400, 3)), R).all()
+
+
+def test_verified_assessment_of_a_start_comes_from_boxes(exp):
+    """Against a verified certificate a start's ratio is an upper bound of the float one (never below it, a
+    hair above) and a start is certified only when its ratio is <= 1; the tick bound follows the ratio."""
+    cfg, cert = exp
+    ver = dataclasses.replace(cert, method="verified", level=0.7 * cert.level)
+    goal = np.asarray(cfg.scenario.desired_pose)
+    for offset, certified in (([2.0, -1.0, 1.5, 0.1, 0.0, 0.05], True), ([40.0, 0, 0, 0, 0, 0], False)):
+        start = goal + np.array(offset)
+        a_v, a_s = assess(ver, cfg, start), assess(dataclasses.replace(ver, method="sampled"), cfg, start)
+        assert a_s.start_ratio <= a_v.start_ratio <= a_s.start_ratio * (1 + 1e-6) + 1e-9
+        assert a_v.start_certified == certified == (a_v.start_ratio <= 1)
+        if certified:
+            assert a_v.ticks_bound == ticks_bound(ver, a_v.start_ratio) and a_v.ticks_bound >= a_s.ticks_bound

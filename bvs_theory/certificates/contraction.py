@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from bvs_theory.certificates.intervals import goal_offsets, verified_level
+from bvs_theory.certificates.intervals import chart, goal_offsets, verified_level, verified_radii, verified_start
 from bvs_theory.certificates.problem import (
     CERTIFICATE_METHODS,
     MARGIN_PX,
@@ -82,7 +82,9 @@ METHODS = CERTIFICATE_METHODS
 _LEVELS_COARSE = np.geomspace(0.05, 3000.0, 20)  # ray parameter t (~ level) of the first pass
 _LEVELS_FINE = 24  # points of the second pass, linear up to 1.5 x the first pass's level
 _PERRON_EPS = (1e-2, 0.1)  # Perron weights of P + eps rho E
-_FIXED_POINT_ITERATIONS = 1
+#: At most this many steps of the weights' fixed point D -> Omega_c -> A, B -> D (it stops when the region
+#: stops growing).
+FIXED_POINT_ITERATIONS = 8
 _POINT_SCALES = (0.3, 0.1)
 
 
@@ -115,9 +117,10 @@ class Certificate:
     radius_mm, radius_deg : dict
         ``{"overall", "X", "Y", "Z"}`` (mm) and ``{"overall", "rot X", "rot Z"}`` (deg): the largest
         sampled translation of p1 / rotation of the line (about axes normal to it; per axis about
-        world x, z) that stays in Omega_c. Capped at 1000 mm and 90 deg. Sampled (41 points per path
-        to 2.5 x the linearised radius) in both modes: a verified certificate verifies the level, not
-        the radii.
+        world x, z) that stays in Omega_c. Capped at 1000 mm and 90 deg, on seeded paths to 2.5 x the
+        linearised radius. Sampled: 41 points per path (an over-estimate). Verified: proven by boxes
+        (80 pieces per path, every piece enclosed and proven inside the level set on every rig of the
+        box, :func:`~bvs_theory.certificates.intervals.verified_radii`): a lower bound along each path.
     signs : ndarray (5,)
         S: signs of the diagonal of Js at the goal.
     alpha_min : float
@@ -276,7 +279,7 @@ def perron_weights(P: ArrayLike, tolerance: ArrayLike, eps: float = 1e-3) -> NDA
 
 def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_SAMPLES, seed: int = 0,
             uncertainty: RigUncertainty | None = None, rigs: int = DEFAULT_RIGS,
-            signs: ArrayLike | None = None) -> Certificate:
+            signs: ArrayLike | None = None, fixed_point: int = FIXED_POINT_ITERATIONS) -> Certificate:
     """Certify the Cartesian-level DP law of ``config`` (docs/theory/certificate.md).
 
     Reads the cameras (``config.rig()``), the markers, ``[scenario] desired_pose``, ``[controller]
@@ -295,17 +298,21 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     scans; about 0.1 s of CPU with the default 64 rays on a loaded 2-core machine
     (``benchmarks/bench_certificate.py``).
 
-    Weights (the fixed point D -> Omega_c -> A, B -> D of docs/theory/certificate.md, one step): D0 = the Perron
+    Weights (the fixed point D -> Omega_c -> A, B -> D of docs/theory/certificate.md, iterated up to
+    ``fixed_point`` steps): D0 = the Perron
     weights of the goal's ``|I - M| + L |M||M|``; its region is sampled; from that region's A0, B0,
     candidates :func:`perron_weights` of ``A0 + L B0 B0`` (eps in {1e-2, 0.1}) with the point
     weights scaled by 0.3 and 0.1 (four candidates; the unscaled ones and eps = inf, D = 1/tol, were
     dropped: they never won on the shipped configs and seven variants of them, see the commit log),
     scored on the same samples by the region's size ``sum_i
-    log(c / (d_i tol_i))``; the best is sampled again on its own rays, and of D0 and it the one with the
-    larger region (each scored on its own rays) is kept. **A sampled level over-estimates c*.**
+    log(c / (d_i tol_i))``; the best is sampled again on its own rays and accepted when its region (scored on
+    its own rays) is larger and its level not lower; from it the next step starts, until a step is not
+    accepted (on paper_exp the second step would trade level for region and is refused; on paper_sim it
+    raises the level). **A sampled level over-estimates c*.**
 
     Verified mode: the sampled certificate's D, then :func:`bvs_theory.certificates.intervals.verified_level`
-    (interval bounds over boxes covering Omega_c), a lower bound on c*.
+    (interval bounds over boxes covering Omega_c), a lower bound on c*; the radii, the profile (the levels
+    verified on the way) and :func:`assess` of a start come from boxes too, never from samples.
 
     Robust (docs/theory/robust.md): ``uncertainty`` (default: the config's ``[uncertainty]``,
     :func:`~bvs_theory.certificates.uncertainty.uncertainty_of`) is a box of rigs. All zero: the
@@ -314,7 +321,9 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     each. Sampled: the configured rig, the 16 misalignment corners and ``rigs`` seeded uniform rigs
     (:func:`~bvs_theory.certificates.uncertainty.draw_rigs`, seeded by ``seed``), each sampled on the
     same rays; c* = the smallest of their sampled levels (**an over-estimate** of the box's c*), A, B
-    and q those of the rig with the largest q at c*, the radii the smallest at c*.
+    and q those of the rig with the largest q at c*, the radii the smallest at c*. Verified: the rig
+    parameters enter the enclosures as interval variables with mean-value forms (docs/theory/robust.md);
+    the level, q and the radii hold on every rig of the box (the marker offset is not covered).
 
     ``signs`` (5,) of +-1: the S the law uses when given (default: the signs of Js's diagonal at the goal
     on the configured rig, what the probing move finds); a wrong S is not certified.
@@ -351,14 +360,16 @@ def certify(config: Config, *, method: str = "sampled", samples: int = DEFAULT_S
     u = unit_directions(samples, rng)
     sam, scan = _sample(prob, d, u)
     best = (_volume(scan, d, prob.tol), d, sam, scan)
-    for _ in range(_FIXED_POINT_ITERATIONS):
+    for _ in range(fixed_point):  # D -> Omega_c -> A, B -> D until the region stops growing
         d_new = _best_weights(sam, d, scan, prob)
         if d_new is None:
             break
-        d = d_new
-        sam, scan = _sample(prob, d, u)  # Omega_c of the new weights, sampled on its own rays
-        if _volume(scan, d, prob.tol) > best[0]:
-            best = (_volume(scan, d, prob.tol), d, sam, scan)
+        sam_new, scan_new = _sample(prob, d_new, u)  # Omega_c of the new weights, sampled on its own rays
+        volume = _volume(scan_new, d_new, prob.tol)
+        if volume <= best[0] + 1e-9 or scan_new.c < best[3].c:  # a larger region, never a lower level
+            break
+        best = (volume, d_new, sam_new, scan_new)
+        d, sam, scan = d_new, sam_new, scan_new
     _, d, sam, scan = best  # the joined scan of _sample carries the profile already
     if box:
         return _robust(prob, box, d, u, sam, scan, method, samples, seed, unc)
@@ -397,12 +408,12 @@ def _robust(prob: Problem, box: list[Problem], d: NDArray, u: NDArray, sam: Samp
     lev = Level(c=float(c), A=A, B=B, q=float(q), alpha_t=float(a_t), alpha_r=float(a_r), inside=inside,
                 limit=f"the worst of {len(runs)} rigs: {worst[2].limit}",
                 profile=tuple((float(lv), float(qv), float(av)) for lv, qv, av in zip(levels, qs, a_min, strict=True)))
-    if method == "verified":
+    if method == "verified":  # the level, its bounds and the radii proven on every rig of the box at once
         ver = verified_level(prob, d, lev, sam, uncertainty=unc)
-        cert = _certificate(prob, d, ver, None, "verified", samples, np.random.default_rng(seed))
-        c = ver.c
-    else:
-        cert = _certificate(p_k, d, lev, s_k, "sampled", samples, np.random.default_rng(seed))
+        cert = _certificate(prob, d, ver, None, "verified", samples, np.random.default_rng(seed), unc)
+        return dataclasses.replace(cert, key=prob.key, uncertainty=unc.to_dict(), rigs=len(runs),
+                                   signs=prob.signs.copy())
+    cert = _certificate(p_k, d, lev, s_k, "sampled", samples, np.random.default_rng(seed))
     radius_mm, radius_deg = dict(cert.radius_mm), dict(cert.radius_deg)
     for p, _, _ in runs:
         r_mm, r_deg = radii(p.rig, p.goal, p.off, d, c, p.Js0, np.random.default_rng(seed))
@@ -466,7 +477,7 @@ def _best_weights(sam: Samples, d: NDArray, scan: Level, prob: Problem) -> NDArr
 
 
 def _certificate(prob: Problem, d: NDArray, lev: Any, sam: Samples | None, method: str, samples: int,
-                 rng: np.random.Generator) -> Certificate:
+                 rng: np.random.Generator, uncertainty: RigUncertainty | None = None) -> Certificate:
     if lev.c > 0:
         X_in = sam.fill_where(lev.inside) if sam is not None else None
         rho, mu = (lev.rho, lev.mu) if X_in is None else norm_forms(X_in, d, lev.alpha_t, lev.alpha_r)
@@ -483,7 +494,10 @@ def _certificate(prob: Problem, d: NDArray, lev: Any, sam: Samples | None, metho
             f"{SELECT5_NAMES[int(np.argmax(np.sum(A[0] + prob.L * B[0] @ B[0], axis=-1)))]})")
         lev = Level(c=0.0, A=A[0], B=B[0], q=float(qg[0]), alpha_t=1.0, alpha_r=1.0, inside=np.zeros((1, 1), bool),
                     limit=lev.limit)
-    radius_mm, radius_deg = radii(prob.rig, prob.goal, prob.off, d, lev.c, prob.Js0, rng)
+    if method == "verified":  # proven by boxes on every rig of the box
+        radius_mm, radius_deg = verified_radii(prob, d, lev.c, rng, uncertainty=uncertainty)
+    else:
+        radius_mm, radius_deg = radii(prob.rig, prob.goal, prob.off, d, lev.c, prob.Js0, rng)
     profile = [p for p in lev.profile if p[0] < lev.c] + ([(lev.c, float(q), min(lev.alpha_t, lev.alpha_r))]
                                                           if lev.c > 0 else [])
     return Certificate(law="dp, cartesian", weights=d, A=lev.A, B=lev.B, rho=float(rho), mu=float(mu),
@@ -534,11 +548,12 @@ def start_ratio(cert: Certificate, config: Config, pose_mm_deg: ArrayLike) -> fl
 def assess(cert: Certificate, config: Config, pose_mm_deg: ArrayLike | None = None) -> Assessment:
     """Is a start at rest at ``pose_mm_deg`` (default: ``[scenario] initial_pose``) certified?
 
-    Certified when ``ratio = ||D e(y0)||∞ / c* <= 1``, the start is in Omega_c (checked on
-    64 points of the straight state path from the goal: p1 on the segment, the line direction on
-    the great circle, every point seen with the margin and at level <= c*: a sampled check of the
-    connected component, for a verified certificate too) and the signs of Js's diagonal at the start
-    are S.
+    Certified when ``ratio = ||D e(y0)||∞ / c* <= 1``, the start is in Omega_c and the signs of Js's
+    diagonal at the start are S. Sampled certificate: Omega_c checked on 64 points of the straight state
+    path from the goal (p1 on the segment, the line direction on the great circle, every point seen with
+    the margin and at level <= c*). Verified certificate: from boxes, on every rig of its box (the ratio an
+    upper bound; the straight chart path from the goal cut into 64 pieces, each proven inside the level
+    set and seen, :func:`~bvs_theory.certificates.intervals.verified_start`), so the tick bound is proven.
     ``config`` must be the one the certificate was made for (:func:`certificate_key`).
     """
     ratio, ok, why = _assess(cert, config, pose_mm_deg)
@@ -574,12 +589,36 @@ def _assess(cert: Certificate, config: Config, pose_mm_deg: ArrayLike | None) ->
         return math.inf, False, "the start is not seen in both cameras with the margin"
     if cert.level <= 0:
         return math.inf, False, "no certificate"
+    if cert.method == "verified":
+        return _assess_verified(cert, config, pose, p0, R0)
     ratio = float(z[-1] / cert.level)
     if ratio > 1:
         return ratio, False, f"ratio {ratio:.3g} > 1"
     if not (res.valid.all() and np.all(z <= cert.level)):
         return ratio, False, "the straight path from the goal leaves Omega_c: not in its connected component"
     signs = np.sign(np.diagonal(image_jacobian5(rig, p0, R0, off)[0]))
+    if not np.array_equal(signs, cert.signs):
+        return ratio, False, f"the signs of Js's diagonal at the start {signs.tolist()} differ from S"
+    return ratio, True, None
+
+
+def _assess_verified(cert: Certificate, config: Config, pose: NDArray, p0: NDArray,
+                     R0: NDArray) -> tuple[float, bool, str | None]:
+    """A start against a verified certificate, from boxes (on every rig of its box): the ratio is an upper
+    bound of ``||D e(y0)||∞ / c*``, and the straight chart path from the goal to the start is proven inside
+    the level set piece by piece (:func:`~bvs_theory.certificates.intervals.verified_start`)."""
+    prob = dataclasses.replace(make_problem(config, "verified", 1), signs=np.asarray(cert.signs, dtype=float))
+    unc = RigUncertainty.from_dict(cert.uncertainty)
+    off = config.markers.p2_offset_m
+    if (R0 @ off / np.linalg.norm(off)) @ prob.goal.d <= 1e-6:
+        return math.inf, False, "the start's line direction is not in the chart's hemisphere around the goal's"
+    z, connected = verified_start(prob, cert.weights, cert.level, chart(prob, pose[None])[0], uncertainty=unc)
+    ratio = z / cert.level
+    if ratio > 1:
+        return ratio, False, f"ratio {ratio:.3g} > 1 (an upper bound, from boxes)"
+    if not connected:
+        return ratio, False, "the chart path from the goal is not proven inside Omega_c by boxes"
+    signs = np.sign(np.diagonal(image_jacobian5(config.rig(), p0, R0, off)[0]))
     if not np.array_equal(signs, cert.signs):
         return ratio, False, f"the signs of Js's diagonal at the start {signs.tolist()} differ from S"
     return ratio, True, None
