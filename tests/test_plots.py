@@ -11,16 +11,14 @@ import numpy as np
 import pytest
 from matplotlib.figure import Figure
 
+import bvs_theory.experiments.fig11_feature_errors as fig11_feature_errors
+import bvs_theory.experiments.fig12_pose_errors as fig12_pose_errors
+import bvs_theory.experiments.fig13_path_3d as fig13_path_3d
+import bvs_theory.experiments.fig15_18_compare_features as fig15_18_compare_features
+import bvs_theory.experiments.fig19_compare_pose as fig19_compare_pose
+import bvs_theory.experiments.fig20_compare_paths as fig20_compare_paths
 from bvs_theory import plots
 from bvs_theory.core.geometry import wrap_deg
-from bvs_theory.experiments import (
-    fig11_feature_errors,
-    fig12_pose_errors,
-    fig13_path_3d,
-    fig15_18_compare_features,
-    fig19_compare_pose,
-    fig20_compare_paths,
-)
 from bvs_theory.experiments.runs import METHOD_ORDER, RunCache, read_csv, scenario_results, write_csv
 
 REPO = Path(__file__).resolve().parents[1]
