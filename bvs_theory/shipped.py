@@ -16,12 +16,16 @@ command that takes a file: a path that exists wins, then the shipped file of tha
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from importlib.resources import files
 from pathlib import Path
+from typing import TypeVar
 
-from bvs_theory.config import ConfigError
+from bvs_theory.config import ConfigError, read_toml
 
-__all__ = ["PACKAGE", "KINDS", "directory", "listing", "names", "find", "locate"]
+T = TypeVar("T")
+
+__all__ = ["PACKAGE", "KINDS", "directory", "listing", "names", "find", "locate", "load_named"]
 
 #: The package whose data the shipped files are.
 PACKAGE = "bvs_theory.experiments"
@@ -95,3 +99,10 @@ def locate(kind: str, path: str | os.PathLike[str], what: str | None = None) -> 
         return shipped
     raise ConfigError(f"{what or path}: cannot read: no such file, nor a shipped {kind} of that name "
                       f"(shipped: {', '.join(names(kind))})")
+
+
+def load_named(kind: str, path: str | os.PathLike[str], parse: Callable[..., T]) -> T:
+    """``parse(table, spec_dir=..., name=...)`` of the file :func:`locate` finds for ``path`` (a path, or the
+    name of a shipped file of ``kind``): what a sweep or design spec is loaded with."""
+    found = locate(kind, path)
+    return parse(read_toml(found), spec_dir=found.parent, name=found.stem)

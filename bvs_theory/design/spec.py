@@ -65,7 +65,7 @@ from numpy.typing import NDArray
 from bvs_theory.certificates.contraction import MARGIN_PX
 from bvs_theory.config import ConfigError, parse_config, read_toml
 from bvs_theory.core.geometry import matrix_to_euler_xyz, rotation_from_vector
-from bvs_theory.shipped import directory, find, listing, locate, names
+from bvs_theory.shipped import directory, find, listing, load_named, names
 from bvs_theory.sweep.aiming import aim_camera
 from bvs_theory.sweep.distributions import parse_range
 from bvs_theory.sweep.spec import SweepSpec, draw_values, parse_spec
@@ -406,16 +406,15 @@ def _misalignments(seed: int, largest_deg: float, n: int) -> tuple[tuple[tuple[f
     return tuple(out)
 
 
-def load_design(path: str | Path) -> DesignSpec:
-    """Read and validate a design spec file (a shipped design's name, ``simulation`` or ``simulation.toml``,
-    also works from any directory; an existing path wins)."""
-    path = locate("design", path)
-    return parse_design(read_toml(path), spec_dir=path.parent, name=path.stem)
-
-
 def shipped_designs() -> dict[str, Path]:
     """Name -> path of every shipped design spec (``experiments/designs/*.toml``)."""
     return listing("design")
+
+
+def load_design(path: str | Path) -> DesignSpec:
+    """Read and validate a design spec file (a shipped design's name, ``simulation`` or ``simulation.toml``,
+    also works from any directory; an existing path wins)."""
+    return load_named("design", path, parse_design)
 
 
 def base_parameters(spec: DesignSpec) -> NDArray[np.float64]:

@@ -68,7 +68,7 @@ from bvs_theory.config import (
 )
 from bvs_theory.control.methods import LEVELS, level_support, method, method_names, methods_for_level
 from bvs_theory.core.tomlio import plain_value
-from bvs_theory.shipped import directory, find, listing, locate, names
+from bvs_theory.shipped import directory, find, listing, load_named, names
 from bvs_theory.sweep.distributions import (
     CAMERA_SECTIONS,
     DISTRIBUTIONS,
@@ -280,8 +280,7 @@ def _load_base(base: Any, spec_dir: Path | None) -> dict[str, Any]:
 def load_spec(path: str | Path) -> SweepSpec:
     """Read and validate a sweep spec file (a shipped sweep's name, ``calibration`` or ``calibration.toml``,
     also works from any directory; an existing path wins)."""
-    path = locate("sweep", path)
-    return parse_spec(read_toml(path), spec_dir=path.parent, name=path.stem)
+    return load_named("sweep", path, parse_spec)
 
 
 def shipped_sweeps() -> dict[str, Path]:
