@@ -6,7 +6,7 @@ one frame of latency, starts drawn within 30 mm and 6 deg of the paper's (seeded
 serial time per run (``simulate`` of each config, the first ``--serial`` runs), the batch's time
 per run (``simulate_batch`` of all of them, ``record="series"`` and ``"final"``) and their ratios, in
 one process (this machine's speed drifts by up to 50 %: only ratios are compared). ``--old PATH``
-also times the serial runs of another checkout (e.g. a git worktree of the starting tree) in a
+also times the serial runs of another checkout (e.g. a git worktree of an earlier commit) in a
 subprocess, back to back. ``--repeat N`` interleaves N repetitions of everything and also prints the
 medians over them (and the ratios of the medians).
 """
@@ -91,7 +91,7 @@ def main(argv: list[str] | None = None) -> None:
 def _report(serial: float, old: float | None, per_run: dict[str, float]) -> None:
     print(f"  serial simulate: {serial * 1e3:.1f} ms per run")
     if old is not None:
-        print(f"  starting tree's serial simulate: {old * 1e3:.1f} ms per run: new / old = {serial / old:.2f}")
+        print(f"  other checkout's serial simulate: {old * 1e3:.1f} ms per run: new / old = {serial / old:.2f}")
     for record, t in per_run.items():
         print(f"  simulate_batch (record={record!r}): {t * 1e3:.2f} ms per run = {t / serial:.3f} x serial")
 

@@ -85,7 +85,7 @@ def batch_floor(robot, q, kd, n: int, *, n_steps: int = round(DURATION_S / STEP_
 
 
 def bare_batch_floor(robot, q, kd, n: int, *, n_steps: int = round(DURATION_S / STEP_S), h: float = STEP_S):
-    """Issue 16's floor: the bare calls alone for ``n`` runs in lockstep, per step one ``rneaInParallel``
+    """The floor: the bare calls alone for ``n`` runs in lockstep, per step one ``rneaInParallel``
     (gravity) and 4 ``abaInParallel`` on Fortran (nv, n) arrays with the RK4 arithmetic, nothing else
     (no event checks, no bookkeeping); returns q, dq (nv, n)."""
     pool, aba, rnea = pin.ModelPool(robot.model, 2), pin.abaInParallel, pin.rneaInParallel
@@ -108,7 +108,7 @@ def bare_batch_floor(robot, q, kd, n: int, *, n_steps: int = round(DURATION_S / 
 
 def puma_experiment() -> Config:
     """The paper's experiment on the Puma560: paper_exp.toml, or paper_exp_puma.toml where the
-    experiment's own file has moved to the Denso VS-6556 (issue 10)."""
+    experiment's own file has moved to the Denso VS-6556."""
     puma = CONFIGS / "paper_exp_puma.toml"
     return load_config(puma if puma.exists() else CONFIGS / "paper_exp.toml")
 
