@@ -555,9 +555,11 @@ def _uncalibrated(ev: Evidence) -> Claim:
                          + ("proved" if start["proved"] else f"not proved ({start['reason']})"))
             if start["proved"]:
                 proved.append(r)
+        elif r["core_level"] > 0:
+            texts.append(f"{box}: robust {r.get('core_method', 'verified')} core c* {r['core_level']:.4g} "
+                         f"({r['core_radius_mm']:.3g} mm, {r['core_radius_deg']:.3g} deg; no start certificate)")
         else:
-            texts.append(f"{box}: robust verified core c* {r['core_level']:.4g} "
-                         f"({r['core_radius_mm']:.3g} mm, {r['core_radius_deg']:.3g} deg)")
+            texts.append(f"{box}: no robust core ({r.get('reason') or 'level 0'})")
     evidence = (row.evidence + "; robust certificates of the experiment over the calibration family (misalignment "
                 "delta, centres 5 delta mm, focal lengths delta %; robust_proofs.json): " + "; ".join(texts))
     if not proved:

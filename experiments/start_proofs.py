@@ -8,10 +8,10 @@ whether the ideal Cartesian loop provably reaches the core, and so converges. Wr
 ``start_proofs.json`` (one :meth:`StartCertificate.to_dict` per scenario, under its name) and
 ``start_proofs.md``.
 
-With :func:`robust_family` (``bvs reproduce --sweeps``), the same for the experiment on every rig of a
-family of calibration boxes (misalignment δ, centres 5 δ mm, focal lengths δ %, for δ in
-:data:`FAMILY_DEG`): ``robust_proofs.json`` (the robust verified core's level and radii per box, and the
-start certificate where the start certificate covers rig boxes).
+With :func:`robust_family` (``bvs reproduce --sweeps``), the experiment on every rig of a family of
+calibration boxes (misalignment δ, centres 5 δ mm, focal lengths δ %, for δ in :data:`FAMILY_DEG`):
+``robust_proofs.json``, the robust core's level and radii per box (sampled; ``--robust-verified`` on the
+command line: verified, and the start certificate on every rig of a box whose verified core is positive).
 
 Run alone: ``python -m bvs_theory.experiments.start_proofs --out results/``.
 """
@@ -19,7 +19,6 @@ Run alone: ``python -m bvs_theory.experiments.start_proofs --out results/``.
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import os
 import uuid
@@ -30,7 +29,7 @@ from typing import Any
 from bvs_theory.certificates.contraction import certify
 from bvs_theory.certificates.trajectory import certify_start
 from bvs_theory.certificates.uncertainty import RigUncertainty
-from bvs_theory.config import load_config
+from bvs_theory.config import ConfigError, load_config
 from bvs_theory.experiments import CONFIGS
 
 __all__ = ["STEM", "ROBUST_STEM", "SCENARIOS", "FAMILY_DEG", "data", "family_box", "robust_data", "markdown", "main",
@@ -64,19 +63,26 @@ def family_box(delta_deg: float) -> RigUncertainty:
     return RigUncertainty.uniform(misalignment_deg=delta_deg, centre_mm=5.0 * delta_deg, focal_pct=delta_deg)
 
 
-def robust_data(scenario: str = "exp", family: Sequence[float] = FAMILY_DEG) -> list[dict[str, Any]]:
-    """Per box of the family: its half-widths, the robust verified core (level, radii) and, where the start
-    certificate covers rig boxes, the start certificate of the shipped start on every rig of it."""
+def robust_data(scenario: str = "exp", family: Sequence[float] = FAMILY_DEG, *,
+                verified: bool = False) -> list[dict[str, Any]]:
+    """Per box of the family: its half-widths, the robust core on every rig of it (sampled, or ``verified``:
+    minutes per box) and, from a verified core of positive level, the start certificate of the shipped start
+    on every rig of the box (None otherwise)."""
     config = load_config(SCENARIOS[scenario])
-    robust_starts = "uncertainty" in inspect.signature(certify_start).parameters
     rows = []
     for delta in family:
         box = family_box(delta)
-        core = certify(config, method="verified", uncertainty=box)
-        row: dict[str, Any] = {"delta_deg": delta, "uncertainty": box.to_dict(), "core_level": core.level,
-                               "core_radius_mm": core.radius_mm["overall"],
-                               "core_radius_deg": core.radius_deg["overall"], "start": None}
-        if robust_starts and core.level > 0:
+        row: dict[str, Any] = {"delta_deg": delta, "uncertainty": box.to_dict(),
+                               "core_method": "verified" if verified else "sampled", "core_level": 0.0,
+                               "core_radius_mm": 0.0, "core_radius_deg": 0.0, "reason": "", "start": None}
+        try:
+            core = certify(config, method=row["core_method"], uncertainty=box)
+        except ConfigError as exc:  # a box on some rig of which the goal is not seen: no core
+            rows.append({**row, "reason": str(exc)})
+            continue
+        row.update(core_level=core.level, core_radius_mm=core.radius_mm["overall"],
+                   core_radius_deg=core.radius_deg["overall"], reason=core.reason or "")
+        if verified and core.level > 0:
             row["start"] = certify_start(config, core=core, uncertainty=box).to_dict()
         rows.append(row)
     return rows
@@ -109,19 +115,23 @@ def main(out_dir: Path, *, cache: Any = None, quick: bool = False) -> list[Path]
     return [md, js]
 
 
-def robust_family(out_dir: Path) -> list[Path]:
+def robust_family(out_dir: Path, *, verified: bool = False) -> list[Path]:
     """Write ``robust_proofs.json`` (:func:`robust_data` of the experiment) into ``out_dir``."""
     path = Path(out_dir) / f"{ROBUST_STEM}.json"
-    _write_atomic(path, json.dumps(robust_data(), indent=2) + "\n")
+    _write_atomic(path, json.dumps(robust_data(verified=verified), indent=2) + "\n")
     return [path]
 
 
 def cli(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=Path, default=Path("results"))
-    parser.add_argument("--robust", action="store_true", help="also the calibration family (minutes)")
+    parser.add_argument("--robust", action="store_true", help="also the calibration family (sampled cores)")
+    parser.add_argument("--robust-verified", action="store_true",
+                        help="the calibration family with verified cores and start certificates (minutes per box)")
     args = parser.parse_args(argv)
-    paths = main(args.out) + (robust_family(args.out) if args.robust else [])
+    paths = main(args.out)
+    if args.robust or args.robust_verified:
+        paths += robust_family(args.out, verified=args.robust_verified)
     print("\n".join(map(str, paths)))
     return 0
 
