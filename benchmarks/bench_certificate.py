@@ -1,5 +1,6 @@
-"""Time a sampled certificate (at most 50 ms per distinct input, default 64 rays) and a sampled robust one
-(at most 20 ms per distinct rig of the box).
+"""Time a sampled certificate (at most 50 ms per distinct input, default 64 rays), a sampled robust one
+(at most 20 ms per distinct rig of the box) and the verified certificate of paper_exp (at most 20 s of CPU:
+it runs in the proof notebook, the docs build and ``bvs reproduce``).
 
 Run: ``python benchmarks/bench_certificate.py [--repeat N]``. For the shipped experiment and
 simulation configs (and one drawn-like variant of each: a camera misalignment, so no cache
@@ -28,6 +29,8 @@ from bvs_theory.vision.features import features, image_jacobian5
 BUDGET_S = 0.050
 #: CPU budget of a sampled robust certificate per distinct rig of the box.
 BUDGET_PER_RIG_S = 0.020
+#: CPU budget of the nominal verified certificate of paper_exp.
+BUDGET_VERIFIED_S = 20.0
 
 
 def best_of(fn, repeat: int) -> tuple[float, float]:
@@ -78,6 +81,9 @@ def main(repeat: int = 5) -> None:
         flag = "ok" if per <= BUDGET_PER_RIG_S else "OVER"
         print(f"robust {name:29s} {rigs} rigs, {t_cpu * 1e3:6.1f} ms CPU, {per * 1e3:5.1f} ms per rig "
               f"({per / yard_cpu:5.2f} x yardstick; budget {BUDGET_PER_RIG_S * 1e3:.0f} ms: {flag})")
+    _, t_cpu = best_of(lambda: certify(cfgs["paper_exp"], method="verified"), 1)
+    flag = "ok" if t_cpu <= BUDGET_VERIFIED_S else "OVER"
+    print(f"verified paper_exp {t_cpu:6.1f} s CPU (budget {BUDGET_VERIFIED_S:.0f} s: {flag})")
 
 
 if __name__ == "__main__":

@@ -7,12 +7,15 @@ What is verified, and how (:func:`verified_level`):
   a, b orthonormal and normal to d*: a bijection of R² onto the open hemisphere around d*), and
   ``p2 = p1 + l n(w)``. The features depend on (p1, p2) only.
 * Boxes. A box ``Y`` of the chart (from the sampled region at the candidate level, inflated) is split
-  into sub-boxes; on each, outward-rounded interval arithmetic (every operation rounded one ulp
-  outwards with ``numpy.nextafter``; IEEE-754 operations are correctly rounded, so the enclosures
-  are rigorous) encloses the pixels, the depths, the errors e (the angle errors from the exact
-  corner extremes of atan2 on a rectangle in the right half plane after rotating by -th*), and
-  the entries of ``X = T Js K S`` (natural interval extension of the analytic image Jacobian of
-  :func:`bvs_theory.vision.features.image_jacobian`, the same formulas).
+  into sub-boxes; on each, outward-rounded interval arithmetic (every operation rounded outwards by at
+  least one ulp; IEEE-754 operations are correctly rounded, so the enclosures are rigorous) encloses the
+  pixels, the depths, the errors e (the angle errors from the exact corner extremes of atan2 on a
+  rectangle in the right half plane after rotating by -th*), and the entries of ``X = T Js K S`` (the
+  analytic image Jacobian of :func:`bvs_theory.vision.features.image_jacobian`, the same formulas), each
+  as the intersection of the natural extension and mean-value forms (:func:`box_enclosures`).
+* Rigs. Over a box of rigs (:func:`rig_parameters`) the camera parameters are variables of the forward
+  differentiation too (mean-value forms in state and rig parameters); :func:`box_enclosures` takes a
+  sub-box of the rig parameters per box, the covering uses the whole box of rigs for every state box.
 * Covering. A sub-box whose enclosure has ``max_i d_i |e_i| > c`` everywhere is outside the level
   set and dropped; the rest (kept boxes) cover ``{||D e||∞ <= c} ∩ Y``. If no kept box touches the
   boundary of Y, the level set has no point on that boundary, so the connected component of the goal,
@@ -26,9 +29,10 @@ What is verified, and how (:func:`verified_level`):
   along their widest side (relative to Y), up to a box budget; on failure the level is shrunk by 0.6
   and Y re-derived (the first level tried keeps half the goal's margin in the sampled q);
   after a few tries the verified level is 0.
+* Radii and starts. :func:`verified_radii` and :func:`verified_start` prove paths from the goal inside
+  the level set piece by piece (what a verified certificate reports; never samples).
 
-Not done: the mean-value form (the enclosures are natural extensions refined by splitting only), so
-the verified level is conservative; the chart map's rigour rests on the gnomonic bijection.
+The chart map's rigour rests on the gnomonic bijection.
 """
 
 from __future__ import annotations
