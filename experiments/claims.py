@@ -290,6 +290,15 @@ def _reaches_goal(ev: Evidence, scenario: str) -> Claim:
 def _start_text(ev: Evidence, scenario: str) -> str:
     """The start certificate of a shipped start in words ("" without ``start_proofs.json``)."""
     r = ev.starts.get(scenario)
+    metrics = ev.proofs.get("certificate", {}).get("metrics", {})
+    if r is None and scenario == "exp" and "paper_exp.toml shipped start: proved (1 = yes)" in metrics:
+        proved = metrics["paper_exp.toml shipped start: proved (1 = yes)"] == 1
+        if not proved:
+            return "; trajectory certificate of the shipped start (bvs prove certificate): not proved"
+        return ("; trajectory certificate of the shipped start (the point start, the configured rig; ideal Cartesian "
+                "loop, no noise, no joint limits; bvs prove certificate): proved, it reaches the verified core (c* "
+                f"{metrics.get('paper_exp.toml, verified: level c* (tolerances)', float('nan')):.4g}) within "
+                f"{metrics.get('paper_exp.toml shipped start: landing tick', float('nan')):.0f} ticks")
     if r is None:
         return ""
     box = f"the point start +- {r['box_mm']:g} mm / {r['box_deg']:g} deg"

@@ -34,10 +34,11 @@ EXTRA_MAPS = {"markers": ["pairing_min_dominance_goal"]}
 
 
 def reduced(spec: SweepSpec, *, quick: bool = False) -> SweepSpec:
-    """``spec`` with :data:`REDUCED` draws and each grid key cut to its first and last values."""
+    """``spec`` with :data:`REDUCED` draws, each grid key cut to its first and last values, and no start
+    certificates (a verified core costs seconds: the full sweep has them)."""
     grid = {key: [values[0], values[-1]] for key, values in spec.grid if len(values) > 2}
     fixed = {"scenario.duration_s": QUICK_DURATION_S} if quick else None
-    return spec.with_changes(samples=REDUCED.get(spec.name, 2), grid=grid, fixed=fixed)
+    return spec.with_changes(samples=REDUCED.get(spec.name, 2), grid=grid, fixed=fixed, proofs=False)
 
 
 def run_shipped(out_dir: Path, *, full: bool = False, quick: bool = False, workers: int | None = None,

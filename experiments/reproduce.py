@@ -21,8 +21,8 @@ table as Markdown and CSV:
 ``table_accuracy.md`` / ``.csv``     final errors vs the paper's numbers, verdicts, cost
 ``findings.md`` (+ 2 figures)        where the theory breaks, with the numbers
 ``marker_sweep.md`` / ``.csv``       outcome of every method for five p2 placements
-``start_proofs.md`` / ``.json``      the shipped starts proved to reach the verified core (with
-                                     ``--sweeps`` also ``robust_proofs.json``: a calibration family)
+``start_proofs.md`` / ``.json``      with ``--sweeps``: the shipped starts proved to reach the verified
+                                     core, and ``robust_proofs.json`` (a calibration family)
 ``table_arms.md`` / ``.csv``         the experiment's task on the Denso, Puma560, UR5, Panda
 ``runs/<name>.npz`` / ``.json``      every run (time series; status, summary, config)
 ``proofs/``                          ``bvs prove``'s reports and ``proofs.json``
@@ -93,7 +93,6 @@ FIGURE_MODULES: dict[str, Callable[..., list[Path]]] = {
     "table_accuracy": table_accuracy.main,
     "findings": findings.main,
     "marker_sweep": marker_sweep.main,
-    "start_proofs": start_proofs.main,
     "arms": arms.main,
 }
 
@@ -153,7 +152,7 @@ def expected_files(out_dir: Path) -> list[Path]:
     files += [out_dir / f"{table_accuracy.STEM}.md", out_dir / f"{table_accuracy.STEM}.csv"]
     files += [out_dir / f"findings_{s}.{ext}" for s in ("pairing", "lyapunov", "jacobian") for ext in ("png", "csv")]
     files += [out_dir / "findings.md", out_dir / "findings.json", out_dir / "marker_sweep.md",
-              out_dir / "marker_sweep.csv", out_dir / f"{start_proofs.STEM}.md", out_dir / f"{start_proofs.STEM}.json"]
+              out_dir / "marker_sweep.csv"]
     files += [out_dir / "proofs" / f"{name}.md" for name in ("index", *run_all.proof_ids())]
     files += [out_dir / "proofs" / run_all.RESULTS_JSON, out_dir / f"{ledger.STEM}.md", out_dir / f"{ledger.STEM}.json"]
     files += [out_dir / f"{arms.STEM}.md", out_dir / f"{arms.STEM}.csv"]
@@ -164,10 +163,10 @@ def expected_files(out_dir: Path) -> list[Path]:
 
 #: Writers of :data:`FIGURE_MODULES` that read no run: with Dask workers, each is a task of its own
 #: (with a :class:`~bvs_theory.experiments.runs.RunCache` of its own) while this process simulates.
-STANDALONE_WRITERS = ("marker_sweep", "start_proofs")
+STANDALONE_WRITERS = ("marker_sweep",)
 
 #: Rough seconds of each task on one core: the longest are handed out first.
-_COST_S = {"writer:start_proofs": 20.0, "writer:marker_sweep": 2.0, "sweep:calibration": 1.8, "sweep:basin": 1.2,
+_COST_S = {"writer:marker_sweep": 2.0, "sweep:calibration": 1.8, "sweep:basin": 1.2,
            "sweep:markers": 1.0,
            "sweep:gains": 0.8, "sweep:sensing": 0.8, "sweep:certified": 0.8, "proof:pairing": 2.2,
            "proof:certificate": 15.0, "proof:P4": 1.3, "findings:paper_consistency": 1.5,
@@ -218,8 +217,8 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
             sweep_dirs = {name: tasks.result(f"sweep:{name}") for name in shipped_sweeps()}
             convergence_maps.write_markdown(out_dir, sweep_dirs, full=False)
         figures.append(out_dir / "convergence_maps.md")
-        if sweeps:  # the experiment's start on every rig of a family of calibration boxes (minutes)
-            figures += start_proofs.robust_family(out_dir)
+        if sweeps:  # both shipped starts proved to the verified core; the experiment on a calibration family
+            figures += start_proofs.main(out_dir) + start_proofs.robust_family(out_dir)
         if sweeps:  # the shipped rig designs and their paired validation sweeps (minutes each)
             for name, path in shipped_designs().items():
                 run_design(load_design(path), out_dir / "designs" / name, workers=workers, progress=progress,

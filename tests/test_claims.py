@@ -475,3 +475,12 @@ def test_a_proved_start_that_fails_by_the_law_fails_the_region(tmp_path, evidenc
                       sweeps=L.load_evidence(tmp_path).sweeps))["certified-region"]
     assert row.verdict == FAILS and f"proved run {rows[2]['run_id']}" in row.evidence
     assert "proved from the start (proved sweep): 12 of 12 task starts" in row.evidence
+
+
+def test_without_start_proofs_the_experiments_start_is_cited_from_the_certificate_proof(evidence):
+    metrics = {"paper_exp.toml shipped start: proved (1 = yes)": 1.0,
+               "paper_exp.toml shipped start: landing tick": 64.0,
+               "paper_exp.toml, verified: level c* (tolerances)": 13.7}
+    proof = {**_proof("certificate", "proved under a condition", "q < 1"), "metrics": metrics}
+    row = _rows(_with(evidence, proofs={**evidence.proofs, "certificate": proof}))["exp-dp"]
+    assert "(c* 13.7) within 64 ticks" in row.evidence and "bvs prove certificate" in row.evidence

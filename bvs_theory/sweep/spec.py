@@ -163,11 +163,13 @@ class SweepSpec:
         return scalar_grid + scalar_random
 
     def with_changes(self, *, samples: int | None = None, fixed: Mapping[str, Any] | None = None,
-                     grid: Mapping[str, Sequence[Any]] | None = None) -> SweepSpec:
+                     grid: Mapping[str, Sequence[Any]] | None = None, proofs: bool | None = None) -> SweepSpec:
         """A reduced or altered copy (validated again), e.g. for the quick sweeps of ``bvs reproduce``."""
         table = copy.deepcopy(dict(self.table))
         if samples is not None:
             table["sweep"]["samples"] = samples
+        if proofs is not None:
+            table["sweep"]["proofs"] = proofs
         if grid:
             table["grid"] = {**table.get("grid", {}), **{k: list(v) for k, v in grid.items()}}
         if fixed:
