@@ -387,3 +387,11 @@ def test_every_subpackage_is_installed():
     listed = set(tomllib.loads((REPO / "pyproject.toml").read_text(encoding="utf-8"))["tool"]["setuptools"]["packages"])
     found = {_module_name(p) for p in LIBRARY.rglob("__init__.py")} | {"bvs_theory.experiments", "bvs_theory.proofs"}
     assert listed == found
+
+
+def test_no_import_circles_even_through_type_only_imports():
+    # a reader follows ``if TYPE_CHECKING:`` imports too: they close no circle either
+    modules = library_modules()
+    graph = {name: {t for imp in imps for t in targets(imp, modules) if t != name and t not in _packages_of(name)}
+             for name, imps in _parsed().items()}
+    assert circles(graph) == []

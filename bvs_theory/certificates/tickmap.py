@@ -18,26 +18,48 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from fractions import Fraction
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from bvs_theory.certificates.problem import MARGIN_PX
+from bvs_theory.certificates.problem import MARGIN_PX, Problem
 from bvs_theory.certificates.sets import Dual, Interval, const, outer
 from bvs_theory.vision.features import DEGENERATE_PX
 
-if TYPE_CHECKING:
-    from bvs_theory.certificates.trajectory import LoopModel
-
-__all__ = ["TickJet", "angle_enclosure", "errors_enclosure", "saturate_enclosure", "step_enclosure", "tick_enclosure",
-           "tick_jet"]
+__all__ = ["LoopModel", "TickJet", "angle_enclosure", "errors_enclosure", "saturate_enclosure", "step_enclosure",
+           "tick_enclosure", "tick_jet"]
 
 _INF = np.inf
 _DEG = const(180.0 / math.pi, 2)
 _RAD = const(math.pi / 180.0, 2)
 _ANGLE_PAD_DEG = 1e-9  # atan2's last digits, degrees(), and the float (cos, sin) of the goal's angle
 _TERMS = 5
+
+
+
+@dataclass(frozen=True, eq=False)
+class LoopModel:
+    """The constants of the ideal loop (floats of the stored rig, entering as points or ulp intervals).
+
+    ``p_star`` (3,) m and ``M`` (3, 3) (columns d*, a, b) the chart; ``Minv`` its inverse (Interval);
+    ``ell`` the marker distance (m, Interval); ``cams`` per camera ``(R_wc, t_wc_m, ax, ay, u0, v0,
+    width, height)``; ``s_star`` (6,) the goal's features; ``gain`` (5,) Interval ``-T K_i S_i``;
+    ``cap_mm``, ``cap_deg`` the saturation's per-tick limits (Interval); ``L`` ticks; ``prob`` the problem.
+    """
+
+    p_star: NDArray
+    M: NDArray
+    Minv: Interval
+    ell: Interval
+    cams: tuple
+    s_star: NDArray
+    gain: Interval
+    cap_mm: Interval
+    cap_deg: Interval
+    L: int
+    signs: NDArray
+    prob: Problem
 
 
 def _coeffs(offset: int) -> tuple[list[Interval], float]:

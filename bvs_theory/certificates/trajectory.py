@@ -45,7 +45,14 @@ from bvs_theory.certificates.sets import (
     matvec,
     quadratic_enclosure,
 )
-from bvs_theory.certificates.tickmap import TickJet, errors_enclosure, step_enclosure, tick_enclosure, tick_jet
+from bvs_theory.certificates.tickmap import (
+    LoopModel,
+    TickJet,
+    errors_enclosure,
+    step_enclosure,
+    tick_enclosure,
+    tick_jet,
+)
 from bvs_theory.certificates.uncertainty import RigUncertainty
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.control.base import saturate
@@ -57,30 +64,6 @@ __all__ = ["CoreBox", "FloatRun", "StartCertificate", "UNCERTAINTY_KEYS", "core_
 
 #: The rig-uncertainty half-widths a start certificate reports (all zero: the nominal rig).
 UNCERTAINTY_KEYS = ("misalignment_deg", "centre_mm", "focal_pct", "principal_px", "marker_mm")
-
-
-@dataclass(frozen=True, eq=False)
-class LoopModel:
-    """The constants of the ideal loop (floats of the stored rig, entering as points or ulp intervals).
-
-    ``p_star`` (3,) m and ``M`` (3, 3) (columns d*, a, b) the chart; ``Minv`` its inverse (Interval);
-    ``ell`` the marker distance (m, Interval); ``cams`` per camera ``(R_wc, t_wc_m, ax, ay, u0, v0,
-    width, height)``; ``s_star`` (6,) the goal's features; ``gain`` (5,) Interval ``-T K_i S_i``;
-    ``cap_mm``, ``cap_deg`` the saturation's per-tick limits (Interval); ``L`` ticks; ``prob`` the problem.
-    """
-
-    p_star: NDArray
-    M: NDArray
-    Minv: Interval
-    ell: Interval
-    cams: tuple
-    s_star: NDArray
-    gain: Interval
-    cap_mm: Interval
-    cap_deg: Interval
-    L: int
-    signs: NDArray
-    prob: Problem
 
 
 def loop_model(prob: Problem, signs: ArrayLike | None = None) -> LoopModel:

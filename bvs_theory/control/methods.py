@@ -39,10 +39,25 @@ from bvs_theory.core.registry import Registry
 if TYPE_CHECKING:
     from numpy.typing import NDArray
 
-    from bvs_theory.config import ControllerConfig
     from bvs_theory.vision.camera import Rig
 
+class ControllerSettings(Protocol):
+    """What the law factories read of the ``[controller]`` section (:class:`bvs_theory.config.ControllerConfig`)."""
+
+    gain_per_s: tuple[float, ...]
+    kp_lambda_per_s: float
+    damping: float
+    kp_tuning: str
+    estimator_snr: float
+    estimator_min_step: float
+    kalman_p0: float
+    kalman_q: float
+    kalman_r: float
+    broyden_alpha: float
+
+
 __all__ = [
+    "ControllerSettings",
     "LEVELS",
     "LawFactory",
     "Method",
@@ -74,7 +89,7 @@ class LawFactory(Protocol):
     ----------
     probe : ProbeResult
         The start-up probing's result (signs ``S``, Jacobian ``J0``, segment lengths).
-    controller : ControllerConfig
+    controller : ControllerSettings
         ``[controller]``: gains and estimator settings.
     rig : Rig or None
         The true camera rig (only a calibrated reference may read it).
@@ -86,7 +101,7 @@ class LawFactory(Protocol):
         The pixel noise the noise-aware laws assume, px.
     """
 
-    def __call__(self, probe: ProbeResult, controller: ControllerConfig, *, rig: Rig | None,
+    def __call__(self, probe: ProbeResult, controller: ControllerSettings, *, rig: Rig | None,
                  p2_offset_m: NDArray[Any] | None, believed_rig: Rig | None, noise_px: float) -> CartesianLaw: ...
 
 
@@ -193,13 +208,13 @@ class MethodField(Mapping[str, Any]):
 
 # --- the shipped methods ---------------------------------------------------------------------
 
-def _dp_law(probe: ProbeResult, controller: ControllerConfig, *, rig: Rig | None, p2_offset_m: NDArray[Any] | None,
+def _dp_law(probe: ProbeResult, controller: ControllerSettings, *, rig: Rig | None, p2_offset_m: NDArray[Any] | None,
             believed_rig: Rig | None, noise_px: float) -> CartesianLaw:
     """DP: ``dx = -T K S e`` with the probed signs."""
     return DecoupledLaw(probe.signs, controller.gain_per_s)
 
 
-def _estimated_kp_law(kind: str, probe: ProbeResult, controller: ControllerConfig, noise_px: float) -> CartesianLaw:
+def _estimated_kp_law(kind: str, probe: ProbeResult, controller: ControllerSettings, noise_px: float) -> CartesianLaw:
     """KP with an estimated Jacobian (``kind`` = ``"kalman"`` or ``"broyden"``), started at the probed ``J0``."""
     c = controller
     gate, var = None, np.zeros(5)
@@ -214,19 +229,19 @@ def _estimated_kp_law(kind: str, probe: ProbeResult, controller: ControllerConfi
                       min_step=c.estimator_min_step, gate=gate)
 
 
-def _kp_kalman_law(probe: ProbeResult, controller: ControllerConfig, *, rig: Rig | None,
+def _kp_kalman_law(probe: ProbeResult, controller: ControllerSettings, *, rig: Rig | None,
                    p2_offset_m: NDArray[Any] | None, believed_rig: Rig | None, noise_px: float) -> CartesianLaw:
     """KP, Kalman-filter Jacobian estimator (the paper's KP)."""
     return _estimated_kp_law("kalman", probe, controller, noise_px)
 
 
-def _kp_broyden_law(probe: ProbeResult, controller: ControllerConfig, *, rig: Rig | None,
+def _kp_broyden_law(probe: ProbeResult, controller: ControllerSettings, *, rig: Rig | None,
                     p2_offset_m: NDArray[Any] | None, believed_rig: Rig | None, noise_px: float) -> CartesianLaw:
     """KP, Broyden Jacobian estimator."""
     return _estimated_kp_law("broyden", probe, controller, noise_px)
 
 
-def _kp_oracle_law(probe: ProbeResult, controller: ControllerConfig, *, rig: Rig | None,
+def _kp_oracle_law(probe: ProbeResult, controller: ControllerSettings, *, rig: Rig | None,
                    p2_offset_m: NDArray[Any] | None, believed_rig: Rig | None, noise_px: float) -> CartesianLaw:
     """KP on the true cameras' Jacobian (the calibrated reference)."""
     if rig is None or p2_offset_m is None:
@@ -234,7 +249,7 @@ def _kp_oracle_law(probe: ProbeResult, controller: ControllerConfig, *, rig: Rig
     return OracleLaw(rig, p2_offset_m, controller.kp_lambda_per_s, controller.damping)
 
 
-def _kp_nominal_law(probe: ProbeResult, controller: ControllerConfig, *, rig: Rig | None,
+def _kp_nominal_law(probe: ProbeResult, controller: ControllerSettings, *, rig: Rig | None,
                     p2_offset_m: NDArray[Any] | None, believed_rig: Rig | None, noise_px: float) -> CartesianLaw:
     """KP on the believed cameras' Jacobian (the classical calibrated law)."""
     if believed_rig is None or p2_offset_m is None:
@@ -255,7 +270,7 @@ for _entry in (
 del _entry
 
 
-def make_law(method: str, probe: ProbeResult, controller_config: ControllerConfig, *, rig: Rig | None = None,
+def make_law(method: str, probe: ProbeResult, controller_config: ControllerSettings, *, rig: Rig | None = None,
              p2_offset_m: NDArray[Any] | None = None, believed_rig: Rig | None = None,
              noise_px: float = 0.0) -> CartesianLaw:
     """The Cartesian-level law of the registered method ``method`` (:data:`bvs_theory.control.methods.METHODS`:
@@ -267,7 +282,7 @@ def make_law(method: str, probe: ProbeResult, controller_config: ControllerConfi
         A registered method's name.
     probe : ProbeResult
         The start-up probing's result.
-    controller_config : ControllerConfig
+    controller_config : ControllerSettings
         ``[controller]``.
     rig : Rig, optional
         The true camera rig (kp-oracle).

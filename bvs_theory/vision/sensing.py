@@ -17,7 +17,7 @@ import math
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -25,10 +25,17 @@ from numpy.typing import NDArray
 from bvs_theory.vision.camera import Rig
 from bvs_theory.vision.features import FeatureResult, features, features_from_pixels
 
-if TYPE_CHECKING:
-    from bvs_theory.config import SensingConfig
+__all__ = ["SensingSettings", "Frame", "Sensor", "measured_features"]
 
-__all__ = ["Frame", "Sensor", "measured_features"]
+
+class SensingSettings(Protocol):
+    """The ``[sensing]`` keys a sensor reads (:class:`bvs_theory.config.SensingConfig`)."""
+
+    frame_rate_hz: float
+    latency_frames: int
+    pixel_noise_px: float
+    round_to_pixel: bool
+    seed: int
 
 #: Tolerance of the frame and delivery times, s (ticks are float multiples of the control period).
 _EPS_S = 1e-12
@@ -84,7 +91,7 @@ class Frame:
 class Sensor:
     """The two cameras as a sampled, delayed, noisy sensor (one per simulation run)."""
 
-    def __init__(self, rig: Rig, p2_offset_m: NDArray[np.float64], config: SensingConfig) -> None:
+    def __init__(self, rig: Rig, p2_offset_m: NDArray[np.float64], config: SensingSettings) -> None:
         self.rig = rig
         self.p2_offset_m = np.asarray(p2_offset_m, dtype=float)
         self.config = config
