@@ -42,7 +42,24 @@ def robust1(exp):
     return certify(cfg, uncertainty=RigUncertainty.uniform(misalignment_deg=1.0))
 
 
+def states_in_level_set(rig, p0, R0, off, s_star, d, level, directions, ts):
+    """States ``(p_m, R)`` on straight paths from the goal (steps ``t * direction`` in mm, deg; the rotation
+    coordinates scaled by 0.1), each path kept while its states are seen with the 5 px margin and inside
+    ``{||D e||inf <= level}`` on ``rig`` (the goal's features ``s_star`` taught on it)."""
+    for direction in directions:
+        direction = direction * np.array([1.0, 1.0, 1.0, 0.1, 0.1]) / np.linalg.norm(direction)
+        for t in ts:
+            step = t * direction
+            p = p0 + step[:3] * 1e-3
+            R = rotation_from_vector(np.radians([step[3], 0.0, step[4]])) @ R0
+            res = features(rig, p, R, off, margin_px=5.0)
+            if not res.valid[0] or np.max(np.abs(feature_error5(res.s[0], s_star)) * d) > level:
+                break
+            yield p, R
+
+
 # --- input ---------------------------------------------------------------------------------------
+
 
 @pytest.mark.parametrize(("table", "message"), [
     ({"misalignment_deg": -1.0}, r"\[uncertainty\] misalignment_deg must be >= 0"),
@@ -54,6 +71,8 @@ def robust1(exp):
     ({"camera2": {"marker_mm": 1.0}}, r"\[uncertainty.camera2\] unknown key 'marker_mm'"),
     ({"marker_mm": math.inf}, r"\[uncertainty\] marker_mm must be finite"),
 ])
+
+
 def test_bad_uncertainty_is_refused_naming_the_key(table, message):
     with pytest.raises(ConfigError, match=message):
         parse_config(_table(uncertainty=table))
@@ -147,19 +166,12 @@ def test_drawn_rigs_satisfy_the_contraction_bound_at_sampled_states(exp):
         rig = _rig_in_box(cfg, rng, 1.0, 5.0, 1.0)
         s_star = features(rig, p0, R0, off).s[0]  # taught on this rig
         # states on straight paths from the goal, kept while inside the level set with the margin
-        for direction in rng.normal(size=(12, 5)):
-            direction *= np.array([1.0, 1.0, 1.0, 0.1, 0.1]) / np.linalg.norm(direction)
-            for t in np.linspace(0.5, 30.0, 25):
-                step = t * direction
-                p = p0 + step[:3] * 1e-3
-                R = rotation_from_vector(np.radians([step[3], 0.0, step[4]])) @ R0
-                res = features(rig, p, R, off, margin_px=5.0)
-                if not res.valid[0] or np.max(np.abs(feature_error5(res.s[0], s_star)) * d) > cert.level:
-                    break
-                M = KS * (d[:, None] * image_jacobian5(rig, p, R, off)[0] * PER_MM_DEG) / d[None, :]
-                q = np.max(np.sum(np.abs(np.eye(5) - M) + L * np.abs(M) @ np.abs(M), axis=1))
-                assert q < 1
-                checked += 1
+        for p, R in states_in_level_set(rig, p0, R0, off, s_star, d, cert.level, rng.normal(size=(12, 5)),
+                                        np.linspace(0.5, 30.0, 25)):
+            M = KS * (d[:, None] * image_jacobian5(rig, p, R, off)[0] * PER_MM_DEG) / d[None, :]
+            q = np.max(np.sum(np.abs(np.eye(5) - M) + L * np.abs(M) @ np.abs(M), axis=1))
+            assert q < 1
+            checked += 1
     assert checked > 100
 
 
@@ -391,21 +403,14 @@ def test_verified_robust_certificate_holds_on_rigs_drawn_in_the_box(exp, verifie
         theta = (rng.choice((-1.0, 1.0), 21) if corner < 3 else rng.uniform(-1, 1, 21)) * h
         rig = _theta_rig(cfg, theta)
         s_star = features(rig, p0, R0, off).s[0]
-        for direction in rng.normal(size=(10, 5)):
-            direction *= np.array([1.0, 1.0, 1.0, 0.1, 0.1]) / np.linalg.norm(direction)
-            for t in np.linspace(0.2, 20.0, 30):
-                step = t * direction
-                p = p0 + step[:3] * 1e-3
-                R = rotation_from_vector(np.radians([step[3], 0.0, step[4]])) @ R0
-                res = features(rig, p, R, off, margin_px=5.0)
-                if not res.valid[0] or np.max(np.abs(feature_error5(res.s[0], s_star)) * d) > c:
-                    break
-                M = KS * (d[:, None] * image_jacobian5(rig, p, R, off)[0] * PER_MM_DEG) / d[None, :]
-                for alpha in ([1.0] * 5, [a_t] * 3 + [a_r] * 2):
-                    Ma = M * np.asarray(alpha)
-                    q = np.max(np.sum(np.abs(np.eye(5) - Ma) + L * np.abs(M) @ np.abs(M), axis=1))
-                    assert q <= cert.contraction + 1e-12
-                checked += 1
+        for p, R in states_in_level_set(rig, p0, R0, off, s_star, d, c, rng.normal(size=(10, 5)),
+                                        np.linspace(0.2, 20.0, 30)):
+            M = KS * (d[:, None] * image_jacobian5(rig, p, R, off)[0] * PER_MM_DEG) / d[None, :]
+            for alpha in ([1.0] * 5, [a_t] * 3 + [a_r] * 2):
+                Ma = M * np.asarray(alpha)
+                q = np.max(np.sum(np.abs(np.eye(5) - Ma) + L * np.abs(M) @ np.abs(M), axis=1))
+                assert q <= cert.contraction + 1e-12
+            checked += 1
         for k in range(3):  # the proven radii along the world axes hold on this rig
             for sign in (1.0, -1.0):
                 t = np.linspace(0.0, cert.radius_mm["XYZ"[k]], 100)
