@@ -13,13 +13,12 @@ Run alone: ``python -m bvs_theory.experiments.convergence_maps --out results/ [-
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from bvs_theory.core.files import write_text_atomic
 from bvs_theory.experiments.runs import QUICK_DURATION_S
 from bvs_theory.sweep.engine import run_sweep
 from bvs_theory.sweep.maps import method_summary, paired_outcomes, rated, write_maps
@@ -72,14 +71,7 @@ def run_one(name: str, out_dir: Path, *, full: bool = False, quick: bool = False
 
 def write_markdown(out_dir: Path, dirs: dict[str, Path], *, full: bool) -> Path:
     """Write ``out_dir/convergence_maps.md`` (:func:`markdown`; to a temporary name, then renamed)."""
-    path = Path(out_dir) / "convergence_maps.md"
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        tmp.write_text(markdown(dirs, full=full))
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
+    return write_text_atomic(Path(out_dir) / "convergence_maps.md", markdown(dirs, full=full))
 
 
 def markdown(dirs: dict[str, Path], *, full: bool) -> str:

@@ -25,9 +25,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
-import os
 import sys
-import uuid
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -36,6 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvs_theory.config import ControllerConfig
+from bvs_theory.core.files import write_text_atomic
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation
 from bvs_theory.engine.batch import simulate
 from bvs_theory.engine.results import SimResult, to_jsonable
@@ -275,21 +274,10 @@ def write(out_dir: Path, cache: RunCache, parts: Mapping[str, Any] | None = None
              *write_figure(out_dir, "findings_lyapunov", lyap, plots.plot_vdot(lyap)),
              *write_figure(out_dir, "findings_jacobian", jac, plots.plot_jacobian_error(jac))]
     ev = evidence(cache, parts)
-    md = _write_text(out_dir / "findings.md", markdown(ev))
+    md = write_text_atomic(out_dir / "findings.md", markdown(ev))
     saved = {**ev, "paper_consistency": [dataclasses.asdict(f) for f in ev["paper_consistency"]]}
-    js = _write_text(out_dir / "findings.json", json.dumps(to_jsonable(saved), indent=2) + "\n")
+    js = write_text_atomic(out_dir / "findings.json", json.dumps(to_jsonable(saved), indent=2) + "\n")
     return [*paths, md, js]
-
-
-def _write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to a temporary name beside ``path``, then rename it (never a half-written file)."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-    return path
 
 
 @figure_main

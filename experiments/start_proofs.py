@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,6 +28,7 @@ from bvs_theory.certificates.contraction import certify
 from bvs_theory.certificates.trajectory import certify_start
 from bvs_theory.certificates.uncertainty import RigUncertainty
 from bvs_theory.config import ConfigError, load_config
+from bvs_theory.core.files import write_text_atomic
 from bvs_theory.experiments import CONFIGS
 
 __all__ = ["STEM", "ROBUST_STEM", "SCENARIOS", "FAMILY_DEG", "data", "family_box", "robust_data", "markdown", "main",
@@ -41,12 +40,6 @@ STEM, ROBUST_STEM = "start_proofs", "robust_proofs"
 SCENARIOS: dict[str, Path] = {"exp": CONFIGS / "paper_exp.toml", "sim": CONFIGS / "paper_sim.toml"}
 #: Misalignments (deg) of the calibration family; centres 5 x as many mm, focal lengths as many %.
 FAMILY_DEG = (0.5, 1.0, 2.0, 5.0)
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def data(scenarios: Sequence[str] = tuple(SCENARIOS)) -> dict[str, dict[str, Any]]:
@@ -110,15 +103,15 @@ def main(out_dir: Path, *, cache: Any = None, quick: bool = False) -> list[Path]
     out_dir.mkdir(parents=True, exist_ok=True)
     results = data(("exp",) if quick else tuple(SCENARIOS))
     js, md = out_dir / f"{STEM}.json", out_dir / f"{STEM}.md"
-    _write_atomic(js, json.dumps(results, indent=2) + "\n")
-    _write_atomic(md, markdown(results))
+    write_text_atomic(js, json.dumps(results, indent=2) + "\n")
+    write_text_atomic(md, markdown(results))
     return [md, js]
 
 
 def robust_family(out_dir: Path, *, verified: bool = False) -> list[Path]:
     """Write ``robust_proofs.json`` (:func:`robust_data` of the experiment) into ``out_dir``."""
     path = Path(out_dir) / f"{ROBUST_STEM}.json"
-    _write_atomic(path, json.dumps(robust_data(verified=verified), indent=2) + "\n")
+    write_text_atomic(path, json.dumps(robust_data(verified=verified), indent=2) + "\n")
     return [path]
 
 

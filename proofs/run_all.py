@@ -15,14 +15,13 @@ import argparse
 import importlib
 import json
 import math
-import os
 import sys
 import time
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from bvs_theory.core.files import write_text_atomic
 from bvs_theory.prove.claims import text_table
 from bvs_theory.prove.prover import ProofResult
 
@@ -191,11 +190,11 @@ def write_report(results: Sequence[ProofResult], out_dir: Path, *, notebooks: bo
     merged = {d["id"]: d for d in (load_results_json(json_path) if json_path.is_file() else [])}
     merged.update({d["id"]: d for d in results_to_json(results)})  # a rerun of some proofs keeps the others
     merged_list = [merged[k] for k in proof_ids() if k in merged]
-    _write_text(json_path, json.dumps(merged_list, indent=2) + "\n")
+    write_text_atomic(json_path, json.dumps(merged_list, indent=2) + "\n")
     paths = []
     for r in results:
         path = out_dir / f"{r.id}.md"
-        _write_text(path, r.report)
+        write_text_atomic(path, r.report)
         paths.append(path)
     paths.append(json_path)
     index = ["# Symbolic proofs of the paper's claims", "",
@@ -209,7 +208,7 @@ def write_report(results: Sequence[ProofResult], out_dir: Path, *, notebooks: bo
     index.append("")
     index.append(f"Total: {sum(d['seconds'] for d in merged_list):.1f} s.")
     index_path = out_dir / "index.md"
-    _write_text(index_path, "\n".join(index) + "\n")
+    write_text_atomic(index_path, "\n".join(index) + "\n")
     for i, r in enumerate(results if notebooks else (), 1):
         if progress:
             print(f"[{i}/{len(results)}] notebook {r.id} ...", end="", file=sys.stderr, flush=True)
@@ -218,16 +217,6 @@ def write_report(results: Sequence[ProofResult], out_dir: Path, *, notebooks: bo
         if progress:
             print(f" executed ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
     return [index_path, *paths]
-
-
-def _write_text(path: Path, text: str) -> None:
-    """Write ``text`` (UTF-8) to a temporary name beside ``path``, then rename it: never a half-written file."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -38,9 +38,7 @@ from __future__ import annotations
 import copy
 import json
 import math
-import os
 import time
-import uuid
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +50,7 @@ from numpy.typing import ArrayLike, NDArray
 from bvs_theory.certificates.contraction import MARGIN_PX, Certificate, certify, goal_state
 from bvs_theory.config import Config, ConfigError, parse_config
 from bvs_theory.core.cluster import dask_client
+from bvs_theory.core.files import write_atomic, write_text_atomic
 from bvs_theory.core.geometry import (
     euler_xyz_to_matrix,
     matrix_to_euler_xyz,
@@ -402,12 +401,6 @@ class DesignResult:
     feasible: bool
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex[:8]}.tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
-
-
 def _rounded_table(spec: DesignSpec, x: ArrayLike) -> tuple[dict[str, Any], dict[str, float]]:
     """The candidate table with the varied values rounded to :data:`_ROUND` decimals."""
     table, values = candidate_table(spec, x)
@@ -475,7 +468,7 @@ def write_design(spec: DesignSpec, out: Path, result: OptimiseResult, *, validat
         header = [f"bvs design {spec.name}: the designed rig; base {spec.base}",
                   f"spec hash {spec.spec_hash[:16]}; only the varied keys differ from the base config",
                   f"made by bvs_theory {made['bvs_theory_version']} (commit {made['git_commit'] or 'unknown'})"]
-        _write_atomic(out / "design.toml", to_toml(table, header))
+        write_text_atomic(out / "design.toml", to_toml(table, header))
         design_cfg = parse_config(table, source=str(out / "design.toml"))
         after = evaluate_config(spec, design_cfg, {k: round(v, _ROUND) for k, v in values.items()}, detail=True)
     elif result.x is not None:
@@ -491,8 +484,8 @@ def write_design(spec: DesignSpec, out: Path, result: OptimiseResult, *, validat
     _write_figures(spec, out, base_cfg, design_cfg, before, after if feasible else None, result.history)
     if validate and feasible:
         report["validation"] = validate_design(spec, out, client=client, progress=progress)
-    _write_atomic(out / "report.json", json.dumps(_jsonable(report), indent=2) + "\n")
-    _write_atomic(out / "report.md", _markdown(spec, report))
+    write_text_atomic(out / "report.json", json.dumps(_jsonable(report), indent=2) + "\n")
+    write_text_atomic(out / "report.md", _markdown(spec, report))
     return DesignResult(out_dir=out, report=report, feasible=feasible)
 
 
@@ -512,7 +505,7 @@ def _write_validation_specs(spec: DesignSpec, out: Path) -> None:
     header = [f"validation sweep of bvs design {spec.name}: DP over the task's starts ({spec.validate_starts} draws, "
               f"seed {spec.seed}); the two specs differ only in base"]
     for name, base in (("base_rig", _base_reference(spec)), ("designed_rig", "../design.toml")):
-        _write_atomic(out / "validate" / f"{name}.toml", to_toml(_validation_table(spec, base), header))
+        write_text_atomic(out / "validate" / f"{name}.toml", to_toml(_validation_table(spec, base), header))
 
 
 def validate_design(spec: DesignSpec, out: Path, *, client: Any = None, progress: bool = True,
@@ -545,9 +538,7 @@ def validate_design(spec: DesignSpec, out: Path, *, client: Any = None, progress
     paired = rows["base_rig"].join(rows["designed_rig"])
     paired.insert(0, "held_out", paired.index >= spec.starts)
     stem = "paired" if samples is None else f"paired_{samples}"
-    tmp = out / "validate" / f".{stem}.{uuid.uuid4().hex[:8]}.csv"
-    paired.to_csv(tmp, index_label="draw")
-    os.replace(tmp, out / "validate" / f"{stem}.csv")
+    write_atomic(out / "validate" / f"{stem}.csv", lambda tmp: paired.to_csv(tmp, index_label="draw"))
     summary = {"draws": len(paired)}
     for name in ("base_rig", "designed_rig"):
         k, n = int(paired[f"success_{name}"].sum()), len(paired)
@@ -582,16 +573,12 @@ def _write_figures(spec: DesignSpec, out: Path, base_cfg: Config, design_cfg: Co
     starts = spec.starts_mm_deg
     rows = [r for name, cfg in rigs.items() for r in _rig_rows(name, cfg)]
     for name, frame in (("rigs", pd.DataFrame(rows)), ("history", pd.DataFrame(history))):
-        tmp = out / f".{name}.{uuid.uuid4().hex[:8]}.csv"
-        frame.to_csv(tmp, index=False)
-        os.replace(tmp, out / f"{name}.csv")
+        write_atomic(out / f"{name}.csv", lambda tmp, frame=frame: frame.to_csv(tmp, index=False))
     table = pd.DataFrame(starts, columns=["X_mm", "Y_mm", "Z_mm", "psi_deg", "theta_deg", "phi_deg"])
     for name, ev in (("base", before), ("designed", after)):
         if ev is not None and ev.certified is not None:
             table[f"visible_{name}"], table[f"certified_{name}"] = ev.visible, ev.certified
-    tmp = out / f".starts.{uuid.uuid4().hex[:8]}.csv"
-    table.to_csv(tmp, index_label="start")
-    os.replace(tmp, out / "starts.csv")
+    write_atomic(out / "starts.csv", lambda tmp: table.to_csv(tmp, index_label="start"))
     from bvs_theory.plots import plot_design_history, plot_design_rigs, save_figure  # matplotlib, for the figures only
 
     fig = plot_design_rigs({k: v.rig() for k, v in rigs.items()}, goal, starts[:, :3],

@@ -43,7 +43,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import time
 import traceback
 import uuid
@@ -61,6 +60,7 @@ from bvs_theory.certificates.contraction import assess, certificate_key, certify
 from bvs_theory.certificates.trajectory import certify_start
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.core.cluster import dask_client, worker_count
+from bvs_theory.core.files import write_atomic
 from bvs_theory.core.tomlio import to_toml
 from bvs_theory.core.version import provenance
 from bvs_theory.engine.batch import simulate, simulate_batch
@@ -287,16 +287,6 @@ def _ordered(row: dict[str, Any]) -> dict[str, Any]:
 
 # --- storage ---------------------------------------------------------------------------------
 
-def _write_atomic(path: Path, write: Callable[[Path], Any]) -> None:
-    """``write(temporary path)`` then rename onto ``path``: readers never see a partial file."""
-    tmp = path.with_name(f".{path.name}.{uuid.uuid4().hex}.tmp")
-    try:
-        write(tmp)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 class SweepStore:
     """The files of one sweep directory (see the module docstring)."""
 
@@ -322,8 +312,8 @@ class SweepStore:
         meta = {"name": spec.name, "spec_hash": spec.spec_hash, "n_runs": spec.n_runs, "spec": spec.table,
                 "base": spec.base_table, **provenance()}
         text = spec_text if spec_text is not None else to_toml(spec.table)
-        _write_atomic(self.dir / "spec.toml", lambda p: p.write_text(text))
-        _write_atomic(self.meta_path, lambda p: p.write_text(json.dumps(meta, indent=2, default=str)))
+        write_atomic(self.dir / "spec.toml", lambda p: p.write_text(text))
+        write_atomic(self.meta_path, lambda p: p.write_text(json.dumps(meta, indent=2, default=str)))
 
     def spec(self) -> SweepSpec:
         """The stored spec (rebuilt from ``sweep.json``, independent of the original files)."""
@@ -355,7 +345,7 @@ class SweepStore:
         first = min(r["run_id"] for r in rows)
         path = self.chunks / f"rows-{first:08d}-{len(rows):04d}-{uuid.uuid4().hex[:8]}.parquet"
         frame = pd.DataFrame(list(rows))
-        _write_atomic(path, lambda p: frame.to_parquet(p, index=False))
+        write_atomic(path, lambda p: frame.to_parquet(p, index=False))
         return path
 
     def merge(self) -> pd.DataFrame:
@@ -367,8 +357,8 @@ class SweepStore:
         table = table.sort_values("run_id", kind="stable").reset_index(drop=True)
         if table["run_id"].duplicated().any():
             raise SweepError(f"{self.dir}: a run is stored twice (corrupt chunk files)")
-        _write_atomic(self.dir / "results.parquet", lambda p: table.to_parquet(p, index=False))
-        _write_atomic(self.dir / "results.csv", lambda p: table.to_csv(p, index=False))
+        write_atomic(self.dir / "results.parquet", lambda p: table.to_parquet(p, index=False))
+        write_atomic(self.dir / "results.csv", lambda p: table.to_csv(p, index=False))
         return table
 
 
