@@ -12,7 +12,6 @@ status 0 whatever its status: an unreachable start is the status ``ik_failed`` (
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import re
 import sys
@@ -40,6 +39,11 @@ class _Parser(argparse.ArgumentParser):
 
     def error(self, message: str) -> NoReturn:  # one line, status 2
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def _actions(sub: Any) -> Callable[[str, str], argparse.ArgumentParser]:
+    """``action(name, text)``: a sub-command's action whose help and description are ``text``."""
+    return lambda name, text: sub.add_parser(name, help=text, description=text)
 
 
 #: Negative numbers as command-line values: integers, decimals and scientific notation.
@@ -393,10 +397,6 @@ def _run_claims(args: argparse.Namespace) -> int:
 
 # --- bvs sweep -------------------------------------------------------------------------------
 
-def _actions(sub: Any) -> Callable[[str, str], argparse.ArgumentParser]:
-    """``action(name, text)``: a sub-command's action whose help and description are ``text``."""
-    return lambda name, text: sub.add_parser(name, help=text, description=text)
-
 
 def _add_sweep(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="sweep_command", metavar="ACTION", required=True, parser_class=_Parser)
@@ -562,15 +562,12 @@ def _run_start_certificate(args: argparse.Namespace, cfg: Any, uncertainty: Any)
     for name, value in (("--box MM", box_mm), ("--box DEG", box_deg)):
         if value < 0:
             raise UserError(f"{name}: a half-width must be >= 0, got {value:g}")
-    robust = {} if uncertainty.is_zero else {"uncertainty": uncertainty}
-    if robust and "uncertainty" not in inspect.signature(certify_start).parameters:
-        raise UserError("--start: the start certificate covers the configured rig only; drop the calibration "
-                        "tolerances")
+    box = None if uncertainty.is_zero else uncertainty
     try:
-        core = certify(cfg, method="verified", **robust)
+        core = certify(cfg, method="verified", uncertainty=box)
         with dask_client(args.workers or 0, args.scheduler) as client:
             proof = certify_start(cfg, pose_mm_deg=args.pose, box_mm=box_mm, box_deg=box_deg, core=core,
-                                  client=client, **robust)
+                                  client=client, uncertainty=box)
     except ValueError as exc:  # ConfigError is one
         raise UserError(str(exc)) from None
     out = proof.to_dict()

@@ -140,21 +140,26 @@ def certificate_columns(config: Config) -> dict[str, Any]:
     seen but not certified (``inf`` without a certificate).
     """
     try:
-        key = certificate_key(config)
-        cert = _CERTIFICATES.get(key)
-        if cert is None:
-            cert = certify(config)
-            _CERTIFICATES[key] = cert
-            while len(_CERTIFICATES) > CERTIFICATE_CACHE_SIZE:
-                _CERTIFICATES.popitem(last=False)
-        else:
-            _CERTIFICATES.move_to_end(key)
+        cert = _cached(_CERTIFICATES, certificate_key(config), lambda: certify(config))
         verdict = assess(cert, config)
     except (ValueError, ConfigError, np.linalg.LinAlgError):  # refused inputs (another exception: an error row)
         return dict(NOT_CERTIFIED)
     ticks = verdict.ticks_bound
     return {"certified": bool(verdict.start_certified), "certificate_ratio": float(verdict.start_ratio),
             "certified_ticks": float(ticks) if verdict.start_certified and ticks is not None else math.nan}
+
+
+def _cached(cache: OrderedDict[str, Any], key: str, make: Callable[[], Any]) -> Any:
+    """``cache[key]``, made by ``make()`` on a miss; at most :data:`CERTIFICATE_CACHE_SIZE` kept, the least
+    recently used dropped."""
+    value = cache.get(key)
+    if value is None:
+        value = cache[key] = make()
+        while len(cache) > CERTIFICATE_CACHE_SIZE:
+            cache.popitem(last=False)
+    else:
+        cache.move_to_end(key)
+    return value
 
 
 #: The proof columns of a row the start certificate was not asked for or could not be made for.
@@ -171,15 +176,7 @@ def proof_columns(config: Config) -> dict[str, Any]:
     ``proved`` False with the refusal as the reason.
     """
     try:
-        key = certificate_key(config)
-        core = _CORES.get(key)
-        if core is None:
-            core = certify(config, method="verified")
-            _CORES[key] = core
-            while len(_CORES) > CERTIFICATE_CACHE_SIZE:
-                _CORES.popitem(last=False)
-        else:
-            _CORES.move_to_end(key)
+        core = _cached(_CORES, certificate_key(config), lambda: certify(config, method="verified"))
         proof = certify_start(config, core=core)
     except (ValueError, ConfigError, np.linalg.LinAlgError) as exc:
         return {**NOT_PROVED, "proof_reason": f"{type(exc).__name__}: {exc}"}
