@@ -369,6 +369,7 @@ def test_the_public_face_holds_what_a_script_uses():
     from bvs_theory.engine.batch import simulate
 
     assert bvs_theory.simulate is simulate
+    assert set(bvs_theory.__all__) == {"__version__", *bvs_theory._HOMES}  # every lazy name is public, and only those
     with pytest.raises(AttributeError):
         _ = bvs_theory.no_such_name
 
