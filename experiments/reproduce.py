@@ -218,7 +218,7 @@ def reproduce(out_dir: Path, *, progress: bool = True, quick: bool = False, swee
             convergence_maps.write_markdown(out_dir, sweep_dirs, full=False)
         figures.append(out_dir / "convergence_maps.md")
         if sweeps:  # both shipped starts proved to the verified core; the experiment on a calibration family
-            figures += start_proofs.main(out_dir) + start_proofs.robust_family(out_dir)
+            figures += start_proofs.main(out_dir) + start_proofs.robust_family(out_dir, verified=True)
         if sweeps:  # the shipped rig designs and their paired validation sweeps (minutes each)
             for name, path in shipped_designs().items():
                 run_design(load_design(path), out_dir / "designs" / name, workers=workers, progress=progress,

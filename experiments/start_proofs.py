@@ -10,8 +10,9 @@ whether the ideal Cartesian loop provably reaches the core, and so converges. Wr
 
 With :func:`robust_family` (``bvs reproduce --sweeps``), the experiment on every rig of a family of
 calibration boxes (misalignment δ, centres 5 δ mm, focal lengths δ %, for δ in :data:`FAMILY_DEG`):
-``robust_proofs.json``, the robust core's level and radii per box (sampled; ``--robust-verified`` on the
-command line: verified, and the start certificate on every rig of a box whose verified core is positive).
+``robust_proofs.json``, the robust core's level and radii per box and the start certificate of the shipped
+start on every rig of it. In ascending δ: verified cores and start certificates until the first box whose
+start is not proved (a larger box contains it), sampled cores beyond (``--robust``: sampled cores only).
 
 Run alone: ``python -m bvs_theory.experiments.start_proofs --out results/``.
 """
@@ -31,7 +32,8 @@ from bvs_theory.config import ConfigError, load_config
 from bvs_theory.core.files import write_text_atomic
 from bvs_theory.experiments import CONFIGS
 
-__all__ = ["STEM", "ROBUST_STEM", "SCENARIOS", "FAMILY_DEG", "data", "family_box", "robust_data", "markdown", "main",
+__all__ = ["STEM", "ROBUST_STEM", "SCENARIOS", "FAMILY_DEG", "FAMILY_MAX_SETS",
+           "data", "family_box", "robust_data", "markdown", "main",
            "robust_family", "cli"]
 
 #: File stems: ``start_proofs.json`` / ``.md`` and ``robust_proofs.json``.
@@ -39,7 +41,9 @@ STEM, ROBUST_STEM = "start_proofs", "robust_proofs"
 #: Scenario -> shipped configuration.
 SCENARIOS: dict[str, Path] = {"exp": CONFIGS / "paper_exp.toml", "sim": CONFIGS / "paper_sim.toml"}
 #: Misalignments (deg) of the calibration family; centres 5 x as many mm, focal lengths as many %.
-FAMILY_DEG = (0.5, 1.0, 2.0, 5.0)
+FAMILY_DEG = (0.1, 0.5, 1.0, 2.0, 5.0)
+#: The set budget of a family box's start certificate.
+FAMILY_MAX_SETS = 512
 
 
 def data(scenarios: Sequence[str] = tuple(SCENARIOS)) -> dict[str, dict[str, Any]]:
@@ -58,25 +62,30 @@ def family_box(delta_deg: float) -> RigUncertainty:
 
 def robust_data(scenario: str = "exp", family: Sequence[float] = FAMILY_DEG, *,
                 verified: bool = False) -> list[dict[str, Any]]:
-    """Per box of the family: its half-widths, the robust core on every rig of it (sampled, or ``verified``:
-    minutes per box) and, from a verified core of positive level, the start certificate of the shipped start
-    on every rig of the box (None otherwise)."""
+    """Per box of the family (ascending δ): its half-widths and the robust core on every rig of it (sampled;
+    ``verified``: verified, minutes per box, and from a core of positive level the start certificate of the
+    shipped start on every rig of the box, until the first box whose start is not proved; sampled beyond)."""
     config = load_config(SCENARIOS[scenario])
     rows = []
-    for delta in family:
+    proving = verified
+    for delta in sorted(family):
         box = family_box(delta)
-        row: dict[str, Any] = {"delta_deg": delta, "uncertainty": box.to_dict(),
-                               "core_method": "verified" if verified else "sampled", "core_level": 0.0,
-                               "core_radius_mm": 0.0, "core_radius_deg": 0.0, "reason": "", "start": None}
+        method = "verified" if proving else "sampled"
+        row: dict[str, Any] = {"delta_deg": delta, "uncertainty": box.to_dict(), "core_method": method,
+                               "core_level": 0.0, "core_radius_mm": 0.0, "core_radius_deg": 0.0, "reason": "",
+                               "start": None}
         try:
-            core = certify(config, method=row["core_method"], uncertainty=box)
+            core = certify(config, method=method, uncertainty=box)
         except ConfigError as exc:  # a box on some rig of which the goal is not seen: no core
             rows.append({**row, "reason": str(exc)})
+            proving = False
             continue
         row.update(core_level=core.level, core_radius_mm=core.radius_mm["overall"],
                    core_radius_deg=core.radius_deg["overall"], reason=core.reason or "")
-        if verified and core.level > 0:
-            row["start"] = certify_start(config, core=core, uncertainty=box).to_dict()
+        if proving:
+            start = certify_start(config, core=core, uncertainty=box, max_sets=FAMILY_MAX_SETS)
+            row["start"] = start.to_dict()
+            proving = start.proved
         rows.append(row)
     return rows
 

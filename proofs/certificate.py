@@ -889,7 +889,10 @@ def prove() -> ProofResult:
           "the window bound of step 3 needs only $z_{k-2L}, \\dots, z_k$ in $\\Omega_c$, not a start at rest; "
           "so once rigorous enclosures of the ideal loop's tick map carry every state of a latency window into a "
           "box $C$ that is connected, contains the goal and has $\\|D e\\|_\\infty \\le c^*$ on all of it "
-          "(hence $C \\subseteq \\Omega_{c^*}$), the loop converges. " + f_beyond[0].claim + "; "
+          "(hence $C \\subseteq \\Omega_{c^*}$), the loop converges. Over a box of rigs the same argument holds "
+          "with $\\theta$ carried as constant coordinates of the enclosed state, $C \\subseteq "
+          "\\Omega_{c^*}(\\theta)$ for every $\\theta$ and the robust core's theorem taking over. "
+          + f_beyond[0].claim + "; "
           + f_beyond[1].claim + ".\n"
     )
     assumptions = ("z = D e, M(y) = T D Js(y) K S D^-1, Mbar_k the average of M over step k's path (mean value "

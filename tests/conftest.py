@@ -45,6 +45,21 @@ def paper_rig(paper_config):
     return paper_config.rig()
 
 
+#: The smallest box of rigs of the shipped calibration family (0.1 deg, 0.5 mm, 0.1 %).
+SMALL_RIG_BOX = {"misalignment_deg": 0.1, "centre_mm": 0.5, "focal_pct": 0.1}
+
+
+@pytest.fixture(scope="session")
+def robust_core_small():
+    """The experiment's verified robust core over :data:`SMALL_RIG_BOX` (about two minutes; shared)."""
+    from bvs_theory.certificates.contraction import certify
+    from bvs_theory.certificates.uncertainty import RigUncertainty
+    from bvs_theory.config import load_config
+
+    return certify(load_config(REPO / "experiments" / "configs" / "paper_exp.toml"), method="verified",
+                   uncertainty=RigUncertainty.uniform(**SMALL_RIG_BOX))
+
+
 def merged_table(base: Mapping[str, Any], **changes: Mapping[str, Any] | None) -> dict[str, Any]:
     """A deep copy of ``base`` with ``section={key: value}`` merged in.
 

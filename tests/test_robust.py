@@ -375,9 +375,10 @@ def test_robust_enclosures_contain_the_50_digit_model_over_a_parameter_box(exp):
 
 
 @pytest.fixture(scope="module")
-def verified_small(exp):
+def verified_small(exp, robust_core_small):
     cfg, _ = exp
-    return certify(cfg, method="verified", uncertainty=SMALL_BOX), certify(cfg, uncertainty=SMALL_BOX)
+    assert RigUncertainty.from_dict(robust_core_small.uncertainty) == SMALL_BOX
+    return robust_core_small, certify(cfg, uncertainty=SMALL_BOX)
 
 
 @pytest.mark.slow

@@ -296,23 +296,33 @@ def rig_parameters(unc: RigUncertainty | None) -> tuple[NDArray, NDArray]:
 
 
 def _rotation_factor(dlo: NDArray, dhi: NDArray, dv: list, nv: int) -> list[list]:
-    """``P = exp([delta]x)`` over boxes ``[dlo, dhi]`` (n, 3) of ``delta`` (rad) as ``I + [delta]x + E``:
-    ``dv`` the three components (float 0, :class:`Iv` or :class:`IvD` variables). With ``r`` the largest
-    ``|delta|`` on the box, ``|E_ij| <= ||E||_2 <= e^r - 1 - r`` and ``|dE_ij / d delta_l| <= e^r - 1`` (each
-    term of ``sum_k [delta]^k / k!`` differentiated has k factors of 2-norm <= r^(k-1), one [e_l]x of norm
-    1); so ``E`` lies in ``E(c) + (e^r - 1) sum_l |delta_l - c_l|`` around the midpoint c, ``E(c)`` in floats
-    padded by 1e-14. For :class:`IvD` components E carries the gradient bound in the rows of ``delta``."""
+    """``P = exp([delta]x)`` over boxes ``[dlo, dhi]`` (n, 3) of ``delta`` (rad) as ``I + [delta]x +
+    ([delta]x)² / 2 + E``: ``dv`` the three components (float 0, :class:`Iv` or :class:`IvD` variables), the
+    quadratic term ``(delta delta^T - |delta|² I) / 2`` in their arithmetic (so its derivatives are exact).
+    With ``r`` the largest ``|delta|`` on the box, ``|E_ij| <= ||E||_2 <= e^r - 1 - r - r²/2`` and ``|dE_ij /
+    d delta_l| <= e^r - 1 - r`` (each term of ``sum_{k>=3} [delta]^k / k!`` differentiated has k factors of
+    2-norm <= r^(k-1), one [e_l]x of norm 1); so ``E`` lies in ``E(c) + (e^r - 1 - r) sum_l |delta_l - c_l|``
+    around the midpoint c, ``E(c)`` in floats padded by 1e-14. For :class:`IvD` components E carries the
+    gradient bound in the rows of ``delta``."""
     n = dlo.shape[0]
     c = 0.5 * (dlo + dhi)
     r = np.sqrt(np.sum(np.maximum(np.abs(dlo), np.abs(dhi)) ** 2, axis=1)) * (1 + 1e-12)
-    grad = np.expm1(r) * (1 + 1e-12) + _TINY
-    rem = (np.expm1(r) - r) * (1 + 1e-9) + _TINY
+    grad = (np.expm1(r) - r) * (1 + 1e-9) + _TINY
+    rem = (np.expm1(r) - r - 0.5 * r * r) * (1 + 1e-6) + _TINY
     skew_c = np.zeros((n, 3, 3))
     skew_c[:, 0, 1], skew_c[:, 0, 2], skew_c[:, 1, 2] = -c[:, 2], c[:, 1], -c[:, 0]
     skew_c[:, 1, 0], skew_c[:, 2, 0], skew_c[:, 2, 1] = c[:, 2], -c[:, 1], c[:, 0]
-    E_c = rotation_from_vector(c) - np.eye(3) - skew_c
+    E_c = rotation_from_vector(c) - np.eye(3) - skew_c - 0.5 * (skew_c @ skew_c)
     spread = grad * np.sum(0.5 * (dhi - dlo), axis=1) + 1e-14
     skew = [[0.0, -dv[2], dv[1]], [dv[2], 0.0, -dv[0]], [-dv[1], dv[0], 0.0]]
+    sq = [x if isinstance(x, float) else x.sqr() * 0.5 for x in dv]  # delta_k² / 2
+
+    def half_product(i: int, j: int) -> Iv | IvD | float:  # (delta delta^T - |delta|² I)_ij / 2
+        if i != j:
+            return 0.0 if isinstance(dv[i], float) or isinstance(dv[j], float) else dv[i] * dv[j] * 0.5
+        others = [sq[k] for k in range(3) if k != i and not isinstance(sq[k], float)]
+        return 0.0 if not others else -(others[0] + others[1]) if len(others) == 2 else -others[0]
+
     rows = [k for k in range(3) if isinstance(dv[k], IvD)]
     P = [[None] * 3 for _ in range(3)]
     for i in range(3):
@@ -324,7 +334,7 @@ def _rotation_factor(dlo: NDArray, dhi: NDArray, dv: list, nv: int) -> list[list
                     at = np.flatnonzero(np.any(dv[k].g.hi != 0, axis=1))
                     glo[at], ghi[at] = -grad, grad
                 E = IvD(E, Iv(glo, ghi))
-            P[i][j] = E + skew[i][j] + (1.0 if i == j else 0.0)
+            P[i][j] = E + half_product(i, j) + skew[i][j] + (1.0 if i == j else 0.0)
     return P
 
 

@@ -405,7 +405,8 @@ class Doubleton:
         return Doubleton.join([a, b])
 
 
-def lohner_step(sets: Doubleton, value: Interval, jac: Interval, extra: Interval | None = None) -> Doubleton:
+def lohner_step(sets: Doubleton, value: Interval, jac: Interval, extra: Interval | None = None,
+                scale: NDArray | None = None) -> Doubleton:
     """The images of ``sets`` under a map with ``value`` (n, N) an enclosure of F at the exact centres
     ``m + C mid(r0) + B mid(r)`` (see :meth:`centres`) and ``jac`` (n, N, N) of DF over the hulls.
 
@@ -419,17 +420,24 @@ def lohner_step(sets: Doubleton, value: Interval, jac: Interval, extra: Interval
     Taylor remainder ``F(x) - F(c) - DF(c) (x - c)`` over the sets (:func:`quadratic_enclosure`), the
     same construction encloses the images (the error part then grows by the curvature, not by the
     spread of DF over the set).
+
+    ``scale`` (N,): the coordinates' units (their powers of two, so that scaling is exact): the QR is taken of
+    ``S⁻¹ mid(jac B)`` and ``B' = S Q`` (orthogonal in the scaled coordinates: a set millimetres wide in
+    translation is not rotated into radians of direction).
     """
     r0c, rc = sets.r0 - sets.r0.mid(), sets.r - sets.r.mid()
+    N = sets.B.shape[-1]
+    S = np.ones(N) if scale is None else np.exp2(np.round(np.log2(np.asarray(scale, dtype=float))))
     JC = matmul(jac, sets.C)
     Cn = JC.mid()
     JB = matmul(jac, sets.B)
-    A = JB.mid() * np.maximum(rc.mag(), 1e-300)[:, None, :]
+    A = JB.mid() * np.maximum(rc.mag(), 1e-300)[:, None, :] / S[None, :, None]
     order = np.argsort(-np.linalg.norm(A, axis=1), axis=-1)
     A = np.take_along_axis(A, order[:, None, :], axis=-1)
     Q = np.linalg.qr(A)[0]
     Q = np.where(np.isfinite(Q).all(axis=(-1, -2), keepdims=True), Q, np.eye(Q.shape[-1]))
     Qi = inverse_enclosure(Q)
+    Q, Qi = Q * S[None, :, None], Interval(Qi.lo / S[None, None, :], Qi.hi / S[None, None, :])  # exact: powers of 2
     y0 = value.mid()
     rest = (value - y0) + matvec(JC - Cn, r0c)
     if extra is not None:

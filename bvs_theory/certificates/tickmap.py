@@ -35,6 +35,10 @@ _DEG = const(180.0 / math.pi, 2)
 _RAD = const(math.pi / 180.0, 2)
 _ANGLE_PAD_DEG = 1e-9  # atan2's last digits, degrees(), and the float (cos, sin) of the goal's angle
 _TERMS = 5
+# The forms through the goal over a box of rigs cut the segment from the goal into pieces of at most these chart
+# extents (mm, mm, mm, w, w), between 2 and _MAX_SEGMENTS of them
+_SEGMENT_SCALE = (5.0, 5.0, 5.0, 0.02, 0.02)
+_MAX_SEGMENTS = 16
 
 
 
@@ -45,7 +49,9 @@ class LoopModel:
     ``p_star`` (3,) m and ``M`` (3, 3) (columns d*, a, b) the chart; ``Minv`` its inverse (Interval);
     ``ell`` the marker distance (m, Interval); ``cams`` per camera ``(R_wc, t_wc_m, ax, ay, u0, v0,
     width, height)``; ``s_star`` (6,) the goal's features; ``gain`` (5,) Interval ``-T K_i S_i``;
-    ``cap_mm``, ``cap_deg`` the saturation's per-tick limits (Interval); ``L`` ticks; ``prob`` the problem.
+    ``cap_mm``, ``cap_deg`` the saturation's per-tick limits (Interval); ``L`` ticks; ``prob`` the problem;
+    ``rig``: None, or the :class:`~bvs_theory.certificates.rigbox.RigPiece` whose box of rigs ``cams`` encloses
+    (the errors are then taken against the goal's features on the same rig, :func:`errors_enclosure`).
     """
 
     p_star: NDArray
@@ -60,6 +66,7 @@ class LoopModel:
     L: int
     signs: NDArray
     prob: Problem
+    rig: Any = None
 
 
 def _coeffs(offset: int) -> tuple[list[Interval], float]:
@@ -101,14 +108,82 @@ def angle_enclosure(x: Dual, y: Dual) -> Dual:
     return Dual(val, grad, hess)
 
 
-def errors_enclosure(model: LoopModel, xi: list[Dual], cams: tuple | None = None) -> tuple[list[Dual], NDArray]:
-    """The errors e (5 Duals, px and deg; u1, u2, v1 less the goal's float features, the angles relative to
-    the goal's) at chart states ``xi`` and whether they are proven visible.
+def errors_enclosure(model: LoopModel, xi: list[Dual], theta: Interval | None = None, *, first: int | None = None,
+                     m: int = 0, order: int = 1) -> tuple[list[Dual], NDArray]:
+    """The errors e (5 Duals, px and deg) at chart states ``xi`` and whether they are proven visible.
 
-    ``cams``: per camera ``(R_wc (3 x 3), t (3,) m, ax, ay, u0, v0, width, height)`` with entries floats,
-    Intervals (a box of rigs) or Duals (rig parameters as variables); default the stored rig.
+    On the stored rig: u1, u2, v1 less the goal's float features and the angles relative to the goal's. On a
+    box of rigs (``model.rig``, a :class:`~bvs_theory.certificates.rigbox.RigBox`; ``theta`` (..., p) the
+    rigs, default the whole box; ``first``: the rig parameters are the variables ``first..first + p`` of ``m``,
+    of ``order``): ``e = s(xi; theta) - s(0; theta)``, the goal's features taught on the same rig, its
+    derivatives those of the difference and its value the meet of the difference and of the mean-value form
+    through the goal ``[De(hull(0, xi))] xi`` (e vanishes at the goal on every rig; left out where the hull is
+    not proven visible).
     """
-    cams = model.cams if cams is None else cams
+    if model.rig is None:
+        return _errors(model, xi, model.cams)
+    theta = model.rig.box if theta is None else theta
+    cams = model.rig.cameras(theta, first, m, order) if first is not None else model.rig.cameras(theta)
+    e, ok = _errors(model, xi, cams)
+    shape = np.broadcast_shapes(xi[0].v.shape, theta.shape[:-1])
+    zero = Interval(np.zeros(shape))
+    e0, ok0 = _errors(model, [Dual(zero, None)] * 5, cams)
+    p = model.rig.p
+    tighten = first is not None and order >= 1
+    # s over the pieces hull(t_k xi, t_(k+1) xi) x theta of the segment from the goal: its xi-gradient (the
+    # value through the goal, e(xi) = int_0^1 De(t xi) xi dt) and, with the rig parameters as variables, its
+    # mixed second derivatives (de/dtheta through the goal likewise: it vanishes at xi = 0 on every rig)
+    mh = 5 + p if tighten else 5
+    boxed = model.rig.cameras(theta, 5, mh, 2) if tighten else model.rig.cameras(theta)
+    goal, grads = [zero] * 5, [[zero] * p for _ in range(5)]
+    okh = np.ones(shape, dtype=bool)
+    far = max(float(np.max(x.v.mag())) / scale for x, scale in zip(xi, _SEGMENT_SCALE, strict=True))
+    segments = int(min(max(math.ceil(far), 2), _MAX_SEGMENTS)) if math.isfinite(far) else _MAX_SEGMENTS
+    t = np.linspace(0.0, 1.0, segments + 1)
+    for k in range(segments):
+        piece = [Dual.var((x.v * float(t[k])).hull(x.v * float(t[k + 1])), j, mh, 2 if tighten else 1)
+                 for j, x in enumerate(xi)]
+        eh, ok_k = _errors(model, piece, boxed)
+        okh &= ok_k
+        for i in range(5):
+            for j in range(5):
+                goal[i] = goal[i] + eh[i].g[..., j] * (xi[j].v / float(segments))
+                for q in range(p if tighten else 0):
+                    grads[i][q] = grads[i][q] + eh[i].h[..., j, 5 + q] * (xi[j].v / float(segments))
+    out = []
+    for i in range(5):
+        d = e[i] - e0[i]
+        d = d.with_value(_intersect(d.v, _where(okh, goal[i])))
+        if tighten and d.g is not None:
+            glo, ghi = np.array(d.g.lo, copy=True), np.array(d.g.hi, copy=True)
+            for q in range(p):
+                meet = _intersect(Interval(glo[..., first + q], ghi[..., first + q]), _where(okh, grads[i][q]))
+                glo[..., first + q], ghi[..., first + q] = meet.lo, meet.hi
+            d = Dual(d.v, Interval(glo, ghi), d.h)
+        out.append(d)
+    return out, ok & ok0
+
+
+def _where(ok: NDArray, x: Interval) -> Interval:
+    """``x`` where ``ok``, the whole line elsewhere."""
+    return Interval(np.where(ok, x.lo, -_INF), np.where(ok, x.hi, _INF))
+
+
+def _to_camera(Rw: Any) -> Any:
+    """``v -> R_wc^T v`` for ``R_wc`` a 3 x 3 of floats or Intervals, or a pair ``(R0, P)`` (``R_wc = R0 P``: floats
+    R0, Intervals P), applied as ``P^T (R0^T v)`` (the float rotation first, so that P's widths meet the
+    camera-frame vector)."""
+    if isinstance(Rw, tuple):
+        R0, P = Rw
+        c0 = [[float(R0[k][m]) for k in range(3)] for m in range(3)]
+        cp = [[P[k][m] for k in range(3)] for m in range(3)]
+        return lambda v: [_lin(cp[m], [_lin(c0[j], v) for j in range(3)]) for m in range(3)]
+    cols = [[Rw[k][m] for k in range(3)] for m in range(3)]
+    return lambda v: [_lin(cols[m], v) for m in range(3)]
+
+
+def _errors(model: LoopModel, xi: list[Dual], cams: tuple) -> tuple[list[Dual], NDArray]:
+    """The errors against the goal's float features (:func:`errors_enclosure`)."""
     p1 = [xi[j] / 1000.0 + float(model.p_star[j]) for j in range(3)]
     nt = [xi[3] * float(model.M[j, 1]) + xi[4] * float(model.M[j, 2]) + float(model.M[j, 0]) for j in range(3)]
     inv_norm = (xi[3].sqr() + xi[4].sqr() + 1.0).sqrt().recip()
@@ -117,11 +192,11 @@ def errors_enclosure(model: LoopModel, xi: list[Dual], cams: tuple | None = None
     e: list[Dual] = [xi[0]] * 5
     slots = ((0, 2, 3, 0, 1, 2), (1, None, 4, 3, None, 5))  # (e slots u, v, th; s* indices u, v, th)
     for (Rw, t, ax, ay, u0, v0, W, H), (eu, ev, eth, su, _sv, sth) in zip(cams, slots, strict=True):
-        cols = [[Rw[k][m] for k in range(3)] for m in range(3)]
+        to_camera = _to_camera(Rw)
         cam = []
         for P in (p1, p2):
             dP = [P[j] - t[j] for j in range(3)]
-            Xc, Yc, Zc = (_lin(cols[m], dP) for m in range(3))
+            Xc, Yc, Zc = to_camera(dP)
             iz = Zc.recip()
             u, v = (Xc * iz) * ax + u0, (Yc * iz) * ay + v0
             ok &= (Zc.v.lo > 0) & u.v.within(MARGIN_PX, W - MARGIN_PX) & v.v.within(MARGIN_PX, H - MARGIN_PX)
@@ -133,7 +208,7 @@ def errors_enclosure(model: LoopModel, xi: list[Dual], cams: tuple | None = None
         # The segment's image direction without the cancellation of u(p2) - u(p1): with nc = R_wc^T n,
         # (du, dv) = l / (Z1 Z2) (ax (ncx Z1 - X1 ncz), ay (ncy Z1 - Y1 ncz)) and l / (Z1 Z2) > 0 in front
         # of the camera, so th = atan2 of the bracket (any positive multiple of n will do).
-        nc = [_lin(cols[m], nt) for m in range(3)]
+        nc = to_camera(nt)
         du = (nc[0] * Z1 - X1 * nc[2]) * ax
         dv = (nc[1] * Z1 - Y1 * nc[2]) * ay
         seg = (cam[1][3] - u1).sqr() + (cam[1][4] - v1).sqr()
@@ -202,30 +277,24 @@ def _intersect(a: Interval, b: Interval) -> Interval:
     return Interval(np.where(ok, lo, b.lo), np.where(ok, hi, b.hi))
 
 
-def tick_jet(model: LoopModel, x: Interval, order: int = 1, *, path: bool = False, centre: Interval | None = None,
-             centre_errors: Interval | None = None, goal: Interval | None = None, cams: tuple | None = None) -> TickJet:
-    """Enclosures of one tick F over boxes ``x`` (n, 5(L+1)) of windows, to ``order`` (0, 1 or 2).
-
-    ``visible`` (n,): the features at ``xi_{k-L}`` proven visible; ``stepped`` (n,): the step in the series'
-    range and the result in the chart's hemisphere; ``smooth`` (n,): no saturation switch in the box.
-    ``path``: the steps are scaled by ``[0, 1]`` (an enclosure of the whole step's path instead of its end).
-    ``goal`` (5,): subtracted from the errors (the features at the goal on the same rigs). ``centre`` (n, N)
-    and ``centre_errors`` (n, 5): boxes inside ``x`` and the errors over them; the errors over ``x`` are
-    then also enclosed by the mean-value form ``e(c) + [De(x)] (x - c)`` (needs ``order >= 1``).
-    ``cams``: the rig (:func:`errors_enclosure`).
-    """
+def _jet(model: LoopModel, x: Interval, order: int, path: bool, centre: Interval | None,
+         centre_errors: Interval | None, rig_variables: bool) -> TickJet:
+    """:func:`tick_jet` with the rig parameters as variables (``rig_variables``) or as interval constants."""
     L, n = model.L, x.shape[0]
     N = 5 * (L + 1)
-    mo = 5 if order else 0
-    old = [Dual.var(x[:, 5 * L + j], j, mo, order) for j in range(5)]
-    e, visible = errors_enclosure(model, old, cams)
-    if goal is not None:
-        e = [e[i] - goal[i] for i in range(5)]
+    p = 0 if model.rig is None else model.rig.p
+    first = 10 if L else 5  # the variables: xi_k (0-4), xi_{k-L} (5-9 when L > 0), then the rig parameters
+    q = p if rig_variables else 0
+    m = first + q if order else 0
+    cols = np.r_[0:5, 5 * L:5 * L + 5, N:N + q] if L else np.r_[0:5, N:N + q]  # variable -> coordinate
+    old = [Dual.var(x[:, 5 * L + j], (5 if L else 0) + j, m, order) for j in range(5)]
+    theta = x[:, N:] if p else None
+    e, visible = errors_enclosure(model, old, theta, first=first if (q and order) else None, m=m, order=order)
     if centre_errors is not None and order:
         for i in range(5):
             mv = centre_errors[:, i]
-            for j in range(5):
-                mv = mv + e[i].g[:, j] * (x[:, 5 * L + j] - centre[:, 5 * L + j])
+            for v, col in enumerate(cols[5:] if L else cols):
+                mv = mv + e[i].g[:, v + (5 if L else 0)] * (x[:, col] - centre[:, col])
             e[i] = e[i].with_value(_intersect(e[i].v, mv))
     law = [e[i] * model.gain[i] for i in range(5)]
     d_t, sm_t = saturate_enclosure(law[:3], model.cap_mm)
@@ -233,33 +302,63 @@ def tick_jet(model: LoopModel, x: Interval, order: int = 1, *, path: bool = Fals
     delta = d_t + d_r
     if path:
         delta = [d * Interval(0.0, 1.0) for d in delta]
-    if L:
-        m = 10 if order else 0
-        now = [Dual.var(x[:, j], j, m, order) for j in range(5)]
-        delta = [d.embed(np.arange(5, 10), 10) for d in delta] if order else delta
-    else:
-        now = old
+    now = [Dual.var(x[:, j], j, m, order) for j in range(5)] if L else old
     nxt, stepped = step_enclosure(model, now, delta)
-    y = Interval(np.concatenate([np.stack([v.v.lo for v in nxt], -1), x.lo[:, :N - 5]], -1),
-                 np.concatenate([np.stack([v.v.hi for v in nxt], -1), x.hi[:, :N - 5]], -1))
+    y = Interval(np.concatenate([np.stack([v.v.lo for v in nxt], -1), x.lo[:, :N - 5], x.lo[:, N:]], -1),
+                 np.concatenate([np.stack([v.v.hi for v in nxt], -1), x.hi[:, :N - 5], x.hi[:, N:]], -1))
     errs = Interval(np.stack([v.v.lo for v in e], -1), np.stack([v.v.hi for v in e], -1))
     smooth = sm_t & sm_r
     if not order:
         return TickJet(y, None, None, errs, visible, stepped, smooth)
-    cols = np.r_[0:5, 5 * L:5 * L + 5] if L else np.arange(5)
-    lo, hi = np.zeros((n, N, N)), np.zeros((n, N, N))
+    Nz = N + p
+    lo, hi = np.zeros((n, Nz, Nz)), np.zeros((n, Nz, Nz))
     glo, ghi = np.stack([v.g.lo for v in nxt], 1), np.stack([v.g.hi for v in nxt], 1)  # (n, 5, m)
     lo[:, :5, cols], hi[:, :5, cols] = glo, ghi
     idx = np.arange(N - 5)
     lo[:, 5 + idx, idx] = hi[:, 5 + idx, idx] = 1.0
+    idx = np.arange(N, Nz)
+    lo[:, idx, idx] = hi[:, idx, idx] = 1.0
     hess = None
     if order >= 2:
-        hlo, hhi = np.zeros((n, 5, N, N)), np.zeros((n, 5, N, N))
+        hlo, hhi = np.zeros((n, 5, Nz, Nz)), np.zeros((n, 5, Nz, Nz))
         ix = np.ix_(cols, cols)
         for i, v in enumerate(nxt):
             hlo[(slice(None), i) + ix], hhi[(slice(None), i) + ix] = v.h.lo, v.h.hi
         hess = Interval(hlo, hhi)
     return TickJet(y, Interval(lo, hi), hess, errs, visible, stepped, smooth)
+
+
+def tick_jet(model: LoopModel, x: Interval, order: int = 1, *, path: bool = False, centre: Interval | None = None,
+             centre_errors: Interval | None = None) -> TickJet:
+    """Enclosures of one tick F over boxes ``x`` (n, N + p) of windows, to ``order`` (0, 1 or 2).
+
+    ``N = 5 (L + 1)``; on a box of rigs (``model.rig``) the last ``p`` coordinates are the rig parameters,
+    constants of the map (F leaves them unchanged). ``visible`` (n,): the features at ``xi_{k-L}`` proven
+    visible; ``stepped`` (n,): the step in the series' range and the result in the chart's hemisphere;
+    ``smooth`` (n,): no saturation switch in the box. ``path``: the steps are scaled by ``[0, 1]`` (an
+    enclosure of the whole step's path instead of its end). ``centre`` (n, N + p) and ``centre_errors`` (n, 5):
+    boxes inside ``x`` and the errors over them; the errors over ``x`` are then also enclosed by the
+    mean-value form ``e(c) + [De(x)] (x - c)`` (needs ``order >= 1``).
+
+    On a box of rigs at order 2 (``centre`` needed) the Hessian is that of the window coordinates with the rig
+    parameters at the centre's (``F(x, theta_c) - F(c)`` to second order, ``smooth`` for that map), while
+    ``value`` and ``jac`` (the rig parameters' columns included) hold over the whole box: the start
+    certificate takes ``F(x, theta) - F(x, theta_c)`` by the mean-value form in theta.
+    """
+    if model.rig is None or order < 2:
+        return _jet(model, x, order, path, centre, centre_errors, True)
+    if centre is None:
+        raise ValueError("tick_jet: order 2 over a box of rigs needs the centre")
+    N = 5 * (model.L + 1)
+    whole = _jet(model, x, 1, path, centre, centre_errors, True)
+    fixed = Interval(np.concatenate([x.lo[:, :N], centre.lo[:, N:]], -1),
+                     np.concatenate([x.hi[:, :N], centre.hi[:, N:]], -1))
+    at_centre = _jet(model, fixed, 2, path, centre, centre_errors, False)
+    Nz = x.shape[1]
+    hlo, hhi = np.zeros(at_centre.hess.shape[:2] + (Nz, Nz)), np.zeros(at_centre.hess.shape[:2] + (Nz, Nz))
+    hlo[..., :N, :N], hhi[..., :N, :N] = at_centre.hess.lo[..., :N, :N], at_centre.hess.hi[..., :N, :N]
+    return TickJet(whole.value, whole.jac, Interval(hlo, hhi), whole.errors, whole.visible & at_centre.visible,
+                   whole.stepped & at_centre.stepped, at_centre.smooth)
 
 
 def tick_enclosure(model: LoopModel, x: Interval, grad: bool = True, path: bool = False

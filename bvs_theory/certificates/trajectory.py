@@ -20,7 +20,15 @@ component of the goal of ``{||D e||∞ <= c*}``, which is Omega_c*. From there t
 and the L previous steps' paths in Omega_c*, which landing provides. Every enclosure before landing must be
 proven visible (markers in front of and inside both images with :data:`MARGIN_PX`, the angle errors
 within ±90°, the step small enough for the rotation series); otherwise the start is not proved. Ideal
-execution, no noise, no joint limits; the stored float rig (a box of rigs is reported as not proved).
+execution, no noise, no joint limits.
+
+Over a box of rigs (:mod:`bvs_theory.certificates.rigbox`) the rig parameters ``theta`` are constant
+coordinates of the state, start parameters of the sets beside the start box, so the sets carry the
+trajectories' dependence on the rig to first order exactly; the errors are taught on each rig and enclosed
+through the goal (:func:`~bvs_theory.certificates.tickmap.errors_enclosure`); one tick's remainder is the
+second-order Taylor form in the window with the rig at the set's centre plus the mean-value form in
+``theta``. The core is then the robust verified core of the same box, and the landing box is proven inside
+``Omega_c*(theta)`` for every rig of it.
 """
 
 from __future__ import annotations
@@ -34,7 +42,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from bvs_theory.certificates.contraction import Certificate, certificate_key, certify, ticks_bound
-from bvs_theory.certificates.problem import MARGIN_PX, Problem, make_problem
+from bvs_theory.certificates.problem import MARGIN_PX, Problem, make_problem, problem_on
+from bvs_theory.certificates.rigbox import rig_model
 from bvs_theory.certificates.sets import (
     Doubleton,
     Dual,
@@ -53,7 +62,7 @@ from bvs_theory.certificates.tickmap import (
     tick_enclosure,
     tick_jet,
 )
-from bvs_theory.certificates.uncertainty import RigUncertainty
+from bvs_theory.certificates.uncertainty import RigDraw, RigUncertainty
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.control.base import saturate
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
@@ -108,11 +117,15 @@ def chart_point(model: LoopModel, p_m: ArrayLike, R: ArrayLike) -> NDArray:
 
 
 def float_loop(config: Config, pose_mm_deg: ArrayLike | None = None, ticks: int | None = None, *,
-               signs: ArrayLike | None = None) -> FloatRun:
+               signs: ArrayLike | None = None, rig: RigDraw | None = None) -> FloatRun:
     """Iterate the ideal loop in floats with the project's own features, ``saturate`` and Rodrigues step
     (the map F of this module, independently written): ``ticks`` (default: the tick budget) ticks from a
-    start at rest at ``pose_mm_deg`` (default ``[scenario] initial_pose``)."""
+    start at rest at ``pose_mm_deg`` (default ``[scenario] initial_pose``), on the stored rig or on ``rig``
+    (a rig of a box, :func:`~bvs_theory.certificates.uncertainty.perturbed_rig`: the goal taught on it, the
+    law's K, S, T, L unchanged; the chart stays the stored goal's)."""
     prob = make_problem(config, "sampled", 1)
+    if rig is not None:
+        prob = problem_on(prob, rig.rig, rig.off)
     model = loop_model(prob, signs)
     pose = config.scenario.initial_pose if pose_mm_deg is None else pose_mm_deg
     p, R = pose_mm_deg_to_position_rotation(np.asarray(pose, dtype=float))
@@ -206,7 +219,8 @@ def core_box(model: LoopModel, cert: Certificate) -> CoreBox | None:
 
 def _start_set(model: LoopModel, xi0: Interval, half: NDArray) -> Doubleton:
     """The start at rest ``{Phi(xi0, delta) : |delta| <= half}`` (half (5,) mm, deg) as one doubleton in
-    R^{5(L+1)}: ``Phi(xi0, delta) ∈ [Phi(xi0, 0)] + [d Phi / d delta] delta`` (the mean-value form in delta)."""
+    R^{5(L+1)} (then the rig parameters, ``model.rig``, over their box: start parameters of the set):
+    ``Phi(xi0, delta) ∈ [Phi(xi0, 0)] + [d Phi / d delta] delta`` (the mean-value form in delta)."""
     now = [Dual(xi0[j:j + 1], None) for j in range(5)]
     box = [Dual.var(Interval(-half[j:j + 1], half[j:j + 1]), j, 5) for j in range(5)]
     zero = [Dual(Interval(np.zeros(1)), None)] * 5
@@ -222,8 +236,16 @@ def _start_set(model: LoopModel, xi0: Interval, half: NDArray) -> Doubleton:
         rest = rest + spread[:, j] * Interval(-half[j], half[j])
     k = model.L + 1
     N = 5 * k
-    return Doubleton(np.tile(m, k)[None], np.tile(Gm, (k, 1))[None], Interval(-half, half)[None], np.eye(N)[None],
-                     Interval(np.tile(rest.lo, k)[None], np.tile(rest.hi, k)[None]))
+    p = 0 if model.rig is None else model.rig.p
+    C = np.zeros((N + p, 5 + p))
+    C[:N, :5] = np.tile(Gm, (k, 1))
+    C[N:, 5:] = np.eye(p)
+    r0 = Interval(np.concatenate([-half, -model.rig.half]), np.concatenate([half, model.rig.half])) if p else \
+        Interval(-half, half)
+    zp = np.zeros(p)
+    return Doubleton(np.concatenate([np.tile(m, k), zp])[None], C[None], r0[None], np.eye(N + p)[None],
+                     Interval(np.concatenate([np.tile(rest.lo, k), zp])[None],
+                              np.concatenate([np.tile(rest.hi, k), zp])[None]))
 
 
 @dataclass(frozen=True)
@@ -233,6 +255,13 @@ class _Outcome:
     sets: int
     reason: str
     growth: tuple[float, ...]
+
+
+def _split_scale(model: LoopModel, half: NDArray) -> NDArray:
+    """The units (N + p,) in which sets are measured and split: the core box per window coordinate; the rig
+    parameters not at all (inf: a set is split along a rig parameter's generator by its image in the window)."""
+    p = 0 if model.rig is None else model.rig.p
+    return np.concatenate([np.tile(half, model.L + 1), np.full(p, np.inf)])
 
 
 def _error_part(sets: Doubleton, scale: NDArray) -> NDArray:
@@ -262,7 +291,12 @@ def _rows(t: TickJet, rows: NDArray) -> TickJet:
 def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: float, budget: int, max_sets: int,
                      split_width: float, progress: bool, order: int) -> _Outcome:
     L = model.L
-    scale = np.tile(half, L + 1)
+    N = 5 * (L + 1)
+    p = 0 if model.rig is None else model.rig.p
+    # the window's units; the rig parameters (constant coordinates) do not count in widths and splits, and
+    # enter the Lohner sets' QR in their own units
+    scale = _split_scale(model, half)
+    units = np.concatenate([np.tile(half, L + 1), model.rig.half if p else np.zeros(0)])
     shares = np.full(sets.n, share / sets.n)
     run = np.zeros(sets.n, dtype=int)
     path_ok = np.ones(sets.n, dtype=bool)
@@ -273,7 +307,7 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
     tick, fresh = 0, True
     while sets.n:
         hull = sets.hull()
-        inside = np.all(hull.within(-scale, scale), axis=1)
+        inside = np.all(hull[:, :N].within(-scale[:N], scale[:N]), axis=1)
         if fresh:  # once per tick (a split re-enters the loop on the same tick)
             run = np.where(inside, np.where(path_ok, run + 1, 1), 0)
         fresh = False
@@ -321,16 +355,18 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
         if L:
             path_ok = np.zeros(n, dtype=bool)
             if inside.any():
-                pt = tick_jet(model, hull[inside], 0, path=True, centre=c[inside], cams=None)
+                pt = tick_jet(model, hull[inside], 0, path=True, centre=c[inside])
                 path_ok[inside] = np.all(pt.value[:, :5].within(-half, half), axis=1) & pt.visible & pt.stepped
         jac, extra = th.jac, None
         second = np.zeros(n, dtype=bool)
         if order >= 2:
             quad = quadratic_enclosure(th.hess, hull - c)  # (n, 5): the Taylor remainder of the first five rows
+            if p:  # and F(x, theta) - F(x, theta_c) - DF_theta(c) (theta - theta_c), by the mean value in theta
+                quad = quad + matvec(th.jac[:, :5, N:] - tc.jac[:, :5, N:], (hull - c)[:, N:])
             second = th.smooth & np.all(np.isfinite(quad.lo) & np.isfinite(quad.hi), axis=1)
             m3 = second[:, None, None]
             jac = Interval(np.where(m3, tc.jac.lo, th.jac.lo), np.where(m3, tc.jac.hi, th.jac.hi))
-            zl = np.zeros((n, 5 * L))
+            zl = np.zeros((n, N + p - 5))
             extra = Interval(np.concatenate([np.where(second[:, None], quad.lo, 0.0), zl], 1),
                              np.concatenate([np.where(second[:, None], quad.hi, 0.0), zl], 1))
         with np.errstate(all="ignore"):
@@ -349,7 +385,7 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
             count += len(rows)
             continue
         before = _error_part(sets, scale)
-        sets = lohner_step(sets, tc.value, jac, extra)
+        sets = lohner_step(sets, tc.value, jac, extra, units)
         growth.append(float(np.median(_error_part(sets, scale) / np.maximum(before, 1e-300))))
         tick, fresh = tick + 1, True
         if bar is not None:
@@ -443,8 +479,8 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
     uncertainty : RigUncertainty, optional
         A box of rigs (default: the stored rig alone). The core must then be the robust verified core of
         the same box (default: ``certify(config, method="verified", uncertainty=uncertainty)``); a core of
-        level 0 makes the start not proved. The enclosure of the tick map over a box of rigs is not
-        implemented: a nonzero box is reported as not proved, with that reason.
+        level 0 makes the start not proved. The rig parameters become constant coordinates of the sets
+        (module docstring): the proof holds for every rig of the box.
     order : int
         2: the second-order Taylor form on sets away from the saturation switch (Jacobian at the centre,
         interval Hessian over the set); 1: the mean-value form with the Jacobian over the set everywhere.
@@ -479,7 +515,7 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
     if core is None:
         core = certify(config, method="verified", uncertainty=unc) if not unc.is_zero else certify(config,
                                                                                                   method="verified")
-    model = loop_model(prob, signs)
+    model = rig_model(loop_model(prob, signs), unc)
 
     def result(proved: bool, reason: str, cb: CoreBox | None = None, ticks: int | None = None, sets: int = 0,
                share: float = 0.0, growth: float = math.nan) -> StartCertificate:
@@ -501,9 +537,6 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
         return result(False, why)
     if core.level <= 0:
         return result(False, f"no verified core: {core.reason or core.limit}")
-    if not unc.is_zero:
-        return result(False, "rig uncertainty: the start enclosure over a box of rigs is not implemented (the "
-                             f"robust core has c* = {core.level:.4g}); only the stored rig is proved")
     cb = core_box(model, core)
     if cb is None:
         return result(False, "no box around the goal is proven inside the verified core")
@@ -516,7 +549,7 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
         workers = max(1, len(client.scheduler_info().get("workers", {})))
         pieces = [sets]
         while len(pieces) < workers and (box_mm > 0 or box_deg > 0):
-            pieces = [sets.take(np.array([i])) for s in pieces for sets in [s.split(np.tile(cb.half, model.L + 1))]
+            pieces = [sets.take(np.array([i])) for s in pieces for sets in [s.split(_split_scale(model, cb.half))]
                       for i in range(2)]
         futures = client.map(_propagate, [model] * len(pieces), [cb.half] * len(pieces), pieces,
                              [1.0 / len(pieces)] * len(pieces), [budget] * len(pieces),
