@@ -176,21 +176,6 @@ class Dual:
         h = Interval(np.zeros(x.shape + (m, m))) if order >= 2 else None
         return Dual(x, Interval(g), h)
 
-    def embed(self, cols: NDArray, m: int) -> Dual:
-        """The same function of ``m`` variables, its own variables being those at ``cols``."""
-        if self.g is None:
-            return self
-        n = self.v.shape
-        glo, ghi = np.zeros(n + (m,)), np.zeros(n + (m,))
-        glo[..., cols], ghi[..., cols] = self.g.lo, self.g.hi
-        h = None
-        if self.h is not None:
-            hlo, hhi = np.zeros(n + (m, m)), np.zeros(n + (m, m))
-            ix = np.ix_(cols, cols)
-            hlo[(...,) + ix], hhi[(...,) + ix] = self.h.lo, self.h.hi
-            h = Interval(hlo, hhi)
-        return Dual(self.v, Interval(glo, ghi), h)
-
     def __add__(self, o: Dual | Interval | float) -> Dual:
         if isinstance(o, Dual):
             if o.g is None:

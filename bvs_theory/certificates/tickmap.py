@@ -50,8 +50,9 @@ class LoopModel:
     ``ell`` the marker distance (m, Interval); ``cams`` per camera ``(R_wc, t_wc_m, ax, ay, u0, v0,
     width, height)``; ``s_star`` (6,) the goal's features; ``gain`` (5,) Interval ``-T K_i S_i``;
     ``cap_mm``, ``cap_deg`` the saturation's per-tick limits (Interval); ``L`` ticks; ``prob`` the problem;
-    ``rig``: None, or the :class:`~bvs_theory.certificates.rigbox.RigPiece` whose box of rigs ``cams`` encloses
-    (the errors are then taken against the goal's features on the same rig, :func:`errors_enclosure`).
+    ``rig``: None (the stored rig, ``cams``), or a :class:`~bvs_theory.certificates.rigbox.RigBox`: its
+    parameters are then the last coordinates of the state and the errors are taken against the goal's
+    features on the same rig (:func:`errors_enclosure`).
     """
 
     p_star: NDArray
@@ -117,8 +118,10 @@ def errors_enclosure(model: LoopModel, xi: list[Dual], theta: Interval | None = 
     rigs, default the whole box; ``first``: the rig parameters are the variables ``first..first + p`` of ``m``,
     of ``order``): ``e = s(xi; theta) - s(0; theta)``, the goal's features taught on the same rig, its
     derivatives those of the difference and its value the meet of the difference and of the mean-value form
-    through the goal ``[De(hull(0, xi))] xi`` (e vanishes at the goal on every rig; left out where the hull is
-    not proven visible).
+    through the goal ``sum_k [De(hull(t_k xi, t_(k+1) xi))] xi / K`` over K pieces of the segment from the goal
+    (e vanishes at the goal on every rig; left out where a piece is not proven visible); with the rig
+    parameters as variables their derivatives likewise met with ``sum_k [d²s/dxi dtheta](piece k) xi / K``
+    (de/dtheta vanishes at the goal too).
     """
     if model.rig is None:
         return _errors(model, xi, model.cams)
