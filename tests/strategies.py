@@ -13,7 +13,7 @@ from bvs_theory.vision.camera import Intrinsics, bi_axial_rig
 
 __all__ = ["finite", "euler_deg", "workspace_pose_mm_deg", "quaternion_to_matrix", "uniform_quaternion",
            "rotation_matrix", "misaligned_rig", "config_table", "near_shipped_table", "z_direction",
-           "PAPER_INTRINSICS", "ARM_DOF"]
+           "rig_in_box", "PAPER_INTRINSICS", "ARM_DOF"]
 
 PAPER_INTRINSICS = Intrinsics.from_sensor((1024, 768), (4.8, 3.6), 12.0)
 
@@ -25,6 +25,14 @@ def finite(lo: float, hi: float) -> st.SearchStrategy[float]:
 def euler_deg() -> st.SearchStrategy[tuple[float, float, float]]:
     """Any orientation: psi, phi in [-180, 180], theta in [-90, 90] (deg)."""
     return st.tuples(finite(-180, 180), finite(-90, 90), finite(-180, 180))
+
+
+@st.composite
+def rig_in_box(draw, half: np.ndarray) -> np.ndarray:
+    """Rig-parameter offsets (p,) in the box ``[-half, half]``: each one at a corner of its range or inside."""
+    u = draw(st.lists(st.one_of(st.sampled_from([-1.0, 1.0]), finite(-1.0, 1.0)), min_size=len(half),
+                      max_size=len(half)))
+    return np.asarray(u) * np.asarray(half)
 
 
 @st.composite

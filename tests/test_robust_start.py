@@ -11,6 +11,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from conftest import REPO
+from hypothesis import given, settings
+from strategies import rig_in_box
 
 from bvs_theory.certificates import trajectory as tr
 from bvs_theory.certificates.intervals import rig_parameters
@@ -185,26 +187,28 @@ def small_start(exp, robust_core_small):
 
 
 @pytest.mark.slow
-def test_the_shipped_start_is_proved_on_every_rig_of_the_small_box(exp, small_start):
-    """The experiment's start reaches the robust core on every rig of 0.1 deg / 0.5 mm / 0.1 %; the float loop
-    on rigs drawn in the box (corners and inside) is seen throughout, is in the core box at the landing tick and
-    within tolerance at the tick bound."""
+def test_the_shipped_start_is_proved_on_every_rig_of_the_small_box(small_start):
     cert = small_start
     assert cert.proved, cert.reason
-    d = cert.to_dict()
-    assert d["uncertainty"] == {"misalignment_deg": 0.1, "centre_mm": 0.5, "focal_pct": 0.1, "principal_px": 0.0,
-                                "marker_mm": 0.0}
-    index, half = rig_parameters(SMALL)
-    rng = np.random.default_rng(23)
+    assert cert.to_dict()["uncertainty"] == {"misalignment_deg": 0.1, "centre_mm": 0.5, "focal_pct": 0.1,
+                                             "principal_px": 0.0, "marker_mm": 0.0}
+
+
+@pytest.mark.slow
+@settings(max_examples=6, deadline=None)
+@given(theta=rig_in_box(rig_parameters(SMALL)[1]))
+def test_on_rigs_drawn_in_the_small_box_the_float_loop_lands_and_converges(exp, small_start, theta):
+    """The float loop on a rig drawn in the proved box (corners and inside) is seen throughout, is in the core
+    box at the landing tick and within tolerance at the tick bound."""
+    cert = small_start
+    index, _ = rig_parameters(SMALL)
     base = tr.loop_model(make_problem(exp, "verified", 1))
     box = np.concatenate([cert.core_radius_mm, np.tan(np.radians(cert.core_radius_deg))])
-    ticks = min(cert.ticks_bound, 1500)
-    for corner in (True, True, False):
-        theta = (rng.choice((-1.0, 1.0), len(half)) if corner else rng.uniform(-1, 1, len(half))) * half
-        run = tr.float_loop(exp, None, ticks, rig=perturbed_rig(base.prob.rig, base.prob.off, _theta21(index, theta)))
-        assert run.visible.all()
-        assert np.all(np.abs(run.xi[cert.landing_tick]) <= box)
-        assert np.all(np.abs(run.e[-1]) <= np.asarray(exp.controller.tolerance))
+    run = tr.float_loop(exp, None, min(cert.ticks_bound, 1500),
+                        rig=perturbed_rig(base.prob.rig, base.prob.off, _theta21(index, theta)))
+    assert run.visible.all()
+    assert np.all(np.abs(run.xi[cert.landing_tick]) <= box)
+    assert np.all(np.abs(run.e[-1]) <= np.asarray(exp.controller.tolerance))
 
 
 @pytest.mark.slow
