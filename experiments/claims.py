@@ -124,14 +124,18 @@ def load_evidence(results_dir: Path) -> Evidence:
     proofs_file = d / "proofs" / RESULTS_JSON
     proofs = {p["id"]: p for p in load_results_json(proofs_file)} if proofs_file.is_file() else {}
     runs = {p.stem: json.loads(p.read_text()) for p in sorted((d / "runs").glob("*.json"))}
-    findings = json.loads((d / "findings.json").read_text()) if (d / "findings.json").is_file() else None
+
+    def optional_json(name: str, default: Any) -> Any:
+        return json.loads((d / name).read_text()) if (d / name).is_file() else default
+
+    findings = optional_json("findings.json", None)
     track_files = [d / "fig07_feature_tracks.csv", d / "fig08_feature_tracks.csv"]
     tracks = ({k: v for f in track_files for k, v in read_csv(f).items()}
               if all(f.is_file() for f in track_files) else None)
     sweeps = {name: _split_tunings(rows) for name in SWEEP_NAMES
               if (rows := read_sweep(d / "sweeps" / name)) is not None}
-    starts = json.loads((d / "start_proofs.json").read_text()) if (d / "start_proofs.json").is_file() else {}
-    robust = json.loads((d / "robust_proofs.json").read_text()) if (d / "robust_proofs.json").is_file() else []
+    starts = optional_json("start_proofs.json", {})
+    robust = optional_json("robust_proofs.json", [])
     return Evidence(results_dir=d, proofs=proofs, runs=runs, findings=findings, tracks=tracks, sweeps=sweeps,
                     starts=starts, robust=robust)
 

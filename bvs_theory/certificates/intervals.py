@@ -50,7 +50,7 @@ from bvs_theory.certificates.uncertainty import RigUncertainty
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
 
 __all__ = ["FORMS", "BoxEnclosures", "Iv", "IvD", "verified_level", "box_enclosures", "chart",
-           "goal_offsets", "rig_parameters", "proven_inside", "verified_radii", "verified_start"]
+           "goal_offsets", "rig_parameters", "exp_tail_bounds", "proven_inside", "verified_radii", "verified_start"]
 
 _MAX_BOXES = 120_000
 _ROUNDS = 20
@@ -242,10 +242,10 @@ def _dot(row: list, v: list[Iv]) -> Iv:
 @dataclass(frozen=True, eq=False)
 class _CameraModel:
     """A camera's parameters as floats (one rig) or :class:`Iv` / :class:`IvD` (a box of rigs): ``R`` 3 x 3
-    nested lists (R_wc), ``t`` (3, m), ``ax``, ``ay``, ``u0``, ``v0`` (px), the image size (px); over a box of
-    rigs also its factors ``R = R0 P``: ``R0`` the configured rotation (floats), ``P`` = exp([delta]x)
-    (:func:`_rotation_factor`), so that camera coordinates are taken as ``P^T (R0^T v)`` (the float rotation
-    first: the interval widths of P then meet the camera-frame vector, not the world one)."""
+    nested lists of floats (the configured R_wc), ``t`` (3, m), ``ax``, ``ay``, ``u0``, ``v0`` (px), the image
+    size (px); over a box of rigs also ``P`` = exp([delta]x) (:func:`_rotation_factor`), R_wc = R P, so that
+    camera coordinates are taken as ``P^T (R^T v)`` (the float rotation first: the interval widths of P then
+    meet the camera-frame vector, not the world one)."""
 
     R: list
     t: list
@@ -255,21 +255,17 @@ class _CameraModel:
     v0: Iv | float
     width: float
     height: float
-    R0: list | None = None
     P: list | None = None
 
     def to_camera(self, v: list) -> list:
         """``R_wc^T v`` of a world vector ``v`` (3 entries)."""
-        if self.P is None:
-            return [_dot([self.R[0][m], self.R[1][m], self.R[2][m]], v) for m in range(3)]
-        q = [_dot([self.R0[0][m], self.R0[1][m], self.R0[2][m]], v) for m in range(3)]
-        return [_dot([self.P[0][m], self.P[1][m], self.P[2][m]], q) for m in range(3)]
+        q = [_dot([self.R[0][m], self.R[1][m], self.R[2][m]], v) for m in range(3)]
+        return q if self.P is None else [_dot([self.P[0][m], self.P[1][m], self.P[2][m]], q) for m in range(3)]
 
     def to_world(self, g: list) -> list:
         """``R_wc g`` of a camera-frame vector ``g`` (3 entries; float 0 allowed)."""
         h = g if self.P is None else [_dot_sparse(self.P[m], g) for m in range(3)]
-        R = self.R if self.P is None else self.R0
-        return [_dot_sparse(R[j], h) for j in range(3)]
+        return [_dot_sparse(self.R[j], h) for j in range(3)]
 
 
 def _dot_sparse(row: list, v: list) -> Iv | IvD:
@@ -295,20 +291,28 @@ def rig_parameters(unc: RigUncertainty | None) -> tuple[NDArray, NDArray]:
     return index, h[index]
 
 
+def exp_tail_bounds(r: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Bounds of the tail ``E = sum_{k>=3} [delta]^k / k!`` of ``exp([delta]x)`` for ``|delta| <= r`` (rad):
+    ``|E_ij| <= ||E||_2 <= e^r - 1 - r - r²/2``, ``|dE_ij / d delta_l| <= e^r - 1 - r`` and ``|d²E_ij / d delta_l
+    d delta_m| <= e^r - 1`` (each term differentiated j times has at most ``k! / (k - j)!`` terms of 2-norm
+    ``<= r^(k - j)``, the [e_l]x of norm 1), each padded for its rounding."""
+    r = np.asarray(r, dtype=float)
+    em1 = np.expm1(r)
+    return ((em1 - r - 0.5 * r * r) * (1 + 1e-6) + _TINY, (em1 - r) * (1 + 1e-6) + _TINY, em1 * (1 + 1e-6) + _TINY)
+
+
 def _rotation_factor(dlo: NDArray, dhi: NDArray, dv: list, nv: int) -> list[list]:
     """``P = exp([delta]x)`` over boxes ``[dlo, dhi]`` (n, 3) of ``delta`` (rad) as ``I + [delta]x +
     ([delta]x)² / 2 + E``: ``dv`` the three components (float 0, :class:`Iv` or :class:`IvD` variables), the
     quadratic term ``(delta delta^T - |delta|² I) / 2`` in their arithmetic (so its derivatives are exact).
-    With ``r`` the largest ``|delta|`` on the box, ``|E_ij| <= ||E||_2 <= e^r - 1 - r - r²/2`` and ``|dE_ij /
-    d delta_l| <= e^r - 1 - r`` (each term of ``sum_{k>=3} [delta]^k / k!`` differentiated has k factors of
-    2-norm <= r^(k-1), one [e_l]x of norm 1); so ``E`` lies in ``E(c) + (e^r - 1 - r) sum_l |delta_l - c_l|``
-    around the midpoint c, ``E(c)`` in floats padded by 1e-14. For :class:`IvD` components E carries the
-    gradient bound in the rows of ``delta``."""
+    With ``r`` the largest ``|delta|`` on the box and the bounds of :func:`exp_tail_bounds`, ``E`` lies in
+    ``E(c) + (e^r - 1 - r) sum_l |delta_l - c_l|`` around the midpoint c, ``E(c)`` in floats padded by 1e-14,
+    and in ``|E_ij| <= e^r - 1 - r - r²/2``. For :class:`IvD` components E carries the gradient bound in the
+    rows of ``delta``."""
     n = dlo.shape[0]
     c = 0.5 * (dlo + dhi)
     r = np.sqrt(np.sum(np.maximum(np.abs(dlo), np.abs(dhi)) ** 2, axis=1)) * (1 + 1e-12)
-    grad = (np.expm1(r) - r) * (1 + 1e-9) + _TINY
-    rem = (np.expm1(r) - r - 0.5 * r * r) * (1 + 1e-6) + _TINY
+    rem, grad, _ = exp_tail_bounds(r)
     skew_c = np.zeros((n, 3, 3))
     skew_c[:, 0, 1], skew_c[:, 0, 2], skew_c[:, 1, 2] = -c[:, 2], c[:, 1], -c[:, 0]
     skew_c[:, 1, 0], skew_c[:, 2, 0], skew_c[:, 2, 1] = c[:, 2], -c[:, 1], c[:, 0]
@@ -365,22 +369,17 @@ def _camera_models(prob: Problem, unc: RigUncertainty | None, theta_lo: NDArray 
     for i, cam in enumerate(prob.rig.cameras):
         k, R0, t0 = cam.intrinsics, np.asarray(cam.R_wc), np.asarray(cam.t_wc_m)
         q = par[9 * i: 9 * i + 9]
+        P = None
         if any(not isinstance(x, float) for x in q[:3]):
             P = _rotation_factor(lo18[:, 9 * i: 9 * i + 3], hi18[:, 9 * i: 9 * i + 3], q[:3], nv)
-            R = [[_dot([float(R0[r, m]) for m in range(3)], [P[m][c] for m in range(3)]) for c in range(3)]
-                 for r in range(3)]
-        else:
-            R = [[float(R0[r, c]) for c in range(3)] for r in range(3)]
         t = [q[3 + j] + float(t0[j]) if not isinstance(q[3 + j], float) else float(t0[j]) for j in range(3)]
         f = q[6]
         ax = k.ax_px if isinstance(f, float) else (f + 1.0) * k.ax_px
         ay = k.ay_px if isinstance(f, float) else (f + 1.0) * k.ay_px
         u0 = k.u0_px if isinstance(q[7], float) else q[7] + k.u0_px
         v0 = k.v0_px if isinstance(q[8], float) else q[8] + k.v0_px
-        robust = any(not isinstance(x, float) for x in q[:3])
-        out.append(_CameraModel(R, t, ax, ay, u0, v0, k.width_px, k.height_px,
-                                [[float(R0[r, c]) for c in range(3)] for r in range(3)] if robust else None,
-                                P if robust else None))
+        out.append(_CameraModel([[float(R0[r, c]) for c in range(3)] for r in range(3)], t, ax, ay, u0, v0,
+                                k.width_px, k.height_px, P))
     return out
 
 
@@ -408,45 +407,27 @@ def _angle_error(du: Iv, dv: Iv, theta_star_rad: float) -> tuple[Iv, NDArray]:
 class BoxEnclosures:
     """Per box (n boxes): ``e`` (5 Iv (n,): px, px, px, deg, deg), ``X`` (5 x 5 Iv (n,) of T Js K S),
     ``visible`` (n,) proven: both markers in front of both cameras and inside both images with the margin;
-    ``form`` the enclosure used (``"natural"`` or ``"mean-value"``).
-
-    Over a box of rigs (mean-value form) also the centred form's parts in the rig parameters: ``X_state``
-    (5 x 5 Iv (n,)) = ``X(m) + [dX/dxi] (Y - m_y)`` and ``X_theta`` (5 x 5 Iv (p, n)) = ``[dX/dtheta]`` over
-    the joint box, around ``theta_mid`` (n, p): for every sub-box C of the box's rig parameters,
-    ``X(Y, C) ⊆ X_state + X_theta (C - theta_mid)``."""
+    ``form`` the enclosure used (``"natural"`` or ``"mean-value"``)."""
 
     e: list[Iv]
     X: list[list[Iv]]
     visible: NDArray
     form: str = "natural"
-    X_state: list[list[Iv]] | None = None
-    X_theta: list[list[Iv]] | None = None
-    theta_mid: NDArray | None = None
 
     def take(self, keep: NDArray) -> BoxEnclosures:
         """The boxes at ``keep`` (a mask or index)."""
-        def rows(M: list[list[Iv]] | None) -> list[list[Iv]] | None:
-            return None if M is None else [[x.take(keep) for x in row] for row in M]
-
-        return BoxEnclosures([x.take(keep) for x in self.e], rows(self.X), self.visible[keep], self.form,
-                             rows(self.X_state), rows(self.X_theta),
-                             None if self.theta_mid is None else self.theta_mid[keep])
+        return BoxEnclosures([x.take(keep) for x in self.e], [[x.take(keep) for x in row] for row in self.X],
+                             self.visible[keep], self.form)
 
     @staticmethod
     def concat(parts: list[BoxEnclosures]) -> BoxEnclosures:
-        """The boxes of ``parts`` in order (the same form and rig parameters)."""
+        """The boxes of ``parts`` in order (the same form)."""
         def cat(xs: list[Iv]) -> Iv:
             return Iv._raw(np.concatenate([x.lo for x in xs], axis=-1), np.concatenate([x.hi for x in xs], axis=-1))
 
-        def rows(name: str) -> list[list[Iv]] | None:
-            if getattr(parts[0], name) is None:
-                return None
-            return [[cat([getattr(b, name)[i][j] for b in parts]) for j in range(5)] for i in range(5)]
-
-        tm = None if parts[0].theta_mid is None else np.concatenate([b.theta_mid for b in parts])
-        return BoxEnclosures([cat([b.e[i] for b in parts]) for i in range(5)], rows("X"),
-                             np.concatenate([b.visible for b in parts]), parts[0].form, rows("X_state"),
-                             rows("X_theta"), tm)
+        return BoxEnclosures([cat([b.e[i] for b in parts]) for i in range(5)],
+                             [[cat([b.X[i][j] for b in parts]) for j in range(5)] for i in range(5)],
+                             np.concatenate([b.visible for b in parts]), parts[0].form)
 
 
 #: The record of :func:`box_enclosures` (the name it had first).
@@ -652,22 +633,9 @@ def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean
             natural, centred = _cut(natural, smooth & smooth0), _cut(centred, smooth & smooth0)
             goal = _cut(goal, smooth_h & smooth0)
         e_out.append(natural.meet(centred).meet(goal))
-    if not robust:
-        X_out = [[value(X_d[i][j]).meet(_mean_value(value(X_m[i][j]), grad(X_d[i][j]), offsets)) for j in range(5)]
-                 for i in range(5)]
-        return BoxEnclosures(e_out, X_out, visible, form)
-    X_state = [[_mean_value(value(X_m[i][j]), grad(X_d[i][j]), offsets[:5]) for j in range(5)] for i in range(5)]
-    X_theta = [[_theta_rows(grad(X_d[i][j]), p, n) for j in range(5)] for i in range(5)]
-    X_out = [[value(X_d[i][j]).meet(_mean_value(X_state[i][j], X_theta[i][j], offsets[5:])) for j in range(5)]
+    X_out = [[value(X_d[i][j]).meet(_mean_value(value(X_m[i][j]), grad(X_d[i][j]), offsets)) for j in range(5)]
              for i in range(5)]
-    return BoxEnclosures(e_out, X_out, visible, form, X_state, X_theta, mid[:, 5:].copy())
-
-
-def _theta_rows(g: Iv | None, p: int, n: int) -> Iv:
-    """The rig parameters' rows (p, n) of a gradient (5 + p, n) (zero for a constant)."""
-    if g is None:
-        return Iv(np.zeros((p, n)))
-    return Iv._raw(np.broadcast_to(g.lo[5:], (p, n)), np.broadcast_to(g.hi[5:], (p, n)))
+    return BoxEnclosures(e_out, X_out, visible, form)
 
 
 def _cut(x: Iv, ok: NDArray) -> Iv:

@@ -6,10 +6,10 @@ principal point's ``dc`` (px), wherever the box has a nonzero half-width). Over 
 :class:`~bvs_theory.certificates.tickmap.LoopModel` become intervals, or forward-mode Duals when ``theta``
 are variables of the map (the start certificate carries them as constant coordinates of the state):
 
-* ``R_wc = R_wc0 exp([delta]x)``, enclosed as ``R_wc0 (I + [delta]x + ([delta]x)² / 2 + E)``; with ``r`` the
-  largest ``|delta|`` on the box the tail of the exponential series has ``|E_ij| <= e^r - 1 - r - r²/2``,
-  first derivatives ``<= e^r - 1 - r`` and second ``<= e^r - 1`` (each term ``[delta]^k / k!`` differentiated
-  j times has at most ``k! / (k - j)!`` terms of 2-norm ``<= r^(k - j)``); applied as ``P^T (R_wc0^T v)``;
+* ``R_wc = R_wc0 exp([delta]x)``, enclosed as ``R_wc0 (I + [delta]x + ([delta]x)² / 2 + E)``, the tail E
+  and its first and second derivatives bounded by
+  :func:`~bvs_theory.certificates.intervals.exp_tail_bounds` (``r`` the largest ``|delta|`` on the box);
+  applied as ``P^T (R_wc0^T v)``;
 * ``t = t0 + dt``, ``ax = ax0 (1 + f)``, ``ay = ay0 (1 + f)``, ``(u0, v0) = (u00, v00) + dc``.
 """
 
@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from bvs_theory.certificates.intervals import rig_parameters
+from bvs_theory.certificates.intervals import exp_tail_bounds, rig_parameters
 from bvs_theory.certificates.sets import Dual, Interval
 from bvs_theory.certificates.tickmap import LoopModel
 from bvs_theory.certificates.uncertainty import RigUncertainty
@@ -30,19 +30,20 @@ __all__ = ["RigBox", "rig_model"]
 
 
 def _tail(r: NDArray, var: list, m: int, order: int) -> Interval | Dual:
-    """The tail ``E`` of ``exp([delta]x)`` (value, and for Duals ``var`` its derivative bounds in their rows)."""
-    rem = (np.expm1(r) - r - 0.5 * r * r) * (1 + 1e-6) + 1e-300
+    """The tail ``E`` of ``exp([delta]x)`` (value, and for Duals ``var`` its derivative bounds in their rows;
+    :func:`~bvs_theory.certificates.intervals.exp_tail_bounds`)."""
+    rem, d1, d2 = exp_tail_bounds(r)
     value = Interval(-rem, rem)
     if not isinstance(var[0], Dual):
         return value
     rows = np.zeros(m, dtype=bool)
     for x in var:
         rows |= np.any(x.g.hi != 0, axis=tuple(range(x.g.hi.ndim - 1)))
-    b1 = ((np.expm1(r) - r) * (1 + 1e-6) + 1e-300)[..., None]
+    b1 = d1[..., None]
     g = Interval(np.where(rows, -b1, 0.0), np.where(rows, b1, 0.0))
     h = None
     if order >= 2:
-        b2 = (np.expm1(r) * (1 + 1e-6) + 1e-300)[..., None, None]
+        b2 = d2[..., None, None]
         block = rows[:, None] & rows[None, :]
         h = Interval(np.where(block, -b2, 0.0), np.where(block, b2, 0.0))
     return Dual(value, g, h)

@@ -126,7 +126,7 @@ def errors_enclosure(model: LoopModel, xi: list[Dual], theta: Interval | None = 
     if model.rig is None:
         return _errors(model, xi, model.cams)
     theta = model.rig.box if theta is None else theta
-    cams = model.rig.cameras(theta, first, m, order) if first is not None else model.rig.cameras(theta)
+    cams = model.rig.cameras(theta, first, m, order)
     e, ok = _errors(model, xi, cams)
     shape = np.broadcast_shapes(xi[0].v.shape, theta.shape[:-1])
     zero = Interval(np.zeros(shape))
@@ -137,7 +137,7 @@ def errors_enclosure(model: LoopModel, xi: list[Dual], theta: Interval | None = 
     # value through the goal, e(xi) = int_0^1 De(t xi) xi dt) and, with the rig parameters as variables, its
     # mixed second derivatives (de/dtheta through the goal likewise: it vanishes at xi = 0 on every rig)
     mh = 5 + p if tighten else 5
-    boxed = model.rig.cameras(theta, 5, mh, 2) if tighten else model.rig.cameras(theta)
+    boxed = model.rig.cameras(theta, 5, mh, 2) if tighten else cams if first is None else model.rig.cameras(theta)
     goal, grads = [zero] * 5, [[zero] * p for _ in range(5)]
     okh = np.ones(shape, dtype=bool)
     far = max(float(np.max(x.v.mag())) / scale for x, scale in zip(xi, _SEGMENT_SCALE, strict=True))

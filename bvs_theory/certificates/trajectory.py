@@ -513,8 +513,7 @@ def certify_start(config: Config, *, pose_mm_deg: ArrayLike | None = None, box_m
         raise ValueError(f"core must be a verified certificate (method 'verified'), got {core.method!r}")
     prob = make_problem(config, "verified", 1)
     if core is None:
-        core = certify(config, method="verified", uncertainty=unc) if not unc.is_zero else certify(config,
-                                                                                                  method="verified")
+        core = certify(config, method="verified", uncertainty=unc)
     model = rig_model(loop_model(prob, signs), unc)
 
     def result(proved: bool, reason: str, cb: CoreBox | None = None, ticks: int | None = None, sets: int = 0,

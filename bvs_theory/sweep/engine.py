@@ -60,7 +60,7 @@ from bvs_theory.certificates.contraction import assess, certificate_key, certify
 from bvs_theory.certificates.trajectory import certify_start
 from bvs_theory.config import Config, ConfigError
 from bvs_theory.core.cluster import dask_client, worker_count
-from bvs_theory.core.files import write_atomic
+from bvs_theory.core.files import write_atomic, write_text_atomic
 from bvs_theory.core.tomlio import to_toml
 from bvs_theory.core.version import provenance
 from bvs_theory.engine.batch import simulate, simulate_batch
@@ -309,8 +309,8 @@ class SweepStore:
         meta = {"name": spec.name, "spec_hash": spec.spec_hash, "n_runs": spec.n_runs, "spec": spec.table,
                 "base": spec.base_table, **provenance()}
         text = spec_text if spec_text is not None else to_toml(spec.table)
-        write_atomic(self.dir / "spec.toml", lambda p: p.write_text(text))
-        write_atomic(self.meta_path, lambda p: p.write_text(json.dumps(meta, indent=2, default=str)))
+        write_text_atomic(self.dir / "spec.toml", text)
+        write_text_atomic(self.meta_path, json.dumps(meta, indent=2, default=str))
 
     def spec(self) -> SweepSpec:
         """The stored spec (rebuilt from ``sweep.json``, independent of the original files)."""
