@@ -214,13 +214,14 @@ def test_on_rigs_drawn_in_the_small_box_the_float_loop_lands_and_converges(exp, 
 @pytest.mark.slow
 def test_a_box_of_rigs_wider_than_where_it_holds_is_not_proved(exp, robust_core_small, small_start):
     """The same start and core machinery over 0.5 deg / 2.5 mm / 0.5 % (the small box's core relabelled for it:
-    the propagation alone is what is tested): the sets outgrow the budget and the start is not proved."""
+    the propagation alone is what is tested): the sets outgrow a budget of 8 and the start is not proved
+    (the small box's takes one set; this one 16, landing 57 ticks later)."""
     import dataclasses
 
     from bvs_theory.certificates.problem import certificate_key
 
     wide = RigUncertainty.uniform(misalignment_deg=0.5, centre_mm=2.5, focal_pct=0.5)
     core = dataclasses.replace(robust_core_small, key=certificate_key(exp, wide.to_dict()))
-    cert = tr.certify_start(exp, core=core, uncertainty=wide, max_sets=64)
-    assert small_start.proved and not cert.proved and cert.ticks_bound is None
+    cert = tr.certify_start(exp, core=core, uncertainty=wide, max_sets=8)
+    assert small_start.proved and small_start.sets == 1 and not cert.proved and cert.ticks_bound is None
     assert cert.reason.startswith(("set budget", "visibility"))

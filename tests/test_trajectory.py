@@ -166,7 +166,8 @@ def test_second_order_enclosures_contain_mpmath(exp, model):
     N = 5 * (L + 1)
     scale = np.array([0.3, 0.3, 0.3, 2e-4, 2e-4] * (L + 1))
     checked = 0
-    for k in rng.choice(np.arange(L + 2, 100), size=4, replace=False):
+    # tick L + 2: the rotation saturated (the scaled branch's own form); then three drawn at random
+    for k in [L + 2, *rng.choice(np.arange(L + 3, 100), size=3, replace=False)]:
         centre = np.concatenate([run.xi[k - i] for i in range(L + 1)])
         half = scale * rng.uniform(0.3, 1.0, scale.shape)
         box = Interval((centre - half)[None], (centre + half)[None])
@@ -309,3 +310,32 @@ def test_an_uncertainty_box_without_a_robust_core_is_not_proved(exp, core):
                                              "principal_px": 0.0, "marker_mm": 0.0}
     cert = tr.certify_start(exp, core=core, uncertainty=unc)  # the nominal core is not the robust one
     assert not cert.proved and "another config" in cert.reason
+
+
+
+def test_the_second_order_defect_on_the_start_box_is_near_the_true_remainder(exp, model):
+    """Over the experiment's 5 mm / 1 deg start box (the rotation saturated) the enclosure of one tick's Taylor
+    remainder ``F(x) - F(c) - DF(c) (x - c)`` is within 30x of the largest remainder of the float loop's first
+    tick from 200 starts drawn in the box (an independent map: the project's features, ``saturate`` and
+    Rodrigues step). Enclosing the saturated branch as the product ``v * (cap / |v|)``, whose two factors'
+    radial curvatures cancel, gives 140x in the rot X row."""
+    rng = np.random.default_rng(3)
+    L, N = model.L, 5 * (model.L + 1)
+    p0, R0 = pose_mm_deg_to_position_rotation(np.array(exp.scenario.initial_pose))
+    xi0 = tr._chart_enclosure(model, p0, R0)
+    sets = tr._start_set(model, xi0, np.array([5.0] * 3 + [1.0] * 2))
+    hull, c = sets.hull(), tr.centres(sets)
+    tc = tickmap.tick_jet(model, c, 1)
+    th = tickmap.tick_jet(model, hull, 2, centre=c, centre_errors=tc.errors)
+    assert th.smooth[0] and tc.errors.lo[0, 3] < -1.0  # one branch: the rotation saturated on the whole box
+    quad = quadratic_enclosure(th.hess, hull - c).mag()[0]
+    largest = np.zeros(5)
+    for _ in range(200):
+        delta = rng.uniform(-1.0, 1.0, 5) * np.array([5.0] * 3 + [1.0] * 2)
+        R = rotation_from_vector(np.radians([delta[3], 0.0, delta[4]])) @ R0
+        pose = np.concatenate([(p0 + delta[:3] * 1e-3) * 1e3, np.degrees(matrix_to_euler_xyz(R))])
+        run = tr.float_loop(exp, pose, 1)
+        x = np.tile(run.xi[0], L + 1)
+        rem = run.xi[1] - tc.value.mid()[0, :5] - tc.jac.mid()[0, :5, :N] @ (x - c.mid()[0, :N])
+        largest = np.maximum(largest, np.abs(rem))
+    assert np.all(quad[3:] <= 30.0 * largest[3:]), (quad, largest)

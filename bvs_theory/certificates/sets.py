@@ -1,9 +1,9 @@
 """Rigorous set arithmetic for the trajectory certificate (docs/theory/robust.md): intervals, interval
 derivatives and Lohner-type sets.
 
-* :class:`Interval`: arrays of intervals ``[lo, hi]``; every ``+ - * /`` and ``sqrt`` is rounded one ulp
-  outwards with :func:`numpy.nextafter` (IEEE-754 rounds those correctly to nearest, so the result
-  encloses the exact one). A NaN bound becomes the infinite bound on its side.
+* :class:`Interval`: arrays of intervals ``[lo, hi]``; every ``+ - * /`` and ``sqrt`` is rounded outwards
+  by at least one ulp (IEEE-754 rounds those correctly to nearest, so the result encloses the exact one;
+  :func:`outward`). A NaN bound becomes the infinite bound on its side.
 * :class:`Dual`: an interval value, gradient and (optionally) Hessian (forward mode, second order):
   over a box, the value encloses the function's range, the gradient and the Hessian the ranges of its
   derivatives (each rule is the interval extension of the exact derivative rule). :meth:`Dual.hull`
@@ -32,9 +32,21 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = ["Interval", "Dual", "Doubleton", "centres", "const", "interval_sum", "inverse_enclosure", "lohner_step",
-           "matmul", "matvec", "outer", "quadratic_enclosure"]
+           "matmul", "matvec", "outer", "outward", "quadratic_enclosure"]
 
 _INF = np.inf
+_REL, _TINY = 2.0 ** -51, 2.0 ** -1070
+
+
+def outward(lo: NDArray, hi: NDArray) -> tuple[NDArray, NDArray]:
+    """``lo`` and ``hi`` moved outwards past the exact values they are the rounded-to-nearest results of:
+    ``x ∓ (|x| 2^-51 + 2^-1070)``, itself rounded to nearest. The step is at least two ulps of ``x`` (``ulp(x) <=
+    2^-52 |x|``) and the final rounding gives back at most one (the result is within a factor two of ``x``),
+    so the bound moves by at least one ulp, more than the half ulp by which ``x`` may miss the exact value;
+    subnormals and zero move by 2^-1070. An order of magnitude faster than :func:`numpy.nextafter`.
+    """
+    with np.errstate(invalid="ignore"):  # inf - inf: NaN, which Interval turns into the infinite bound
+        return lo - (np.abs(lo) * _REL + _TINY), hi + (np.abs(hi) * _REL + _TINY)
 
 
 class Interval:
@@ -45,13 +57,13 @@ class Interval:
     def __init__(self, lo: ArrayLike, hi: ArrayLike | None = None) -> None:
         lo = np.asarray(lo, dtype=float)
         hi = lo if hi is None else np.asarray(hi, dtype=float)
-        self.lo = np.where(np.isnan(lo), -_INF, lo)
-        self.hi = np.where(np.isnan(hi), _INF, hi)
+        self.lo = np.fmax(lo, -_INF)  # fmax and fmin return the other operand for a NaN: the infinite bound
+        self.hi = np.fmin(hi, _INF)
 
     @staticmethod
     def out(lo: NDArray, hi: NDArray) -> Interval:
-        """``[lo, hi]`` widened by one ulp on each side (the enclosure of a rounded-to-nearest result)."""
-        return Interval(np.nextafter(lo, -_INF), np.nextafter(hi, _INF))
+        """``[lo, hi]`` widened outwards (:func:`outward`: the enclosure of a rounded-to-nearest result)."""
+        return Interval(*outward(lo, hi))
 
     def __getitem__(self, key: object) -> Interval:
         return Interval(self.lo[key], self.hi[key])
@@ -88,10 +100,10 @@ class Interval:
             o = np.asarray(o, dtype=float)
             a, b = self.lo * o, self.hi * o
             return Interval.out(np.minimum(a, b), np.maximum(a, b))
-        p = np.stack(np.broadcast_arrays(self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi))
-        lo, hi = p.min(axis=0), p.max(axis=0)
-        bad = np.isnan(p).any(axis=0)  # 0 * inf: give up on the bound (conservative)
-        return Interval.out(np.where(bad, -_INF, lo), np.where(bad, _INF, hi))
+        a, b, c, d = self.lo * o.lo, self.lo * o.hi, self.hi * o.lo, self.hi * o.hi
+        # np.minimum and np.maximum propagate a NaN (0 * inf): Interval then gives up on that bound (conservative)
+        return Interval.out(np.minimum(np.minimum(a, b), np.minimum(c, d)),
+                            np.maximum(np.maximum(a, b), np.maximum(c, d)))
 
     __rmul__ = __mul__
 
@@ -112,12 +124,13 @@ class Interval:
     def sqr(self) -> Interval:
         a, b = self.lo * self.lo, self.hi * self.hi
         lo = np.where((self.lo <= 0) & (self.hi >= 0), 0.0, np.minimum(a, b))
-        return Interval(np.maximum(np.nextafter(lo, -_INF), 0.0), np.nextafter(np.maximum(a, b), _INF))
+        lo, hi = outward(lo, np.maximum(a, b))
+        return Interval(np.maximum(lo, 0.0), hi)
 
     def sqrt(self) -> Interval:
         """``sqrt(max(x, 0))`` (a negative part is cut off: callers check ``lo >= 0`` where it matters)."""
-        return Interval(np.maximum(np.nextafter(np.sqrt(np.maximum(self.lo, 0.0)), -_INF), 0.0),
-                        np.nextafter(np.sqrt(np.maximum(self.hi, 0.0)), _INF))
+        lo, hi = outward(np.sqrt(np.maximum(self.lo, 0.0)), np.sqrt(np.maximum(self.hi, 0.0)))
+        return Interval(np.maximum(lo, 0.0), hi)
 
     def hull(self, o: Interval) -> Interval:
         return Interval(np.minimum(self.lo, o.lo), np.maximum(self.hi, o.hi))
@@ -372,12 +385,19 @@ class Doubleton:
         return Doubleton(cat(lambda p: p.m), cat(lambda p: p.C), r0, cat(lambda p: p.B),
                          Interval(cat(lambda p: p.r.lo), cat(lambda p: p.r.hi)))
 
-    def split(self, scale: NDArray) -> Doubleton:
-        """Each set halved along its widest generator (a column of C or B times its side of r0 or r,
-        measured in units ``scale`` (N,)); returns 2n sets (the halves of row i at i and n + i)."""
-        cols = np.concatenate([self.C, self.B], axis=-1) / scale[None, :, None]
-        sides = np.concatenate([self.r0.width(), self.r.width()], axis=-1)
-        k = np.argmax(np.max(np.abs(cols), axis=1) * sides, axis=1)
+    def generators(self) -> tuple[NDArray, NDArray]:
+        """The columns ``[C B]`` (n, N, p + N) and their half sides (n, p + N): ``x - centre = G rc``."""
+        return (np.concatenate([self.C, self.B], axis=-1),
+                0.5 * np.concatenate([self.r0.width(), self.r.width()], axis=-1))
+
+    def split(self, scale: NDArray, score: NDArray | None = None) -> Doubleton:
+        """Each set halved along one generator: the one of largest ``score`` (n, p + N) if given, else the
+        widest (a column of C or B times its side of r0 or r, measured in units ``scale`` (N,)); returns 2n
+        sets (the halves of row i at i and n + i)."""
+        if score is None:
+            G, sides = self.generators()
+            score = np.max(np.abs(G / scale[None, :, None]), axis=1) * sides
+        k = np.argmax(score, axis=1)
         p = self.C.shape[-1]
         rows = np.arange(self.n)
         lo = np.concatenate([self.r0.lo, self.r.lo], axis=-1)

@@ -234,11 +234,52 @@ def saturate_enclosure(v: list[Dual], cap: Interval) -> tuple[list[Dual], NDArra
     c2 = max(np.nextafter(float(cap.lo) * float(cap.lo), -_INF), 0.0)
     r2c = r2.with_value(Interval(np.maximum(r2.v.lo, c2), np.maximum(r2.v.hi, c2)))  # branch 2: |v| >= cap
     scale = r2c.sqrt().recip() * cap
-    out = []
-    for x in v:
-        y = x * scale
-        out.append(x.where(below, y.where(above, x.hull(y))))
-    return out, below | above
+    out = [x * scale for x in v]
+    if above.any():
+        with np.errstate(all="ignore"):  # rows outside the cone (their w_1 spans 0) are left out below
+            turned, cone = _saturated_in_cone(v, cap)
+        out = [z.where(above & cone, y) for y, z in zip(out, turned, strict=True)]
+    return [x.where(below, y.where(above, x.hull(y))) for x, y in zip(v, out, strict=True)], below | above
+
+
+def _saturated_in_cone(v: list[Dual], cap: Interval) -> tuple[list[Dual], NDArray]:
+    """The scaled branch ``cap v / |v|`` through a reflection ``H`` taking each box's central direction to the
+    first axis: ``w = H v``, ``cap v / |v| = H cap (1, t) / sqrt(1 + |t|²)`` with ``t = w_(2..) / w_1``; and
+    ``cone`` (n,): ``w_1 > 0`` on the box, where this holds.
+
+    The same function as ``v cap / |v|``, enclosed without its dependency: along the box's direction the
+    curvature of ``v`` enters only through ``t``, multiplied by the box's angular spread, where the product
+    rule applied to ``v * (cap / |v|)`` adds the radial curvatures of both factors that cancel exactly. ``H =
+    I - 2 h hᵀ / (hᵀ h)`` is orthogonal and symmetric for any float ``h``; its entries enter as intervals
+    enclosing the exact ones, in both directions.
+    """
+    k = len(v)
+    c = np.stack([x.v.mid() for x in v], -1)
+    norm = np.linalg.norm(c, axis=-1, keepdims=True)
+    u = np.divide(c, norm, out=np.zeros_like(c), where=norm > 0)
+    h = u - np.eye(k)[0]
+    flat = np.sum(h * h, axis=-1) < 1e-12  # the direction is the first axis already: H = I
+    h[flat] = 0.0
+    h[flat, 0] = 1.0
+    hI = [Interval(h[..., i]) for i in range(k)]
+    hh = hI[0].sqr()
+    for x in hI[1:]:
+        hh = hh + x.sqr()
+    f = hh.recip() * 2.0
+    H = [[(hI[i] * hI[j] * f) * -1.0 + (1.0 if i == j else 0.0) for j in range(k)] for i in range(k)]
+    for i in range(k):
+        for j in range(k):
+            H[i][j] = Interval(np.where(flat, float(i == j), H[i][j].lo), np.where(flat, float(i == j), H[i][j].hi))
+    w = [_lin(H[i], v) for i in range(k)]
+    cone = w[0].v.lo > 0
+    iw = w[0].recip()
+    t = [x * iw for x in w[1:]]
+    n2 = t[0].sqr() + 1.0
+    for x in t[1:]:
+        n2 = n2 + x.sqr()
+    head = n2.sqrt().recip() * cap
+    local = [head] + [x * head for x in t]
+    return [_lin(H[i], local) for i in range(k)], cone
 
 
 def step_enclosure(model: LoopModel, xi: list[Dual], delta: list[Dual]) -> tuple[list[Dual], NDArray]:

@@ -269,6 +269,27 @@ def _error_part(sets: Doubleton, scale: NDArray) -> NDArray:
     wrapping and the curvature make, apart from the start parameter's image ``C r0``."""
     return np.max(np.einsum("nij,nj->ni", np.abs(sets.B), 0.5 * sets.r.width()) / scale, axis=1)
 
+
+def _defect_parts(sets: Doubleton, jump: NDArray, hess: NDArray | None, second: NDArray, N: int,
+                  half: NDArray) -> NDArray:
+    """Each generator's part (n, p + N) of the one-tick defect bound, in core half-widths ``half`` (5,) (the largest
+    of the first five rows): a set is split along the generator that makes most of it (the widest one may hardly
+    reach across the saturation switch). ``jump`` (n, 5, N + p) bounds ``|[DF(hull)] - DF(c)|`` (the first-order
+    defect), ``hess`` (n, 5, N + p, N + p) ``|[D²F(hull)]|`` (the second-order one, on the ``second`` rows, plus
+    the rig parameters' columns of ``jump``)."""
+    G, sides = sets.generators()
+    extent = np.abs(G) * sides[:, None, :]  # (n, N + p, K): each generator's reach per coordinate
+    parts = np.einsum("nij,njk->nik", jump, extent)
+    if hess is not None:
+        rig = jump.copy()
+        rig[:, :, :N] = 0.0
+        quad = 0.5 * np.einsum("nijl,nl,njk->nik", hess, extent.sum(-1), extent)
+        quad += np.einsum("nij,njk->nik", rig, extent)
+        parts = np.where(second[:, None, None], quad, parts)
+    with np.errstate(all="ignore"):
+        return np.nan_to_num(np.max(parts / half[None, :, None], axis=1), nan=np.inf)
+
+
 def _propagate(model: LoopModel, half: NDArray, sets: Doubleton, share: float, budget: int, max_sets: int,
                split_width: float, progress: bool = False, order: int = 2) -> _Outcome:
     """Propagate ``sets`` (carrying ``share`` of the start volume in all) until every one lands in the core
@@ -378,7 +399,10 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
                 reason = reason or f"set budget: more than max_sets = {max_sets} sets"
                 break
             rows, keep = np.flatnonzero(wide), np.flatnonzero(~wide)
-            sets = Doubleton.join([sets.take(keep), sets.take(rows).split(scale)])
+            jump = (th.jac[rows, :5] - tc.jac[rows, :5]).mag()
+            hess = th.hess[rows].mag() if order >= 2 else None
+            score = _defect_parts(sets.take(rows), jump, hess, second[rows], N, half)
+            sets = Doubleton.join([sets.take(keep), sets.take(rows).split(scale, score)])
             shares = np.concatenate([shares[keep], np.tile(shares[rows] / 2, 2)])
             run = np.concatenate([run[keep], np.tile(run[rows], 2)])
             path_ok = np.concatenate([path_ok[keep], np.tile(path_ok[rows], 2)])
