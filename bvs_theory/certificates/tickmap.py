@@ -238,14 +238,25 @@ def saturate_enclosure(v: list[Dual], cap: Interval) -> tuple[list[Dual], NDArra
     if above.any():
         with np.errstate(all="ignore"):  # rows outside the cone (their w_1 spans 0) are left out below
             turned, cone = _saturated_in_cone(v, cap)
-        out = [z.where(above & cone, y) for y, z in zip(out, turned, strict=True)]
+        out = [_meet(z, y).where(above & cone, y) for y, z in zip(out, turned, strict=True)]
     return [x.where(below, y.where(above, x.hull(y))) for x, y in zip(v, out, strict=True)], below | above
+
+
+def _meet(a: Dual, b: Dual) -> Dual:
+    """The intersection of two enclosures of the same function's value and derivatives."""
+    def both(x: Interval | None, y: Interval | None) -> Interval | None:
+        return y if x is None else x if y is None else _intersect(x, y)
+
+    g = both(a.g, b.g)
+    return Dual(_intersect(a.v, b.v), g, None if g is None else both(a.h, b.h))
 
 
 def _saturated_in_cone(v: list[Dual], cap: Interval) -> tuple[list[Dual], NDArray]:
     """The scaled branch ``cap v / |v|`` through a reflection ``H`` taking each box's central direction to the
     first axis: ``w = H v``, ``cap v / |v| = H cap (1, t) / sqrt(1 + |t|²)`` with ``t = w_(2..) / w_1``; and
-    ``cone`` (n,): ``w_1 > 0`` on the box, where this holds.
+    ``cone`` (n,): ``w_1 > 0`` on the box, where this holds (:func:`saturate_enclosure` meets it with the product
+    form: the gradients of ``v`` over a box enter ``H v`` as intervals, so at first order either may be the
+    tighter).
 
     The same function as ``v cap / |v|``, enclosed without its dependency: along the box's direction the
     curvature of ``v`` enters only through ``t``, multiplied by the box's angular spread, where the product
