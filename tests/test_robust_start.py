@@ -215,7 +215,7 @@ def test_on_rigs_drawn_in_the_small_box_the_float_loop_lands_and_converges(exp, 
 def test_a_box_of_rigs_wider_than_where_it_holds_is_not_proved(exp, robust_core_small, small_start):
     """The same start and core machinery over 0.5 deg / 2.5 mm / 0.5 % (the small box's core relabelled for it:
     the propagation alone is what is tested): the sets outgrow a budget of 8 and the start is not proved
-    (the small box's takes one set; this one 16, landing 57 ticks later)."""
+    (the small box's takes one set; this one 16, landing 53 ticks later)."""
     import dataclasses
 
     from bvs_theory.certificates.problem import certificate_key

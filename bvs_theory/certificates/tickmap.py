@@ -269,18 +269,14 @@ def _saturated_in_cone(v: list[Dual], cap: Interval) -> tuple[list[Dual], NDArra
     norm = np.linalg.norm(c, axis=-1, keepdims=True)
     u = np.divide(c, norm, out=np.zeros_like(c), where=norm > 0)
     h = u - np.eye(k)[0]
-    flat = np.sum(h * h, axis=-1) < 1e-12  # the direction is the first axis already: H = I
-    h[flat] = 0.0
-    h[flat, 0] = 1.0
     hI = [Interval(h[..., i]) for i in range(k)]
     hh = hI[0].sqr()
     for x in hI[1:]:
         hh = hh + x.sqr()
     f = hh.recip() * 2.0
+    flat = np.sum(h * h, axis=-1) < 1e-12  # the direction is the first axis already: H = I (the factor 0)
+    f = Interval(np.where(flat, 0.0, f.lo), np.where(flat, 0.0, f.hi))
     H = [[(hI[i] * hI[j] * f) * -1.0 + (1.0 if i == j else 0.0) for j in range(k)] for i in range(k)]
-    for i in range(k):
-        for j in range(k):
-            H[i][j] = Interval(np.where(flat, float(i == j), H[i][j].lo), np.where(flat, float(i == j), H[i][j].hi))
     w = [_lin(H[i], v) for i in range(k)]
     cone = w[0].v.lo > 0
     iw = w[0].recip()

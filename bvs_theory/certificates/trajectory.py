@@ -270,6 +270,19 @@ def _error_part(sets: Doubleton, scale: NDArray) -> NDArray:
     return np.max(np.einsum("nij,nj->ni", np.abs(sets.B), 0.5 * sets.r.width()) / scale, axis=1)
 
 
+def _halve(sets: Doubleton, rows: NDArray, halves: Doubleton, shares: NDArray, run: NDArray, path_ok: NDArray
+           ) -> tuple[Doubleton, NDArray, NDArray, NDArray]:
+    """``sets`` with the sets ``rows`` replaced by their ``halves`` (:meth:`Doubleton.split`), and the per-set
+    bookkeeping alike: each half carries half the share and the same landing run and path flag."""
+    keep = np.setdiff1d(np.arange(sets.n), rows)
+
+    def twice(x: NDArray) -> NDArray:
+        return np.concatenate([x[keep], np.tile(x[rows], 2)])
+
+    return (Doubleton.join([sets.take(keep), halves]), np.concatenate([shares[keep], np.tile(shares[rows] / 2, 2)]),
+            twice(run), twice(path_ok))
+
+
 def _defect_parts(sets: Doubleton, jump: NDArray, hess: NDArray | None, second: NDArray, N: int,
                   half: NDArray) -> NDArray:
     """Each generator's part (n, p + N) of the one-tick defect bound, in core half-widths ``half`` (5,) (the largest
@@ -354,12 +367,7 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
             wide = np.max(hull.width() / scale, axis=1) > 1e-3
             if np.all(wide[bad]) and count + int(bad.sum()) <= max_sets:
                 rows = np.flatnonzero(bad)
-                halves = sets.take(rows).split(scale)
-                keep = np.flatnonzero(good)
-                sets = Doubleton.join([sets.take(keep), halves])
-                shares = np.concatenate([shares[keep], np.tile(shares[rows] / 2, 2)])
-                run = np.concatenate([run[keep], np.tile(run[rows], 2)])
-                path_ok = np.concatenate([path_ok[keep], np.tile(path_ok[rows], 2)])
+                sets, shares, run, path_ok = _halve(sets, rows, sets.take(rows).split(scale), shares, run, path_ok)
                 count += len(rows)
                 continue
             what = (f"a marker may leave an image (margin {MARGIN_PX:g} px), go behind a camera or turn an angle "
@@ -379,11 +387,12 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
                 pt = tick_jet(model, hull[inside], 0, path=True, centre=c[inside])
                 path_ok[inside] = np.all(pt.value[:, :5].within(-half, half), axis=1) & pt.visible & pt.stepped
         jac, extra = th.jac, None
+        jump = th.jac[:, :5] - tc.jac[:, :5]  # the first rows' [DF(hull)] - DF(c)
         second = np.zeros(n, dtype=bool)
         if order >= 2:
             quad = quadratic_enclosure(th.hess, hull - c)  # (n, 5): the Taylor remainder of the first five rows
             if p:  # and F(x, theta) - F(x, theta_c) - DF_theta(c) (theta - theta_c), by the mean value in theta
-                quad = quad + matvec(th.jac[:, :5, N:] - tc.jac[:, :5, N:], (hull - c)[:, N:])
+                quad = quad + matvec(jump[:, :, N:], (hull - c)[:, N:])
             second = th.smooth & np.all(np.isfinite(quad.lo) & np.isfinite(quad.hi), axis=1)
             m3 = second[:, None, None]
             jac = Interval(np.where(m3, tc.jac.lo, th.jac.lo), np.where(m3, tc.jac.hi, th.jac.hi))
@@ -391,21 +400,17 @@ def _propagate_inner(model: LoopModel, half: NDArray, sets: Doubleton, share: fl
             extra = Interval(np.concatenate([np.where(second[:, None], quad.lo, 0.0), zl], 1),
                              np.concatenate([np.where(second[:, None], quad.hi, 0.0), zl], 1))
         with np.errstate(all="ignore"):
-            first = np.max(matvec(th.jac[:, :5] - tc.jac[:, :5], hull - c).mag() / half, axis=1)
+            first = np.max(matvec(jump, hull - c).mag() / half, axis=1)
             defect = np.where(second, np.max(quad.mag() / half, axis=1) if order >= 2 else 0.0, first)
         wide = (defect > split_width) & (np.max(hull.width() / scale, axis=1) > 1e-3)
         if wide.any():
             if count + int(wide.sum()) > max_sets:
                 reason = reason or f"set budget: more than max_sets = {max_sets} sets"
                 break
-            rows, keep = np.flatnonzero(wide), np.flatnonzero(~wide)
-            jump = (th.jac[rows, :5] - tc.jac[rows, :5]).mag()
+            rows = np.flatnonzero(wide)
             hess = th.hess[rows].mag() if order >= 2 else None
-            score = _defect_parts(sets.take(rows), jump, hess, second[rows], N, half)
-            sets = Doubleton.join([sets.take(keep), sets.take(rows).split(scale, score)])
-            shares = np.concatenate([shares[keep], np.tile(shares[rows] / 2, 2)])
-            run = np.concatenate([run[keep], np.tile(run[rows], 2)])
-            path_ok = np.concatenate([path_ok[keep], np.tile(path_ok[rows], 2)])
+            score = _defect_parts(sets.take(rows), jump[rows].mag(), hess, second[rows], N, half)
+            sets, shares, run, path_ok = _halve(sets, rows, sets.take(rows).split(scale, score), shares, run, path_ok)
             count += len(rows)
             continue
         before = _error_part(sets, scale)
