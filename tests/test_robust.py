@@ -242,8 +242,9 @@ def test_robust_enclosures_contain_the_model_on_rigs_drawn_in_sub_boxes(exp):
     """Every rig of a sub-box of the rig parameters and every state of a chart box: e (against the goal taught
     on that rig) and T Js K S of image_jacobian5 on the rig built here lie in the enclosures, both forms,
     for the sub-box and for the whole box."""
-    from bvs_theory.certificates.intervals import box_enclosures, rig_parameters
+    from bvs_theory.certificates.intervals import box_enclosures
     from bvs_theory.certificates.problem import make_problem
+    from bvs_theory.certificates.rigbox import rig_parameters
 
     cfg, _ = exp
     prob = make_problem(cfg, "verified", 1)
@@ -340,8 +341,9 @@ def test_robust_enclosures_contain_the_50_digit_model_over_a_parameter_box(exp):
     """Rigour against an independent 50-digit evaluation over a box of rigs: e and T Js K S at states of
     chart boxes on rigs of sub-boxes of the rig parameters (corners included) lie inside the enclosures."""
     mp = pytest.importorskip("mpmath")
-    from bvs_theory.certificates.intervals import box_enclosures, rig_parameters
+    from bvs_theory.certificates.intervals import box_enclosures
     from bvs_theory.certificates.problem import make_problem
+    from bvs_theory.certificates.rigbox import rig_parameters
 
     cfg, _ = exp
     prob = make_problem(cfg, "verified", 1)
@@ -419,3 +421,85 @@ def test_verified_robust_certificate_holds_on_rigs_drawn_in_the_box(exp, verifie
                                off, margin_px=5.0)
                 assert res.valid.all() and np.all(np.max(np.abs(feature_error5(res.s, s_star)) * d, axis=1) <= c)
     assert checked > 100
+
+
+def test_the_angle_rows_of_T_Js_K_S_are_enclosed_near_their_range_over_a_box_of_rigs(exp):
+    """At the goal over the box of 1 deg / 5 mm / 1 % / 2 px: the enclosure of every entry of the angle rows of
+    T Js K S (the rows that bind the contraction bound) is at most 3 times its range on rigs built here
+    (image_jacobian5; 512 corners and 512 rigs drawn inside, so the range is under-stated and the ratio
+    over-states the excess). The second-order form in the rig parameters gives 1.2-2.4 here; the first-order
+    form alone gives 4-16, mostly from the roll about the optical axis and the focal change, of which these rows
+    do not depend to first order (rows 3, 4; docs/theory/robust.md)."""
+    from bvs_theory.certificates.intervals import box_enclosures
+    from bvs_theory.certificates.problem import make_problem
+    from bvs_theory.certificates.rigbox import rig_parameters
+
+    cfg, _ = exp
+    prob = make_problem(cfg, "verified", 1)
+    index, half = rig_parameters(BOX)
+    with np.errstate(all="ignore"):
+        bx = box_enclosures(prob, np.full((1, 5), -1e-9), np.full((1, 5), 1e-9), uncertainty=BOX)
+    rng = np.random.default_rng(41)
+    draws = np.concatenate([rng.choice([-1.0, 1.0], (512, len(half))), rng.uniform(-1, 1, (512, len(half)))])
+    KS = prob.gain * prob.signs * prob.T
+    p0, R0 = pose_mm_deg_to_position_rotation(cfg.scenario.desired_pose)
+    X = []
+    for u in draws:
+        theta = np.zeros(21)
+        theta[index] = u * half
+        X.append(image_jacobian5(_theta_rig(cfg, theta), p0, R0, prob.off)[0] * PER_MM_DEG * KS)
+    X = np.array(X)
+    sampled = X.max(axis=0) - X.min(axis=0)
+    for i in (3, 4):
+        for j in range(5):
+            width = bx.X[i][j].hi[0] - bx.X[i][j].lo[0]
+            assert width <= 3.0 * sampled[i, j], (i, j, width / sampled[i, j])
+
+
+def test_robust_enclosures_contain_the_model_at_the_extreme_rigs_of_its_linearisation(exp):
+    """Where an enclosure over a box of rigs is tight, its edge is near the rigs that extremise the model's
+    linearisation in the rig parameters: the corners ``+-half sign(g)``, g the central-difference gradient of one
+    error or entry of T Js K S on rigs built here. At those corners (both signs, so that the second-order term
+    pushes one of them outwards) e and X lie in the enclosures, at chart points near the goal (e tiny: the
+    second-order term of the chart Jacobian's Taylor form is then not hidden by the spread along the segment
+    from the goal) and away from it."""
+    from bvs_theory.certificates.intervals import box_enclosures
+    from bvs_theory.certificates.problem import make_problem
+    from bvs_theory.certificates.rigbox import rig_parameters
+
+    cfg, _ = exp
+    prob = make_problem(cfg, "verified", 1)
+    index, half = rig_parameters(BOX)
+    rng = np.random.default_rng(43)
+    KS = prob.gain * prob.signs * prob.T
+    p0, R0 = pose_mm_deg_to_position_rotation(cfg.scenario.desired_pose)
+    scale = np.array([1.0, 1.0, 1.0, 1e-3, 1e-3])
+    points = np.concatenate([rng.uniform(-1, 1, (2, 5)) * scale * 1e-2, rng.uniform(-1, 1, (2, 5)) * scale * 3])
+
+    def model(x, u):
+        theta = np.zeros(21)
+        theta[index] = u * half
+        rig = _theta_rig(cfg, theta)
+        p1, R = _chart_state(prob, x)
+        e = feature_error5(features(rig, p1, R, prob.off).s[0], features(rig, p0, R0, prob.off).s[0])
+        return e, image_jacobian5(rig, p1, R, prob.off)[0] * PER_MM_DEG * KS
+
+    with np.errstate(all="ignore"):
+        bx = box_enclosures(prob, points, points, uncertainty=BOX)
+    step = 1e-4
+    for k, x in enumerate(points):
+        grads = []
+        for q in range(len(half)):
+            u = np.zeros(len(half))
+            u[q] = step
+            (ep, Xp), (em, Xm) = model(x, u), model(x, -u)
+            grads.append(np.concatenate([ep - em, (Xp - Xm)[3:].ravel()]))
+        grads = np.array(grads).T  # (5 errors + 10 entries of the angle rows, p)
+        for r, g in enumerate(grads):
+            for sign in (1.0, -1.0):
+                e, X = model(x, sign * np.sign(g))
+                if r < 5:
+                    assert bx.e[r].lo[k] - 1e-9 <= e[r] <= bx.e[r].hi[k] + 1e-9, (k, r, sign)
+                else:
+                    i, j = 3 + (r - 5) // 5, (r - 5) % 5
+                    assert bx.X[i][j].lo[k] - 1e-12 <= X[i, j] <= bx.X[i][j].hi[k] + 1e-12, (k, i, j, sign)

@@ -15,9 +15,8 @@ from hypothesis import given, settings
 from strategies import rig_in_box
 
 from bvs_theory.certificates import trajectory as tr
-from bvs_theory.certificates.intervals import rig_parameters
 from bvs_theory.certificates.problem import make_problem
-from bvs_theory.certificates.rigbox import rig_model
+from bvs_theory.certificates.rigbox import rig_model, rig_parameters
 from bvs_theory.certificates.sets import Dual, Interval
 from bvs_theory.certificates.tickmap import errors_enclosure, tick_jet
 from bvs_theory.certificates.uncertainty import RigUncertainty, perturbed_rig

@@ -45,18 +45,21 @@ import numpy as np
 from numpy.typing import NDArray
 
 from bvs_theory.certificates.problem import MARGIN_PX, Level, Problem
+from bvs_theory.certificates.rigbox import RigBox, camera_constants, exp_tail_bounds, rig_parameters
 from bvs_theory.certificates.sampling import RADIUS_POINTS, Samples, alphas, radius_dicts, radius_paths
+from bvs_theory.certificates.sets import Dual, Interval, quadratic_enclosure
 from bvs_theory.certificates.uncertainty import RigUncertainty
 from bvs_theory.core.geometry import pose_mm_deg_to_position_rotation, rotation_from_vector
 
-__all__ = ["FORMS", "BoxEnclosures", "Iv", "IvD", "verified_level", "box_enclosures", "chart",
-           "goal_offsets", "rig_parameters", "exp_tail_bounds", "proven_inside", "verified_radii", "verified_start"]
+__all__ = ["FORMS", "BoxEnclosures", "Iv", "IvD", "RigQuadratic", "verified_level", "box_enclosures", "chart",
+           "goal_offsets", "rig_quadratic", "proven_inside", "verified_radii", "verified_start"]
 
 _MAX_BOXES = 120_000
 _ROUNDS = 20
 _TRIES = 5
 _SHRINK = 0.6
 _GROW = 1.25
+_GROWTHS = 5
 _Q_MARGIN = 1e-9
 _ULP = 2.0 ** -52
 _CHUNK = 16384
@@ -243,9 +246,11 @@ def _dot(row: list, v: list[Iv]) -> Iv:
 class _CameraModel:
     """A camera's parameters as floats (one rig) or :class:`Iv` / :class:`IvD` (a box of rigs): ``R`` 3 x 3
     nested lists of floats (the configured R_wc), ``t`` (3, m), ``ax``, ``ay``, ``u0``, ``v0`` (px), the image
-    size (px); over a box of rigs also ``P`` = exp([delta]x) (:func:`_rotation_factor`), R_wc = R P, so that
-    camera coordinates are taken as ``P^T (R^T v)`` (the float rotation first: the interval widths of P then
-    meet the camera-frame vector, not the world one)."""
+    size (px), ``ax0``, ``ay0`` the configured focal lengths (px: the image angles depend on ax / ay only,
+    which a box of rigs keeps, since it scales both by 1 + f > 0); over a box of rigs also ``P`` =
+    exp([delta]x) (:func:`_rotation_factor`), R_wc = R P, so that camera coordinates are taken as
+    ``P^T (R^T v)`` (the float rotation first: the interval widths of P then meet the camera-frame vector,
+    not the world one)."""
 
     R: list
     t: list
@@ -255,6 +260,8 @@ class _CameraModel:
     v0: Iv | float
     width: float
     height: float
+    ax0: float
+    ay0: float
     P: list | None = None
 
     def to_camera(self, v: list) -> list:
@@ -277,28 +284,6 @@ def _dot_sparse(row: list, v: list) -> Iv | IvD:
         term = x * coef
         out = term if out is None else out + term
     return out
-
-
-def rig_parameters(unc: RigUncertainty | None) -> tuple[NDArray, NDArray]:
-    """The rig parameters a box of rigs varies: their indices (p,) into the 21 of
-    :meth:`~bvs_theory.certificates.uncertainty.RigUncertainty.half_widths` (per camera ``delta`` (3, rad),
-    ``dt`` (3, m), ``f`` (1), ``dc`` (2, px); the marker offset is not covered) whose half-width is nonzero,
-    and those half-widths (p,). None or no uncertainty: empty."""
-    if unc is None or unc.is_zero:
-        return np.zeros(0, dtype=int), np.zeros(0)
-    h = unc.half_widths()[:18]
-    index = np.flatnonzero(h > 0)
-    return index, h[index]
-
-
-def exp_tail_bounds(r: NDArray) -> tuple[NDArray, NDArray, NDArray]:
-    """Bounds of the tail ``E = sum_{k>=3} [delta]^k / k!`` of ``exp([delta]x)`` for ``|delta| <= r`` (rad):
-    ``|E_ij| <= ||E||_2 <= e^r - 1 - r - r²/2``, ``|dE_ij / d delta_l| <= e^r - 1 - r`` and ``|d²E_ij / d delta_l
-    d delta_m| <= e^r - 1`` (each term differentiated j times has at most ``k! / (k - j)!`` terms of 2-norm
-    ``<= r^(k - j)``, the [e_l]x of norm 1), each padded for its rounding."""
-    r = np.asarray(r, dtype=float)
-    em1 = np.expm1(r)
-    return ((em1 - r - 0.5 * r * r) * (1 + 1e-6) + _TINY, (em1 - r) * (1 + 1e-6) + _TINY, em1 * (1 + 1e-6) + _TINY)
 
 
 def _rotation_factor(dlo: NDArray, dhi: NDArray, dv: list, nv: int) -> list[list]:
@@ -379,11 +364,16 @@ def _camera_models(prob: Problem, unc: RigUncertainty | None, theta_lo: NDArray 
         u0 = k.u0_px if isinstance(q[7], float) else q[7] + k.u0_px
         v0 = k.v0_px if isinstance(q[8], float) else q[8] + k.v0_px
         out.append(_CameraModel([[float(R0[r, c]) for c in range(3)] for r in range(3)], t, ax, ay, u0, v0,
-                                k.width_px, k.height_px, P))
+                                k.width_px, k.height_px, k.ax_px, k.ay_px, P))
     return out
 
 
-def _cross(r: list[Iv], g: list[Iv]) -> list[Iv]:
+def _value(x: Iv | IvD | Interval | Dual) -> Iv | Interval:
+    """The value enclosure of a quantity (itself for an interval)."""
+    return x.v if isinstance(x, IvD | Dual) else x
+
+
+def _cross(r: list, g: list) -> list:
     return [r[1] * g[2] - r[2] * g[1], r[2] * g[0] - r[0] * g[2], r[0] * g[1] - r[1] * g[0]]
 
 
@@ -437,13 +427,17 @@ _Boxes = BoxEnclosures
 FORMS = ("natural", "mean-value")
 
 
-def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
-              cams: list[_CameraModel] | None = None) -> tuple[list, list[list], NDArray, NDArray]:
+def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True, cams: list[_CameraModel] | None = None,
+              chart: bool = False) -> tuple[list, list[list], NDArray, NDArray]:
     """The model on chart coordinates ``xi`` (5 :class:`Iv` or :class:`IvD`, each over n boxes): the errors
     ``e`` (5), ``X`` (5 x 5, or None when not ``want_X``), ``visible`` (n,) and ``smooth`` (n,): where both
     angle errors are proven away from the cut at +-180 deg (there e is differentiable and an IvD's gradient
-    is the error's; elsewhere the angle errors are [-180, 180]). ``cams``: the cameras (default: the rig's);
-    the errors are against the goal features of ``prob`` (the configured rig's)."""
+    is the error's; elsewhere the angle errors are [-180, 180]). ``cams``: the cameras (default: the rig's;
+    :class:`~bvs_theory.certificates.sets.Dual` entries of the rig parameters allowed, with ``xi`` then
+    :class:`~bvs_theory.certificates.sets.Interval`); the errors are against the goal features of ``prob`` (the
+    configured rig's). ``chart``: instead of X the chart Jacobian ``de/dxi`` (px or deg per mm and per unit of
+    w), from the same formulas with the line direction moved along ``dn/dw_k`` instead of ``e_x x n``,
+    ``e_z x n``."""
     cams = _camera_models(prob, None) if cams is None else cams
     g = prob.goal
     a, b = _normal_basis(g.d)
@@ -468,8 +462,9 @@ def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
             Xc, Yc, Zc = k.to_camera(dP)
             iz = Zc.recip()
             u, v = Xc * iz * k.ax + k.u0, Yc * iz * k.ay + k.v0
-            visible &= (Zc.lo > 0) & (u.lo >= MARGIN_PX) & (u.hi <= k.width - MARGIN_PX)
-            visible &= (v.lo >= MARGIN_PX) & (v.hi <= k.height - MARGIN_PX)
+            Zv, uv, vv = _value(Zc), _value(u), _value(v)
+            visible &= (Zv.lo > 0) & (uv.lo >= MARGIN_PX) & (uv.hi <= k.width - MARGIN_PX)
+            visible &= (vv.lo >= MARGIN_PX) & (vv.hi <= k.height - MARGIN_PX)
             pc.append((Xc, Yc, Zc, iz, u, v))
         X1, Y1, Z1, iz1, u1, v1 = pc[0]
         e[u_slot[0]] = u1 - float(s_star[u_slot[1]])
@@ -480,8 +475,8 @@ def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
         # l / (Z1 Z2) > 0 in front of the camera, so th = atan2(b, a). A translation moves p1 and p2 alike
         # (n fixed); a rotation w about world x or z moves n by w x n with p1 fixed.
         nc = k.to_camera(n_)
-        a_ = (nc[0] * Z1 - X1 * nc[2]) * k.ax
-        b_ = (nc[1] * Z1 - Y1 * nc[2]) * k.ay
+        a_ = (nc[0] * Z1 - X1 * nc[2]) * k.ax0
+        b_ = (nc[1] * Z1 - Y1 * nc[2]) * k.ay0
         ir2 = (a_.sqr() + b_.sqr()).recip()
         th_star = math.radians(float(s_star[th_index]))
         if isinstance(a_, IvD):
@@ -492,34 +487,39 @@ def _evaluate(prob: Problem, xi: list, n: int, want_X: bool = True,
                 grad = grad * ir2.v * (180.0 / math.pi)
             e[th_slot] = IvD(angle, grad)
         else:
-            e[th_slot], ok = _angle_error(a_, b_, th_star)
+            e[th_slot], ok = _angle_error(_value(a_), _value(b_), th_star)
         smooth &= ok
         if not want_X:
             continue
         if k.P is None:
             gu = [(X1 * iz1 * (-Rw[j][2]) + Rw[j][0]) * iz1 * k.ax for j in range(3)]  # du/dp1 (px/m)
             gv = [(Y1 * iz1 * (-Rw[j][2]) + Rw[j][1]) * iz1 * k.ay for j in range(3)]
-            da = [(nc[0] * Rw[j][2] - nc[2] * Rw[j][0]) * k.ax for j in range(3)]
-            db = [(nc[1] * Rw[j][2] - nc[2] * Rw[j][1]) * k.ay for j in range(3)]
+            da = [(nc[0] * Rw[j][2] - nc[2] * Rw[j][0]) * k.ax0 for j in range(3)]
+            db = [(nc[1] * Rw[j][2] - nc[2] * Rw[j][1]) * k.ay0 for j in range(3)]
         else:  # the same, as R_wc (d/dPc): du/dPc = ax iz (1, 0, -Xc iz), da/dPc1 = ax (-ncz, 0, ncx), ...
             fu, fv = iz1 * k.ax, iz1 * k.ay
             gu = k.to_world([fu, 0.0, -(X1 * iz1 * fu)])
             gv = k.to_world([0.0, fv, -(Y1 * iz1 * fv)])
-            da = k.to_world([-(nc[2] * k.ax), 0.0, nc[0] * k.ax])
-            db = k.to_world([0.0, -(nc[2] * k.ay), nc[1] * k.ay])
+            da = k.to_world([-(nc[2] * k.ax0), 0.0, nc[0] * k.ax0])
+            db = k.to_world([0.0, -(nc[2] * k.ay0), nc[1] * k.ay0])
         rows[u_slot[0]] = [*gu, zero, zero]
         if v_slot is not None:
             rows[v_slot[0]] = [*gv, zero, zero]
-        for axis in (0, 2):
-            wn = _cross([Iv(np.full(n, float(axis == m))) for m in range(3)], n_)  # e_axis x n
+        if chart:  # dn/dw_k = (a_k - n w_k / s) / s of n = (d* + w1 a + w2 b) / s
+            moves = [[(float(v[m]) - n_[m] * (xi[3 + q] / s)) / s for m in range(3)] for q, v in enumerate((a, b))]
+        else:
+            moves = [_cross([float(axis == m) for m in range(3)], n_) for axis in (0, 2)]  # e_axis x n
+        for wn in moves:
             dnc = k.to_camera(wn)
-            da.append((dnc[0] * Z1 - X1 * dnc[2]) * k.ax)
-            db.append((dnc[1] * Z1 - Y1 * dnc[2]) * k.ay)
+            da.append((dnc[0] * Z1 - X1 * dnc[2]) * k.ax0)
+            db.append((dnc[1] * Z1 - Y1 * dnc[2]) * k.ay0)
         rows[th_slot] = [(a_ * db[j] - b_ * da[j]) * ir2 * (180.0 / math.pi) for j in range(5)]
     if not want_X:
         return e, None, visible, smooth
     per_mm_deg = (1e-3, 1e-3, 1e-3, math.pi / 180, math.pi / 180)
     col = [prob.T * float(prob.gain[j] * prob.signs[j]) * per_mm_deg[j] for j in range(5)]
+    if chart:
+        col = [1e-3, 1e-3, 1e-3, 1.0, 1.0]
     X = [[rows[i][j] * col[j] for j in range(5)] for i in range(5)]
     return e, X, visible, smooth
 
@@ -558,14 +558,17 @@ def goal_offsets(prob: Problem, uncertainty: RigUncertainty | None) -> tuple[lis
 
 def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean-value",
                    uncertainty: RigUncertainty | None = None, theta_lo: NDArray | None = None,
-                   theta_hi: NDArray | None = None) -> BoxEnclosures:
+                   theta_hi: NDArray | None = None, quadratic: RigQuadratic | None = None) -> BoxEnclosures:
     """Interval enclosures over chart boxes ``[lo, hi]`` (n, 5): the errors, ``T Js K S`` and visibility.
 
     ``form="natural"``: the natural interval extension of the model. ``form="mean-value"`` (default): each
     quantity is also enclosed by mean-value forms and the intersection kept (all are rigorous):
 
     * X: ``X(m) + [dX/d(xi, theta)](Y x Theta) ((Y, Theta) - m)``, m the midpoint of the joint box of state
-      and rig parameters (the rig parameters only with ``uncertainty``);
+      and rig parameters (the rig parameters only with ``uncertainty``); over a box of rigs also second order in
+      the rig parameters at the state's midpoint and first order in the state, ``X(m) + DX/dtheta(m) (Theta -
+      m_theta) + quad + [dX/dxi](Y x Theta) (Y - m_xi)`` (:func:`rig_quadratic`; ``quadratic``: its ``quad``
+      computed beforehand over boxes containing these, default over these);
     * e: the same centred form, and, through the goal (chart origin, where e = 0 on every rig),
       ``[de/dxi](hull(0, Y) x Theta) Y``; the angle errors only where proven away from the cut at +-180 deg on
       the box (and on the hull for the second form).
@@ -635,7 +638,159 @@ def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean
         e_out.append(natural.meet(centred).meet(goal))
     X_out = [[value(X_d[i][j]).meet(_mean_value(value(X_m[i][j]), grad(X_d[i][j]), offsets)) for j in range(5)]
              for i in range(5)]
+    if robust:  # second order in the rig parameters
+        if quadratic is None:
+            quadratic = rig_quadratic(prob, uncertainty, lo, hi, theta_lo, theta_hi)
+        # X at the state's midpoint, then first order in the state
+        X_t = _rig_taylor(prob, uncertainty, mid[:, :5], mid[:, :5], theta_lo, theta_hi, quadratic.X)
+        for i in range(5):
+            for j in range(5):
+                g = grad(X_d[i][j])
+                if X_t[i][j] is not None and g is not None:
+                    state = _mean_value(X_t[i][j], Iv(g.lo[:5], g.hi[:5]), offsets[:5])
+                    X_out[i][j] = X_out[i][j].meet(state)
+        # e through the goal, its chart Jacobian over the hull of the goal and the box
+        goal_t = _rig_taylor(prob, uncertainty, hlo, hhi, theta_lo, theta_hi, quadratic.De, chart=True,
+                             along=through_goal)
+        for i, goal in enumerate(goal_t):
+            if goal is not None:
+                e_out[i] = e_out[i].meet(_cut(goal, smooth_h & smooth0) if i >= 3 else goal)
     return BoxEnclosures(e_out, X_out, visible, form)
+
+
+#: The camera (0 or 1) of each row of X and e: u1, u2, v1, th1, th2.
+_ROW_CAMERA = (0, 1, 0, 0, 1)
+
+@dataclass(frozen=True, eq=False)
+class RigQuadratic:
+    """The second-order terms of the Taylor forms in the rig parameters (:func:`rig_quadratic`), per box (n,)
+    and entry (Iv, or None where not formed): ``X`` (5 x 5) of ``T Js K S`` at the box's midpoint, ``De``
+    (5 x 5) of the chart Jacobian ``de/dxi`` over the hull of the goal and the box."""
+
+    X: list[list[Iv | None]]
+    De: list[list[Iv | None]]
+
+    def take(self, keep: NDArray | slice) -> RigQuadratic:
+        """The boxes at ``keep`` (an index or a slice)."""
+        def pick(m: list[list[Iv | None]]) -> list[list[Iv | None]]:
+            return [[None if x is None else x.take(keep) for x in row] for row in m]
+
+        return RigQuadratic(pick(self.X), pick(self.De))
+
+
+def _rig_cameras(prob: Problem, unc: RigUncertainty, lo: NDArray, hi: NDArray, order: int) -> list[_CameraModel]:
+    """The cameras over the rigs ``[lo, hi]`` (n, p) as :class:`~bvs_theory.certificates.sets.Dual` of each
+    camera's own parameters (:meth:`~bvs_theory.certificates.rigbox.RigBox.cameras`), of ``order``."""
+    rb = RigBox(*rig_parameters(unc), camera_constants(prob.rig))
+    out = []
+    for (R, t, ax, ay, u0, v0, width, height), c0 in zip(rb.cameras(Interval(lo, hi), order=order, own=True),
+                                                         rb.cams0, strict=True):
+        R0, P = R if isinstance(R, tuple) else (R, None)
+        out.append(_CameraModel([[float(R0[r][c]) for c in range(3)] for r in range(3)], t, ax, ay, u0, v0,
+                                width, height, float(c0[2]), float(c0[3]), P))
+    return out
+
+
+def _rig_offsets(unc: RigUncertainty, theta_lo: NDArray, theta_hi: NDArray,
+                 theta_mid: NDArray) -> list[Interval]:
+    """Per row of X, the offsets ``theta - theta_mid`` (Interval (n, p_c)) of its camera's parameters."""
+    which = rig_parameters(unc)[0] // 9
+    out = []
+    for i in range(5):
+        own = which == _ROW_CAMERA[i]
+        lo = Interval(theta_lo[:, own]) - Interval(theta_mid[:, own])
+        hi = Interval(theta_hi[:, own]) - Interval(theta_mid[:, own])
+        out.append(Interval(lo.lo, hi.hi))
+    return out
+
+
+def _rig_mid(theta_lo: NDArray, theta_hi: NDArray) -> NDArray:
+    return np.clip(0.5 * (theta_lo + theta_hi), theta_lo, theta_hi)
+
+
+def _quadratic(prob: Problem, unc: RigUncertainty, lo: NDArray, hi: NDArray, theta_lo: NDArray,
+               theta_hi: NDArray, chart: bool) -> list[list[Iv | None]]:
+    """``(1/2) d^T [D²_theta M] d`` (5 x 5 Iv (n,)) for M = X (or with ``chart`` the chart Jacobian), the Hessians
+    over the chart boxes ``[lo, hi]`` times the rigs ``[theta_lo, theta_hi]`` (n, p), ``d`` in ``theta - m``."""
+    n = lo.shape[0]
+    xi = [Interval(lo[:, k], hi[:, k]) for k in range(5)]
+    _, M2, _, _ = _evaluate(prob, xi, n, cams=_rig_cameras(prob, unc, theta_lo, theta_hi, 2), chart=chart)
+    d = _rig_offsets(unc, theta_lo, theta_hi, _rig_mid(theta_lo, theta_hi))
+    out: list[list[Iv | None]] = [[None] * 5 for _ in range(5)]
+    for i in range(5):
+        for j in range(5):
+            x = M2[i][j]
+            if isinstance(x, Dual) and x.h is not None:
+                q = quadratic_enclosure(x.h[:, None], d[i])[:, 0]
+                out[i][j] = Iv(q.lo, q.hi)
+    return out
+
+
+def rig_quadratic(prob: Problem, unc: RigUncertainty, lo: NDArray, hi: NDArray, theta_lo: NDArray | None = None,
+                  theta_hi: NDArray | None = None) -> RigQuadratic:
+    """The second-order terms of :func:`box_enclosures`' Taylor forms in the rig parameters, ``(1/2) d^T [D²_theta
+    M] d`` for M = ``T Js K S`` (Hessians over the chart boxes ``[lo, hi]`` (n, 5)) and the chart Jacobian
+    ``de/dxi`` (over the hulls of the goal and the boxes), times the rigs ``[theta_lo, theta_hi]`` (n, p; default
+    the whole box), ``d`` in ``theta - m`` (m their midpoints). They hold for every box inside these (so they may
+    be computed once for a box and used for the boxes it is split into)."""
+    n = lo.shape[0]
+    half = rig_parameters(unc)[1]
+    theta_lo = np.broadcast_to(-half, (n, len(half))) if theta_lo is None else theta_lo
+    theta_hi = np.broadcast_to(half, (n, len(half))) if theta_hi is None else theta_hi
+    return RigQuadratic(_quadratic(prob, unc, lo, hi, theta_lo, theta_hi, False),
+                        _quadratic(prob, unc, np.minimum(lo, 0.0), np.maximum(hi, 0.0), theta_lo, theta_hi, True))
+
+
+def _rig_taylor(prob: Problem, unc: RigUncertainty, lo: NDArray, hi: NDArray, theta_lo: NDArray, theta_hi: NDArray,
+                quad: list[list[Iv | None]], chart: bool = False,
+                along: list[Iv] | None = None) -> list[list[Iv | None]] | list[Iv | None]:
+    """``M(xi, theta)`` (5 x 5 Iv (n,); None where not formed) for M = ``T Js K S`` (or with ``chart`` the chart
+    Jacobian) over the chart boxes ``[lo, hi]`` (n, 5; points for X) and the rigs ``theta`` in ``[theta_lo,
+    theta_hi]`` (n, p) by the second-order Taylor form about their midpoints m: ``M(xi, m) + DM/dtheta(xi, m)
+    (theta - m) + quad`` (``quad`` of :func:`rig_quadratic`). ``along`` (5 Iv (n,)): instead, per row i the
+    form of ``sum_k along_k M_ik`` (5 Iv or None), its gradient summed before it meets ``theta - m`` (the same
+    offsets enter every column).
+
+    Each row depends on one camera's parameters only, so the derivatives are taken per camera. The error is of
+    third order in the width of the box of rigs: the first-order form's ``([DM(Theta)] - DM(m)) (theta - m)``
+    loses the cancellations in the rows of the angles (they do not depend, to first order, on the roll about the
+    optical axis, yet their interval gradient over the box is far from 0)."""
+    n = lo.shape[0]
+    mid = _rig_mid(theta_lo, theta_hi)
+    xi = [Interval(lo[:, k], hi[:, k]) for k in range(5)]
+    _, M1, _, _ = _evaluate(prob, xi, n, cams=_rig_cameras(prob, unc, mid, mid, 1), chart=chart)
+    d = _rig_offsets(unc, theta_lo, theta_hi, mid)
+
+    def jet(i: int, j: int) -> tuple[Iv, Iv | None, Iv | None] | None:  # value, gradient (p_c, n), quad
+        x = M1[i][j]
+        if not isinstance(x, Dual):
+            return _iv(x), None, None  # constant in theta
+        if x.g is None or quad[i][j] is None:
+            return None
+        return _iv(x.v), Iv(x.g.lo.T, x.g.hi.T), quad[i][j]
+
+    def form(i: int, parts: list[tuple[Iv | float, tuple | None]]) -> Iv | None:  # sum_k y_k M_ik
+        if any(p[1] is None for p in parts):
+            return None
+        out = _dot([y for y, _ in parts], [jt[0] for _, jt in parts])
+        grads = [(y, jt[1]) for y, jt in parts if jt[1] is not None]
+        if grads:
+            g = _dot([y for y, _ in grads], [gr for _, gr in grads])  # (p_c, n)
+            offsets = [Iv(d[i].lo[:, q], d[i].hi[:, q]) for q in range(d[i].shape[1])]
+            out = _mean_value(out, g, offsets)
+            quads = [(y, jt[2]) for y, jt in parts if jt[2] is not None]
+            out = out + _dot([y for y, _ in quads], [q for _, q in quads])
+        return out
+
+    jets = [[jet(i, j) for j in range(5)] for i in range(5)]
+    if along is None:
+        return [[form(i, [(1.0, jt)]) if jt is not None and jt[1] is not None else None for jt in row]
+                for i, row in enumerate(jets)]
+    return [form(i, list(zip(along, row, strict=True))) for i, row in enumerate(jets)]
+
+
+def _iv(x: Iv | Interval) -> Iv:
+    return x if isinstance(x, Iv) else Iv(x.lo, x.hi)
 
 
 def _cut(x: Iv, ok: NDArray) -> Iv:
@@ -760,26 +915,33 @@ def _verify_at(prob: Problem, d: NDArray, c: float, alpha: NDArray, sam: Samples
     J = ((e_mid[:5] - e_mid[5:]) / (2 * h[:, None])).T  # (5 errors, 5 chart coordinates)
     linear = c * np.sum(np.abs(np.linalg.inv(d[:, None] * J)), axis=1)
     half = np.maximum(np.maximum(np.max(np.abs(pts), axis=0), linear) * 1.5, 1e-9)
-    for _grow in range(3):
+    for _grow in range(_GROWTHS):
         result, why = _cover(prob, d, c, alpha, -half, half, uncertainty)
         if why != "boundary":
             return result, why
-        half = half * 1.5
+        half = np.where(result, half * 1.5, half)  # wider where the level set reaches the chart box's faces
     return None, f"level {c:.4g}: the kept boxes reach the boundary of the chart box"
 
 
 def _cover(prob: Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yhi: NDArray,
            uncertainty: RigUncertainty | None = None):
-    """Split [Ylo, Yhi] until the bound holds (returns (A, B, q, rho, mu, boxes), "") or fails (None, why)."""
+    """Split [Ylo, Yhi] until the bound holds (returns (A, B, q, rho, mu, boxes), ""), or until a box touching
+    a face of it is proven inside the level set or all touching boxes are small (returns the coordinates (5,)
+    bool whose faces are touched, "boundary"), or fails (None, why)."""
     per = 4
     grid = np.stack(np.meshgrid(*[np.arange(per)] * 5, indexing="ij"), axis=-1).reshape(-1, 5)
     width = (Yhi - Ylo) / per
     lo, hi = Ylo + grid * width, Ylo + (grid + 1) * width
     with np.errstate(all="ignore"):
+        # the second-order terms in the rig parameters hold on every box a grid cell is split into
+        quad = rig_quadratic(prob, uncertainty, lo, hi) if len(rig_parameters(uncertainty)[1]) else None
+        cell = np.arange(lo.shape[0])  # each box's grid cell
+        bx, done = None, 0  # the first ``done`` boxes keep the enclosures they have (they were not split)
         for _ in range(_ROUNDS):
-            bx = _enclose(prob, lo, hi, uncertainty)
+            fresh = _enclose(prob, lo[done:], hi[done:], uncertainty, None if quad is None else quad.take(cell[done:]))
+            bx = fresh if bx is None else BoxEnclosures.concat([bx, fresh])
             out = np.max(np.stack([bx.e[i].mig() * d[i] for i in range(5)]), axis=0) > c
-            lo, hi = lo[~out], hi[~out]
+            lo, hi, cell = lo[~out], hi[~out], cell[~out]
             bx = bx.take(~out)
             if lo.shape[0] == 0:
                 return None, f"level {c:.4g}: no box kept (the goal's box was dropped)"
@@ -794,27 +956,55 @@ def _cover(prob: Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yh
             row = int(np.argmax(np.sum(Ag + prob.L * Bg @ Bg, axis=-1)))  # the binding row
             row_sum = np.sum(A[:, row] + prob.L * (B[:, row] @ Bg), axis=-1)
             split = touching | ~bx.visible | (row_sum >= np.quantile(row_sum, 0.7))
-            if touching.any() and np.all(rel[touching].max(axis=1) < 1 / 64):
-                return None, "boundary"
+            if touching.any():
+                faces = _faces_reached(prob, d, c, lo[touching], hi[touching], Ylo, Yhi, uncertainty)
+                if np.all(rel[touching].max(axis=1) < 1 / 64):
+                    faces = np.any((lo <= Ylo) | (hi >= Yhi), axis=0)
+                if faces.any():
+                    return faces, "boundary"
             if 2 * lo.shape[0] + split.sum() > _MAX_BOXES:
                 why = ("a marker may leave an image" if not bx.visible.all() else
+                       "the kept boxes reach the boundary of the chart box" if touching.any() else
                        f"q = {min(q_elem, q_norm):.4f} >= 1 on the boxes")
                 return None, f"level {c:.4g}: {why} at the box budget ({lo.shape[0]} boxes)"
-            lo, hi = _bisect(lo, hi, split, Yhi - Ylo)
+            bx, done = bx.take(~split), int(np.sum(~split))
+            lo, hi, cell = _bisect(lo, hi, split, Yhi - Ylo, cell)
     return None, f"level {c:.4g}: not verified after {_ROUNDS} rounds of splitting"
 
 
-def _enclose(prob: Problem, lo: NDArray, hi: NDArray, uncertainty: RigUncertainty | None) -> BoxEnclosures:
+def _faces_reached(prob: Problem, d: NDArray, c: float, lo: NDArray, hi: NDArray, Ylo: NDArray, Yhi: NDArray,
+                   uncertainty: RigUncertainty | None) -> NDArray:
+    """The coordinates (5,) bool of the faces of the chart box ``[Ylo, Yhi]`` where the level set ``{||D e||∞ <=
+    c}`` cannot be excluded even at a point, on the box of rigs: at the centre of a touching box ``[lo, hi]``
+    (m, 5) moved onto the face it touches. Splitting cannot drop such a box, so the chart box must grow. (This
+    steers the search only; nothing is proven by it.)"""
+    at = 0.5 * (lo + hi)
+    out = np.zeros(5, dtype=bool)
+    for k in range(5):
+        for face, on in ((Ylo[k], lo[:, k] <= Ylo[k]), (Yhi[k], hi[:, k] >= Yhi[k])):
+            if on.any():
+                pts = at[on].copy()
+                pts[:, k] = face
+                e = _enclose(prob, pts, pts, uncertainty).e
+                out[k] |= bool(np.any(np.max(np.stack([e[i].mig() * d[i] for i in range(5)]), axis=0) <= c))
+    return out
+
+
+def _enclose(prob: Problem, lo: NDArray, hi: NDArray, uncertainty: RigUncertainty | None,
+             quadratic: RigQuadratic | None = None) -> BoxEnclosures:
     """:func:`box_enclosures` (mean-value) in chunks of :data:`_CHUNK` boxes (the gradients over a box of rigs
-    are (5 + p, n) per quantity)."""
-    if lo.shape[0] <= _CHUNK:
-        return box_enclosures(prob, lo, hi, uncertainty=uncertainty)
-    return BoxEnclosures.concat([box_enclosures(prob, lo[k:k + _CHUNK], hi[k:k + _CHUNK], uncertainty=uncertainty)
-                                 for k in range(0, lo.shape[0], _CHUNK)])
+    are (5 + p, n) per quantity); ``quadratic`` per box, or None (computed over the boxes)."""
+    def part(k: slice) -> BoxEnclosures:
+        q = None if quadratic is None else quadratic.take(k)
+        return box_enclosures(prob, lo[k], hi[k], uncertainty=uncertainty, quadratic=q)
+
+    return BoxEnclosures.concat([part(slice(k, k + _CHUNK)) for k in range(0, max(lo.shape[0], 1), _CHUNK)])
 
 
-def _bisect(lo: NDArray, hi: NDArray, which: NDArray, extent: NDArray) -> tuple[NDArray, NDArray]:
-    """Bisect the boxes ``which`` along their widest side relative to ``extent``."""
+def _bisect(lo: NDArray, hi: NDArray, which: NDArray, extent: NDArray,
+            tag: NDArray) -> tuple[NDArray, NDArray, NDArray]:
+    """Bisect the boxes ``which`` along their widest side relative to ``extent``: the boxes not split first, then
+    the lower and the upper halves; ``tag`` (n,) follows the boxes."""
     k = np.argmax((hi[which] - lo[which]) / extent, axis=1)
     mid = 0.5 * (lo[which, k] + hi[which, k]) if which.any() else np.zeros(0)
     lo1, hi1 = lo[which].copy(), hi[which].copy()
@@ -822,7 +1012,8 @@ def _bisect(lo: NDArray, hi: NDArray, which: NDArray, extent: NDArray) -> tuple[
     rows = np.arange(lo1.shape[0])
     hi1[rows, k] = mid
     lo2[rows, k] = mid
-    return np.concatenate([lo[~which], lo1, lo2]), np.concatenate([hi[~which], hi1, hi2])
+    return (np.concatenate([lo[~which], lo1, lo2]), np.concatenate([hi[~which], hi1, hi2]),
+            np.concatenate([tag[~which], tag[which], tag[which]]))
 
 
 # --- what a verified certificate derives from boxes: radii and starts -------------------------------------

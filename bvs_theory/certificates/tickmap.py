@@ -214,11 +214,13 @@ def _errors(model: LoopModel, xi: list[Dual], cams: tuple) -> tuple[list[Dual], 
         nc = to_camera(nt)
         du = (nc[0] * Z1 - X1 * nc[2]) * ax
         dv = (nc[1] * Z1 - Y1 * nc[2]) * ay
+        # the segment's squared length in px, also as (l / (Z1 Z2))² (du² + dv²) (no cancellation over rigs)
         seg = (cam[1][3] - u1).sqr() + (cam[1][4] - v1).sqr()
+        seg_lo = np.maximum(seg.v.lo, ((du.v.sqr() + dv.v.sqr()) * (model.ell / (Z1.v * cam[1][2].v)).sqr()).lo)
         th = math.radians(float(model.s_star[sth]))
         c, s = math.cos(th), math.sin(th)
         x, y = du * c + dv * s, dv * c - du * s  # the segment rotated by -th*: angle error = atan2(y, x)
-        ok &= (x.v.lo > 0) & (seg.v.lo >= DEGENERATE_PX**2)
+        ok &= (x.v.lo > 0) & (seg_lo >= DEGENERATE_PX**2)
         e[eth] = angle_enclosure(x, y)
     return e, ok
 

@@ -43,7 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from bvs_theory.certificates.contraction import Certificate, certificate_key, certify, ticks_bound
 from bvs_theory.certificates.problem import MARGIN_PX, Problem, make_problem, problem_on
-from bvs_theory.certificates.rigbox import rig_model
+from bvs_theory.certificates.rigbox import camera_constants, rig_model
 from bvs_theory.certificates.sets import (
     Doubleton,
     Dual,
@@ -84,9 +84,7 @@ def loop_model(prob: Problem, signs: ArrayLike | None = None) -> LoopModel:
     Minv = inverse_enclosure(M)  # M is orthogonal up to rounding: M⁻¹ is Mᵀ plus a rigorous pad
     off = Interval(prob.off)
     ell = (off.sqr()[0] + off.sqr()[1] + off.sqr()[2]).sqrt()
-    cams = tuple((np.asarray(c.R_wc), np.asarray(c.t_wc_m), c.intrinsics.ax_px, c.intrinsics.ay_px,
-                  c.intrinsics.u0_px, c.intrinsics.v0_px, c.intrinsics.width_px, c.intrinsics.height_px)
-                 for c in prob.rig.cameras)
+    cams = camera_constants(prob.rig)
     S = np.asarray(prob.signs if signs is None else signs, dtype=float)
     gain = Interval(-prob.gain * S) * prob.T
     T = Interval(prob.T)
