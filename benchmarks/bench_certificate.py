@@ -59,7 +59,7 @@ def configs() -> dict[str, object]:
     return out
 
 
-def main(repeat: int = 5) -> None:
+def main(repeat: int = 5, robust_verified: bool = False) -> None:
     cfgs = configs()
     cfg = next(iter(cfgs.values()))
     rig, off = cfg.rig(), cfg.markers.p2_offset_m
@@ -84,9 +84,19 @@ def main(repeat: int = 5) -> None:
     _, t_cpu = best_of(lambda: certify(cfgs["paper_exp"], method="verified"), 1)
     flag = "ok" if t_cpu <= BUDGET_VERIFIED_S else "OVER"
     print(f"verified paper_exp {t_cpu:6.1f} s CPU (budget {BUDGET_VERIFIED_S:.0f} s: {flag})")
+    if robust_verified:
+        t0 = time.process_time()
+        cert = certify(cfgs["paper_exp"], method="verified", uncertainty=box)
+        r_mm, r_deg = cert.radius_mm["overall"], cert.radius_deg["overall"]
+        flag = "ok" if r_mm >= 3.0 and r_deg >= 0.3 else "UNDER"
+        print(f"verified robust paper_exp (1 deg / 5 mm / 1 %): level {cert.level:.4g}, {r_mm:.2f} mm, "
+              f"{r_deg:.3f} deg, {time.process_time() - t0:.0f} s CPU (target >= 3 mm and >= 0.3 deg: {flag})")
 
 
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeat", type=int, default=5)
-    main(parser.parse_args().repeat)
+    parser.add_argument("--robust-verified", action="store_true",
+                        help="also the verified robust core of paper_exp over 1 deg / 5 mm / 1 % (minutes)")
+    args = parser.parse_args()
+    main(args.repeat, args.robust_verified)

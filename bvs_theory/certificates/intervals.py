@@ -570,8 +570,10 @@ def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean
       m_theta) + quad + [dX/dxi](Y x Theta) (Y - m_xi)`` (:func:`rig_quadratic`; ``quadratic``: its ``quad``
       computed beforehand over boxes containing these, default over these);
     * e: the same centred form, and, through the goal (chart origin, where e = 0 on every rig),
-      ``[de/dxi](hull(0, Y) x Theta) Y``; the angle errors only where proven away from the cut at +-180 deg on
-      the box (and on the hull for the second form).
+      ``[de/dxi](hull(0, Y) x Theta) Y``; over a box of rigs also with the chart Jacobian ``de/dxi`` in its
+      Taylor form of second order in the rig parameters over ``hull(0, Y)`` (``quadratic.De``); the angle
+      errors only where proven away from the cut at +-180 deg on the box (and on the hull for the through-goal
+      forms).
 
     ``uncertainty``: a box of rigs (docs/theory/robust.md; the marker offset is not covered): every enclosure
     holds for every rig of it, the goal's features re-taught on each (``e = s(Y; theta) - s(0; theta)``, both
@@ -957,7 +959,8 @@ def _cover(prob: Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yh
             row_sum = np.sum(A[:, row] + prob.L * (B[:, row] @ Bg), axis=-1)
             split = touching | ~bx.visible | (row_sum >= np.quantile(row_sum, 0.7))
             if touching.any():
-                faces = _faces_reached(prob, d, c, lo[touching], hi[touching], Ylo, Yhi, uncertainty)
+                faces = _faces_reached(prob, d, c, lo[touching], hi[touching], Ylo, Yhi, uncertainty,
+                                       None if quad is None else quad.take(cell[touching]))
                 if np.all(rel[touching].max(axis=1) < 1 / 64):
                     faces = np.any((lo <= Ylo) | (hi >= Yhi), axis=0)
                 if faces.any():
@@ -973,11 +976,12 @@ def _cover(prob: Problem, d: NDArray, c: float, alpha: NDArray, Ylo: NDArray, Yh
 
 
 def _faces_reached(prob: Problem, d: NDArray, c: float, lo: NDArray, hi: NDArray, Ylo: NDArray, Yhi: NDArray,
-                   uncertainty: RigUncertainty | None) -> NDArray:
+                   uncertainty: RigUncertainty | None, quad: RigQuadratic | None) -> NDArray:
     """The coordinates (5,) bool of the faces of the chart box ``[Ylo, Yhi]`` where the level set ``{||D e||∞ <=
     c}`` cannot be excluded even at a point, on the box of rigs: at the centre of a touching box ``[lo, hi]``
-    (m, 5) moved onto the face it touches. Splitting cannot drop such a box, so the chart box must grow. (This
-    steers the search only; nothing is proven by it.)"""
+    (m, 5) moved onto the face it touches (``quad``: the boxes' second-order terms, which hold there too).
+    Splitting cannot drop such a box, so the chart box must grow. (This steers the search only; nothing is
+    proven by it.)"""
     at = 0.5 * (lo + hi)
     out = np.zeros(5, dtype=bool)
     for k in range(5):
@@ -985,7 +989,7 @@ def _faces_reached(prob: Problem, d: NDArray, c: float, lo: NDArray, hi: NDArray
             if on.any():
                 pts = at[on].copy()
                 pts[:, k] = face
-                e = _enclose(prob, pts, pts, uncertainty).e
+                e = _enclose(prob, pts, pts, uncertainty, None if quad is None else quad.take(np.flatnonzero(on))).e
                 out[k] |= bool(np.any(np.max(np.stack([e[i].mig() * d[i] for i in range(5)]), axis=0) <= c))
     return out
 
