@@ -1,4 +1,5 @@
-"""A box of rigs in the loop's tick map: cameras over rig parameters (docs/theory/robust.md).
+"""A box of rigs: its parameters and the cameras over them, for the robust core and the loop's tick map
+(docs/theory/robust.md).
 
 The rig parameters ``theta`` (p,) are those of :func:`rig_parameters`
 (per camera the misalignment ``delta`` (rad), the centre's offset ``dt`` (m), the focal change ``f`` and the
