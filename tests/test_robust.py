@@ -427,7 +427,7 @@ def test_the_angle_rows_of_T_Js_K_S_are_enclosed_near_their_range_over_a_box_of_
     """At the goal over the box of 1 deg / 5 mm / 1 % / 2 px: the enclosure of every entry of the angle rows of
     T Js K S (the rows that bind the contraction bound) is at most 3 times its range on rigs built here
     (image_jacobian5; 512 corners and 512 rigs drawn inside, so the range is under-stated and the ratio
-    over-states the excess). The second-order form in the rig parameters gives 1.2-2.4 here; the first-order
+    over-states the excess). The second-order form in the rig parameters gives 1.1-2.0 here; the first-order
     form alone gives 4-16, mostly from the roll about the optical axis and the focal change, of which these rows
     do not depend to first order (rows 3, 4; docs/theory/robust.md)."""
     from bvs_theory.certificates.intervals import box_enclosures
