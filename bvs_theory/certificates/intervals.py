@@ -599,9 +599,6 @@ def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean
         raise ValueError("theta_lo, theta_hi must lie in the box of rigs")
     zeros = [Iv(np.zeros(n)) for _ in range(5)]
 
-    def value(x: Iv | IvD) -> Iv:
-        return x.v if isinstance(x, IvD) else x
-
     def grad(x: Iv | IvD) -> Iv | None:
         return x.g if isinstance(x, IvD) else None
 
@@ -631,14 +628,14 @@ def box_enclosures(prob: Problem, lo: NDArray, hi: NDArray, *, form: str = "mean
     e_out = []
     for i in range(5):
         diff = e_d[i] - e0_d[i]
-        natural = value(diff)
-        centred = _mean_value(value(e_m[i] - e0_m[i]), grad(diff), offsets)
+        natural = _value(diff)
+        centred = _mean_value(_value(e_m[i] - e0_m[i]), grad(diff), offsets)
         goal = _mean_value(Iv(np.zeros(n)), grad(e_h[i]), through_goal)
         if i >= 3:  # angle errors: the forms hold where the error is differentiable on the box / the hull
             natural, centred = _cut(natural, smooth & smooth0), _cut(centred, smooth & smooth0)
             goal = _cut(goal, smooth_h & smooth0)
         e_out.append(natural.meet(centred).meet(goal))
-    X_out = [[value(X_d[i][j]).meet(_mean_value(value(X_m[i][j]), grad(X_d[i][j]), offsets)) for j in range(5)]
+    X_out = [[_value(X_d[i][j]).meet(_mean_value(_value(X_m[i][j]), grad(X_d[i][j]), offsets)) for j in range(5)]
              for i in range(5)]
     if robust:  # second order in the rig parameters
         if quadratic is None:
